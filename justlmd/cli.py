@@ -1,0 +1,60 @@
+"""The ``justlmd`` command line: one sub-command per job, each defined next to its code.
+
+Every sub-command module exposes ``add_arguments(parser)`` and ``run(args) -> int``; they are
+imported lazily so ``justlmd --help`` stays fast and a sub-command only pays for its own imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "prepare": (
+        "lmd_dataset.prepare",
+        "build the JustLMD dataset from a raw download and export Parquet + card",
+    ),
+    "synth": ("lmd_dataset.synth.cli", "generate LMD-Synth, a synthetic music + lyrics + dance set"),
+    "ingest": ("lmd_dataset.ingest", "add a new song from a video (or audio), an EasyMocap fit and an LRC"),
+    "train": ("pipelines.training", "train the denoiser with accelerate and export a pipeline folder"),
+    "generate": ("pipelines.generate_cli", "generate a dance for a song and its lyrics"),
+    "evaluate": ("pipelines.evaluation", "score a model on a dataset (FID, Div, BAS, PFC, gesture accuracy)"),
+    "export": ("pipelines.export.cli", "export a motion file to mp4, bvh, npz, EasyMocap json or glb"),
+    "demo": ("demo.cli", "launch the Gradio web demo"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="justlmd", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module_name)
+        # Only import the module whose arguments are needed: ``justlmd synth --help`` must not
+        # import torch-heavy training code.
+        if len(sys.argv) > 1 and sys.argv[1] == name:
+            importlib.import_module(module_name).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:])
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError, PermissionError) as exc:
+        # User errors (bad file, bad field): one clear line, not a traceback.
+        print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""Diffusion schedulers for the x0-predicting denoiser (DESIGN.md §5: 1000 steps, cosine betas).
+
+Every scheduler here runs with ``prediction_type="sample"``: the model output *is* the predicted
+clean motion x0, which the schedulers consume directly. Checked in the diffusers 0.43 source:
+DDPM, DDIM, DPMSolverMultistep, UniPCMultistep and EulerDiscrete all implement the ``"sample"``
+branch (Euler as ``pred_original_sample = model_output``), so no x0 -> epsilon conversion is
+needed, and all of them work on ``(B, T, C)`` tensors (tested in ``tests/test_denoiser.py``).
+
+The schedulers differ in how they parameterise the noisy sample:
+
+* DDPM / DDIM / DPMSolver / UniPC keep the variance-preserving (VP) sample
+  ``x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) eps`` and ``scale_model_input`` is the identity.
+* Euler works in the variance-exploding space ``x = x0 + sigma eps`` with
+  ``sigma = sqrt((1 - abar) / abar)``; its ``scale_model_input`` divides by ``sqrt(sigma^2 + 1)``,
+  which turns that back into exactly the VP sample above, and ``init_noise_sigma`` is sigma_max
+  (~2e4 for the capped cosine schedule; keep the latents in float32).
+
+So the denoiser always sees the VP sample and a time step in ``[0, 1000)``, whichever scheduler
+samples. Training must therefore noise with the VP formula: use :func:`add_noise` (not
+``EulerDiscreteScheduler.add_noise``, which returns the VE sample).
+
+Time steps are spaced ``"trailing"`` by default, so sampling starts at t = 999 (pure noise), as in
+EDGE's DDIM; override with ``make_scheduler(name, timestep_spacing=...)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from diffusers import (
+    DDIMScheduler,
+    DDPMScheduler,
+    DPMSolverMultistepScheduler,
+    EulerDiscreteScheduler,
+    UniPCMultistepScheduler,
+)
+from diffusers.schedulers.scheduling_utils import SchedulerMixin
+
+__all__ = ["SCHEDULERS", "add_noise", "make_scheduler"]
+
+SCHEDULERS: dict[str, type[SchedulerMixin]] = {
+    "ddpm": DDPMScheduler,
+    "ddim": DDIMScheduler,
+    "dpmsolver": DPMSolverMultistepScheduler,
+    "unipc": UniPCMultistepScheduler,
+    "euler": EulerDiscreteScheduler,
+}
+
+# Per-scheduler settings on top of the common ones. Each key is a real ``__init__`` argument of
+# that class in diffusers 0.43 (unknown keys would only be warned about, so be explicit).
+_SPECIFIC: dict[str, dict[str, Any]] = {
+    # clip_sample defaults to True, which would clamp x0 to [-1, 1]: the normaliser maps the
+    # *training* range to [-1, 1], but unseen motion may legitimately exceed it.
+    "ddpm": dict(clip_sample=False, thresholding=False, variance_type="fixed_small"),
+    "ddim": dict(clip_sample=False, thresholding=False, set_alpha_to_one=True),
+    "dpmsolver": dict(thresholding=False, algorithm_type="dpmsolver++", solver_order=2),
+    "unipc": dict(thresholding=False, predict_x0=True, solver_order=2),
+    "euler": dict(),
+}
+
+
+def make_scheduler(name: str = "ddim", num_train_timesteps: int = 1000, **kw: Any) -> SchedulerMixin:
+    """A diffusers scheduler configured for the x0-predicting denoiser.
+
+    Args:
+        name: ``"ddpm"``, ``"ddim"``, ``"dpmsolver"`` (DPMSolverMultistepScheduler, dpmsolver++),
+            ``"unipc"`` or ``"euler"`` (EulerDiscreteScheduler). Case-insensitive.
+        num_train_timesteps: diffusion steps the model is trained with (1000).
+        **kw: further scheduler config (overrides the defaults here), e.g. ``timestep_spacing``.
+
+    Returns:
+        A scheduler with ``prediction_type="sample"``, ``beta_schedule="squaredcos_cap_v2"``
+        (cosine), no clipping/thresholding and ``timestep_spacing="trailing"``. Swap schedulers of a
+        pipeline with ``OtherScheduler.from_config(scheduler.config)``; keep ``prediction_type``.
+    """
+    key = name.lower().strip()
+    if key not in SCHEDULERS:
+        raise ValueError(f"unknown scheduler {name!r}; choose one of {sorted(SCHEDULERS)}")
+    if num_train_timesteps < 2:
+        raise ValueError(f"num_train_timesteps must be >= 2, got {num_train_timesteps}")
+    config: dict[str, Any] = dict(
+        num_train_timesteps=num_train_timesteps,
+        beta_schedule="squaredcos_cap_v2",
+        prediction_type="sample",
+        timestep_spacing="trailing",
+    )
+    config.update(_SPECIFIC[key])
+    config.update(kw)
+    if config["prediction_type"] != "sample":
+        raise ValueError(
+            f"the denoiser predicts x0, so prediction_type must be 'sample', got {config['prediction_type']!r}"
+        )
+    return SCHEDULERS[key](**config)
+
+
+def add_noise(
+    scheduler: SchedulerMixin, x0: torch.Tensor, noise: torch.Tensor, timesteps: torch.Tensor
+) -> torch.Tensor:
+    """Variance-preserving forward diffusion ``x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) noise``.
+
+    The input the denoiser is trained on, for any scheduler of :func:`make_scheduler` (they share
+    ``alphas_cumprod``). Training loop::
+
+        t = torch.randint(0, scheduler.config.num_train_timesteps, (B,))
+        x_t = add_noise(scheduler, x0, torch.randn_like(x0), t)
+        x0_pred = denoiser(x_t, t, music, lyrics, ...).sample
+
+    Args:
+        scheduler: any scheduler with ``alphas_cumprod`` (all five here).
+        x0: ``(B, ...)`` clean normalised motion.
+        noise: same shape as ``x0``, standard normal.
+        timesteps: ``(B,)`` integer steps in ``[0, num_train_timesteps)``.
+    """
+    if noise.shape != x0.shape:
+        raise ValueError(f"noise shape {tuple(noise.shape)} != x0 shape {tuple(x0.shape)}")
+    timesteps = torch.as_tensor(timesteps, device=x0.device).long()
+    if timesteps.ndim == 0:
+        timesteps = timesteps.expand(x0.shape[0])
+    if timesteps.shape != (x0.shape[0],):
+        raise ValueError(f"timesteps must be (B,) = ({x0.shape[0]},), got {tuple(timesteps.shape)}")
+    n = scheduler.config.num_train_timesteps
+    if bool((timesteps < 0).any()) or bool((timesteps >= n).any()):
+        raise ValueError(f"timesteps must lie in [0, {n}), got min {int(timesteps.min())} max {int(timesteps.max())}")
+    abar = scheduler.alphas_cumprod.to(device=x0.device, dtype=torch.float32)[timesteps]
+    shape = (-1,) + (1,) * (x0.ndim - 1)
+    a = abar.sqrt().view(shape)
+    s = (1.0 - abar).sqrt().view(shape)
+    return (a * x0.float() + s * noise.float()).to(x0.dtype)

@@ -1,0 +1,282 @@
+"""Classifier-free-guided x0 prediction and a full-sequence sampling loop.
+
+Guidance (two conditions, two learned null conditions in the denoiser)::
+
+    x0 = x_u + g * (x_full - x_u) + g_l * (x_full - x_music)
+
+* ``x_full``  - music and lyrics given,
+* ``x_music`` - music given, lyrics dropped (the model's null-lyrics condition),
+* ``x_u``     - both dropped (unconditional),
+* ``g`` = ``guidance_scale`` (EDGE uses 2): 1 = plain conditional, 0 = unconditional, > 1 pushes
+  away from the unconditional prediction toward the full condition;
+* ``g_l`` = ``lyrics_guidance_scale``: an extra push along the direction that lyrics add on top
+  of music alone (0 = none).
+
+Only the rows a setting needs are evaluated, all in one batched forward pass: ``g = 1, g_l = 0``
+costs one row per sample, ``g != 1`` adds the unconditional row, ``g_l != 0`` the music-only row.
+Rows whose conditions coincide (e.g. no lyrics given: full == music-only) are evaluated once.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import torch
+from diffusers.utils.torch_utils import randn_tensor
+
+__all__ = ["Conditioning", "predict_x0", "sample"]
+
+
+@dataclass
+class Conditioning:
+    """Frame-aligned conditions of a batch (all on one 30 fps timeline of ``T`` frames).
+
+    Attributes:
+        music: ``(B, T, 35)`` music features, or None (no music: the null music condition).
+        lyrics: ``(B, T, Dl)`` embedding of the lyric line active at each frame (zeros where none),
+            or None (no lyrics: the null lyrics condition, i.e. music-only generation).
+        lyrics_active: ``(B, T)`` bool, True where a line is active; None = where ``lyrics`` != 0.
+        padding_mask: ``(B, T)`` bool, True = valid frame; None = all valid.
+    """
+
+    music: torch.Tensor | None = None
+    lyrics: torch.Tensor | None = None
+    lyrics_active: torch.Tensor | None = None
+    padding_mask: torch.Tensor | None = None
+
+    def _tensors(self) -> list[torch.Tensor]:
+        return [x for x in (self.music, self.lyrics, self.lyrics_active, self.padding_mask) if x is not None]
+
+    @property
+    def batch_size(self) -> int | None:
+        """B, or None when no condition tensor is set."""
+        ts = self._tensors()
+        return ts[0].shape[0] if ts else None
+
+    @property
+    def num_frames(self) -> int | None:
+        """T, or None when no condition tensor is set."""
+        ts = self._tensors()
+        return ts[0].shape[1] if ts else None
+
+    def validate(self, batch: int, frames: int) -> None:
+        """Raise ValueError unless every tensor is ``(batch, frames, ...)``."""
+        for name in ("music", "lyrics", "lyrics_active", "padding_mask"):
+            x = getattr(self, name)
+            if x is not None and tuple(x.shape[:2]) != (batch, frames):
+                raise ValueError(
+                    f"Conditioning.{name} must start with (B, T) = ({batch}, {frames}), got {tuple(x.shape)}"
+                )
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> Conditioning:
+        """Move to ``device``; cast the float tensors (music, lyrics) to ``dtype``; masks stay bool."""
+
+        def mv(x: torch.Tensor | None, cast: bool) -> torch.Tensor | None:
+            if x is None:
+                return None
+            return x.to(device=device, dtype=dtype if cast and dtype is not None else x.dtype)
+
+        return Conditioning(
+            mv(self.music, True), mv(self.lyrics, True), mv(self.lyrics_active, False), mv(self.padding_mask, False)
+        )
+
+    def slice_frames(self, start: int, end: int) -> Conditioning:
+        """Frames ``[start, end)`` of every tensor (for windowed long-form sampling)."""
+        return Conditioning(*(None if x is None else x[:, start:end] for x in
+                              (self.music, self.lyrics, self.lyrics_active, self.padding_mask)))
+
+    def repeat(self, n: int) -> Conditioning:
+        """Stack ``n`` copies along the batch: ``[c, c, ..., c]`` (``torch.cat``, not interleave)."""
+        return Conditioning(*(None if x is None else torch.cat([x] * n, dim=0) for x in
+                              (self.music, self.lyrics, self.lyrics_active, self.padding_mask)))
+
+
+def _rows_needed(cond: Conditioning, g: float, g_l: float) -> dict[str, tuple[bool, bool]]:
+    """Guidance row name -> effective (drop_music, drop_lyrics) for the rows the weights use."""
+    no_music, no_lyrics = cond.music is None, cond.lyrics is None
+    rows: dict[str, tuple[bool, bool]] = {}
+    if g != 0.0 or g_l != 0.0:
+        rows["full"] = (no_music, no_lyrics)
+    if g_l != 0.0:
+        rows["music"] = (no_music, True)
+    if g != 1.0:
+        rows["uncond"] = (True, True)
+    if not rows:  # g = 0 and g_l = 0: unconditional only
+        rows["uncond"] = (True, True)
+    return rows
+
+
+@torch.no_grad()
+def predict_x0(
+    denoiser: torch.nn.Module,
+    x_t: torch.Tensor,
+    t: torch.Tensor | float | int,
+    cond: Conditioning,
+    guidance_scale: float = 1.0,
+    lyrics_guidance_scale: float = 0.0,
+) -> torch.Tensor:
+    """Guided clean-motion prediction in one batched forward pass.
+
+    ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)`` with ``g = guidance_scale`` and
+    ``g_l = lyrics_guidance_scale`` (module docstring). ``g = 1, g_l = 0`` is the plain
+    conditional prediction; ``g = 0, g_l = 0`` the unconditional one.
+
+    Args:
+        denoiser: an :class:`~models.denoiser.LMDDenoiser` (or anything with its forward).
+        x_t: ``(B, T, C)`` model input (already through the scheduler's ``scale_model_input``).
+        t: scalar or ``(B,)`` time step.
+        cond: the batch's :class:`Conditioning`.
+        guidance_scale: g.
+        lyrics_guidance_scale: g_l.
+
+    Returns:
+        ``(B, T, C)`` float32 guided x0.
+    """
+    if x_t.ndim != 3:
+        raise ValueError(f"x_t must be (B, T, C), got {tuple(x_t.shape)}")
+    b, n, _ = x_t.shape
+    cond.validate(b, n)
+    g, g_l = float(guidance_scale), float(lyrics_guidance_scale)
+    rows = _rows_needed(cond, g, g_l)
+    # Deduplicate rows with identical effective conditions.
+    unique: list[tuple[bool, bool]] = list(dict.fromkeys(rows.values()))
+    k = len(unique)
+
+    t = torch.as_tensor(t, device=x_t.device)
+    t = t.expand(b) if t.ndim == 0 else t
+    if t.shape != (b,):
+        raise ValueError(f"t must be a scalar or (B,) = ({b},), got {tuple(t.shape)}")
+
+    def rep(x: torch.Tensor | None) -> torch.Tensor | None:
+        return None if x is None else torch.cat([x] * k, dim=0)
+
+    device = x_t.device
+    drop_music = torch.cat([torch.full((b,), dm, dtype=torch.bool, device=device) for dm, _ in unique])
+    drop_lyrics = torch.cat([torch.full((b,), dl, dtype=torch.bool, device=device) for _, dl in unique])
+    out = denoiser(
+        rep(x_t),
+        rep(t),
+        music=rep(cond.music),
+        lyrics=rep(cond.lyrics),
+        lyrics_active=rep(cond.lyrics_active),
+        padding_mask=rep(cond.padding_mask),
+        drop_music=drop_music,
+        drop_lyrics=drop_lyrics,
+    )
+    pred = out.sample if hasattr(out, "sample") else out[0]
+    chunks = pred.float().chunk(k, dim=0)
+    by_flags = dict(zip(unique, chunks))
+    x = {name: by_flags[flags] for name, flags in rows.items()}
+
+    if "uncond" in x:
+        # g = 0 leaves the unconditional prediction (the "full" row is then not evaluated).
+        result = x["uncond"] + g * (x["full"] - x["uncond"]) if g != 0.0 else x["uncond"]
+    else:  # g == 1: x_u + 1 * (x_full - x_u) = x_full, no unconditional row needed
+        result = x["full"]
+    if g_l != 0.0:
+        result = result + g_l * (x["full"] - x["music"])
+    return result
+
+
+def _step_kwargs(scheduler, generator, eta: float) -> dict:
+    params = inspect.signature(scheduler.step).parameters
+    kw: dict = {}
+    if "generator" in params:
+        kw["generator"] = generator
+    if "eta" in params:
+        kw["eta"] = eta
+    return kw
+
+
+@torch.no_grad()
+def sample(
+    denoiser: torch.nn.Module,
+    scheduler,
+    shape: tuple[int, int, int],
+    cond: Conditioning,
+    num_inference_steps: int = 50,
+    generator: torch.Generator | list[torch.Generator] | None = None,
+    guidance_scale: float = 1.0,
+    lyrics_guidance_scale: float = 0.0,
+    *,
+    eta: float = 1.0,
+    latents: torch.Tensor | None = None,
+    step_hook: Callable[[int, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    callback: Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor | None] | None = None,
+    progress_bar: Callable[[Iterable], Iterable] | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """Denoise a full sequence from noise with any scheduler of :func:`models.diffusion.make_scheduler`.
+
+    Per step ``i`` with time step ``t``::
+
+        x0 = predict_x0(denoiser, scheduler.scale_model_input(x, t), t, cond, g, g_l)
+        x0 = step_hook(i, t, x0)                  # optional: e.g. make window overlaps agree
+        x  = scheduler.step(x0, t, x, ...).prev_sample
+        x  = callback(i, t, x, x0) or x           # optional: inspect / replace the latents
+
+    Args:
+        denoiser: the x0-predicting model (its dtype/device decide the forward pass).
+        scheduler: a diffusers scheduler with ``prediction_type="sample"``.
+        shape: ``(B, T, C)`` of the motion to generate.
+        cond: conditions, ``(B, T, ...)``.
+        num_inference_steps: scheduler steps (50 as in EDGE).
+        generator: torch generator (or one per sample) for the initial noise and stochastic steps.
+        guidance_scale, lyrics_guidance_scale: see :func:`predict_x0`.
+        eta: DDIM noise (1 = EDGE's setting); ignored by schedulers without ``eta``.
+        latents: optional initial noise ``shape`` (unit variance; scaled by ``init_noise_sigma``).
+        step_hook: ``(i, t, x0_pred (B, T, C) float32) -> x0_pred`` applied before the step.
+        callback: ``(i, t, latents, x0_pred) -> new latents or None``, after the step.
+        progress_bar: wraps the time-step iterable (e.g. ``pipeline.progress_bar``).
+        device: where latents live; defaults to the denoiser's device.
+
+    Returns:
+        ``(B, T, C)`` float32 generated motion in normalised feature space (padded frames, if
+        any, are whatever the sampler made of them: mask them downstream).
+    """
+    if len(shape) != 3:
+        raise ValueError(f"shape must be (B, T, C), got {tuple(shape)}")
+    if num_inference_steps < 1:
+        raise ValueError(f"num_inference_steps must be >= 1, got {num_inference_steps}")
+    prediction_type = getattr(scheduler.config, "prediction_type", None)
+    if prediction_type != "sample":
+        raise ValueError(
+            f"scheduler must be configured with prediction_type='sample' (the denoiser predicts x0), "
+            f"got {prediction_type!r}; build it with models.diffusion.make_scheduler"
+        )
+    b, n, _ = shape
+    cond.validate(b, n)
+    if device is None:
+        device = next(denoiser.parameters()).device
+    device = torch.device(device)
+    model_dtype = next(denoiser.parameters()).dtype
+    cond = cond.to(device, model_dtype)
+
+    scheduler.set_timesteps(num_inference_steps, device=device)
+    # Latents stay float32 whatever the model dtype: Euler's initial sigma is ~2e4.
+    if latents is None:
+        latents = randn_tensor(tuple(shape), generator=generator, device=device, dtype=torch.float32)
+    elif tuple(latents.shape) != tuple(shape):
+        raise ValueError(f"latents must have shape {tuple(shape)}, got {tuple(latents.shape)}")
+    x = latents.to(device=device, dtype=torch.float32) * scheduler.init_noise_sigma
+    step_kw = _step_kwargs(scheduler, generator, eta)
+
+    timesteps = scheduler.timesteps
+    iterator = progress_bar(timesteps) if progress_bar is not None else timesteps
+    for i, t in enumerate(iterator):
+        model_in = scheduler.scale_model_input(x, t).to(model_dtype)
+        x0 = predict_x0(denoiser, model_in, t, cond, guidance_scale, lyrics_guidance_scale)
+        if step_hook is not None:
+            x0 = step_hook(i, t, x0)
+            if x0 is None or tuple(x0.shape) != tuple(shape):
+                raise ValueError(f"step_hook must return an x0 tensor of shape {tuple(shape)}")
+            x0 = x0.float()
+        x = scheduler.step(x0, t, x, **step_kw).prev_sample.float()
+        if callback is not None:
+            new = callback(i, t, x, x0)
+            if new is not None:
+                x = new.float()
+    return x
+

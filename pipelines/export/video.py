@@ -1,0 +1,629 @@
+"""Render a dance to an MP4 (H.264 + AAC, yuv420p) with the song muxed in sync and lyric captions.
+
+The renderer is a small software rasteriser on PIL: joints from forward kinematics are projected
+through a perspective camera that follows the dancer, bones are drawn as thick anti-aliased
+strokes (drawn at ``supersample`` x the output size, then box-filtered down), over a ground grid
+and the dancer's shadow. Frames are piped as raw RGB into the system ``ffmpeg``, which encodes
+on the other core while Python draws the next frame.
+
+Timing contract: output frame ``k`` shows motion frame ``k`` at time ``k / fps``; the audio
+is cut to ``[audio_offset, audio_offset + T / fps)`` seconds of the song so that song time
+``audio_offset + k / fps`` plays with frame ``k``. Lyric times are in the song's timeline.
+
+World frame: y-up, metres, ground at y = 0; the dancer faces +z and the camera looks from +z.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+from lmd_dataset.io_utils import atomic_path
+from lmd_dataset.skeleton import BONES, FOOT_JOINTS, HEAD, JOINT_NAMES, NUM_JOINTS
+
+if TYPE_CHECKING:
+    from lmd_dataset.lyrics import LyricLine
+    from lmd_dataset.motion import Motion
+
+__all__ = ["render_video", "render_frames", "render_frame", "RenderStyle", "AudioLike", "STYLES"]
+
+AudioLike = str | os.PathLike | tuple[np.ndarray, int]
+STYLES = ("stick",)
+
+_NECK = JOINT_NAMES.index("neck")
+
+
+@dataclass(frozen=True)
+class RenderStyle:
+    """Colours (RGB 0-255) and sizes (metres) of the stick figure."""
+
+    background_top: tuple[int, int, int] = (28, 30, 40)
+    background_bottom: tuple[int, int, int] = (58, 62, 78)
+    floor: tuple[int, int, int] = (44, 47, 58)
+    grid: tuple[int, int, int] = (112, 118, 138)
+    shadow: tuple[int, int, int] = (34, 36, 46)
+    left: tuple[int, int, int] = (72, 146, 255)  # body's left side
+    right: tuple[int, int, int] = (255, 112, 72)
+    centre: tuple[int, int, int] = (236, 236, 240)
+    contact: tuple[int, int, int] = (120, 255, 140)
+    bone_width: float = 0.045
+    joint_radius: float = 0.028
+    head_radius: float = 0.1
+    grid_step: float = 0.5
+    grid_extent: float = 6.0
+    fov_deg: float = 40.0
+    elevation_deg: float = 12.0
+    min_distance: float = 4.2  # metres from the look-at point; the dancer fills about half the height
+
+
+# --------------------------------------------------------------------------------------------
+# camera
+
+
+@dataclass(frozen=True)
+class _CameraPath:
+    eye: np.ndarray  # (T, 3) world position of the camera
+    rotation: np.ndarray  # (3, 3) rows = camera right, up, forward in world coordinates
+    focal: float  # pixels (at the drawing resolution)
+    cy: float  # principal point row (pixels): above the middle, leaving room for captions
+
+
+def _camera_path(joints: np.ndarray, fps: float, width: int, height: int, style: RenderStyle) -> _CameraPath:
+    """A camera that keeps the dancer in frame without shaking.
+
+    The viewing direction is fixed (from +z, tilted down by ``elevation_deg``); the look-at point
+    follows the smoothed pelvis, and the distance is the smoothed per-frame distance needed to fit
+    every joint inside the central 80 % of the picture.
+    """
+    T = joints.shape[0]
+    min_distance = style.min_distance
+    el = np.deg2rad(style.elevation_deg)
+    forward = np.array([0.0, -np.sin(el), -np.cos(el)])  # camera looks toward -z and down
+    right = np.array([1.0, 0.0, 0.0])
+    up = np.cross(right, forward)
+    rot = np.stack([right, up, forward])
+    focal = 0.5 * height / np.tan(np.deg2rad(style.fov_deg) / 2)
+
+    sigma = max(1.0, 0.6 * fps)  # frames; ~0.6 s keeps the camera calm through fast steps
+    pelvis = joints[:, 0]
+    lo, hi = joints[..., 1].min(1), joints[..., 1].max(1)
+    target = np.stack(
+        [
+            gaussian_filter1d(pelvis[:, 0], sigma, mode="nearest"),
+            gaussian_filter1d(0.5 * (lo + hi), sigma, mode="nearest"),
+            gaussian_filter1d(pelvis[:, 2], sigma, mode="nearest"),
+        ],
+        -1,
+    )
+    rel = joints - target[:, None]
+    x, y, depth_off = rel @ right, rel @ up, rel @ forward
+    # The dancer lives in the box [12 %, 88 %] x [12 %, 76 %] of the picture; the bottom band is
+    # kept for the caption.
+    cy = 0.44 * height
+    room_x, room_up, room_down = 0.38 * width, cy - 0.12 * height, 0.76 * height - cy
+    need_x = np.abs(x) * focal / room_x - depth_off
+    need_y = np.where(y > 0, y * focal / room_up, -y * focal / room_down) - depth_off
+    need = np.maximum(need_x, need_y).max(1)
+    # Max over a window first so the smoothed distance rarely dips under what a frame needs.
+    window = max(1, int(round(2 * fps)))
+    dist = gaussian_filter1d(maximum_filter1d(need, size=window, mode="nearest"), sigma, mode="nearest")
+    dist = np.maximum(dist, min_distance)  # a steady scale reads better than a tight crop
+    if T == 0:
+        dist = np.zeros(0)
+    eye = target - dist[:, None] * forward
+    return _CameraPath(eye=eye, rotation=rot, focal=float(focal), cy=float(cy))
+
+
+# --------------------------------------------------------------------------------------------
+# drawing helpers
+
+_NEAR = 0.1
+
+
+def _clip_segments(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip camera-space segments (N, 3) against the near plane; returns (a, b, keep)."""
+    za, zb = a[:, 2], b[:, 2]
+    keep = (za > _NEAR) | (zb > _NEAR)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((_NEAR - za) / (zb - za))[:, None]
+        cut = a + t * (b - a)
+    a = np.where((keep & (za <= _NEAR))[:, None], cut, a)
+    b = np.where((keep & (zb <= _NEAR))[:, None], cut, b)
+    return a, b, keep
+
+
+def _clip_polygon(poly: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman clip of a camera-space polygon (N, 3) against the near plane."""
+    out = []
+    n = len(poly)
+    for i in range(n):
+        cur, nxt = poly[i], poly[(i + 1) % n]
+        cin, nin = cur[2] > _NEAR, nxt[2] > _NEAR
+        if cin:
+            out.append(cur)
+        if cin != nin:
+            t = (_NEAR - cur[2]) / (nxt[2] - cur[2])
+            out.append(cur + t * (nxt - cur))
+    return np.array(out).reshape(-1, 3)
+
+
+def _mix(c0: Sequence[int], c1: Sequence[int], t: float) -> tuple[int, int, int]:
+    return tuple(int(round(a + (b - a) * t)) for a, b in zip(c0, c1))  # type: ignore[return-value]
+
+
+@lru_cache(maxsize=8)
+def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    candidates = [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf",
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    ]
+    try:  # matplotlib ships DejaVu; use it when the system has no fonts installed
+        import matplotlib
+
+        candidates.append(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans-Bold.ttf"))
+    except ImportError:
+        pass
+    for cand in candidates:
+        if Path(cand).exists():
+            return ImageFont.truetype(cand, size)
+    return ImageFont.load_default(size=size)
+
+
+def _wrap(text: str, font, max_width: int, draw: ImageDraw.ImageDraw) -> list[str]:
+    words, lines, cur = text.split(), [], ""
+    for w in words:
+        trial = f"{cur} {w}".strip()
+        if cur and draw.textlength(trial, font=font) > max_width:
+            lines.append(cur)
+            cur = w
+        else:
+            cur = trial
+    if cur:
+        lines.append(cur)
+    return lines[:3]
+
+
+# --------------------------------------------------------------------------------------------
+# the renderer
+
+
+class _StickRenderer:
+    """Draws one frame at a time; all per-motion work (FK, camera, contacts) is done up front."""
+
+    def __init__(
+        self,
+        joints: np.ndarray,
+        fps: float,
+        width: int,
+        height: int,
+        captions: list[str] | None,
+        caption_index: np.ndarray | None,
+        supersample: int,
+        style: RenderStyle,
+    ) -> None:
+        from lmd_dataset.motion import foot_contacts
+
+        self.joints = joints
+        self.T = joints.shape[0]
+        self.fps = fps
+        self.W, self.H = width, height
+        self.ss = supersample
+        self.sw, self.sh = width * supersample, height * supersample
+        self.style = style
+        self.cam = _camera_path(joints, fps, self.sw, self.sh, style)
+        self.contacts = np.asarray(foot_contacts(joints)) > 0.5 if self.T > 1 else np.zeros((self.T, 4), bool)
+        self.captions = captions or []
+        self.caption_index = caption_index
+        self._caption_cache: dict[int, Image.Image] = {}
+        self.hud_font = _font(max(10, height // 32))
+
+        grad = np.linspace(0.0, 1.0, self.sh)[:, None]
+        top, bot = np.array(style.background_top, float), np.array(style.background_bottom, float)
+        col = (top + (bot - top) * grad).astype(np.uint8)
+        self.background = Image.fromarray(np.repeat(col[:, None, :], self.sw, axis=1), "RGB")
+
+        side = []
+        for _, c in BONES:
+            name = JOINT_NAMES[c]
+            side.append(style.left if name.startswith("l_") else style.right if name.startswith("r_") else style.centre)
+        self.bone_colours = side
+        self.joint_colours = [
+            style.left if n.startswith("l_") else style.right if n.startswith("r_") else style.centre
+            for n in JOINT_NAMES
+        ]
+        self.bone_idx = np.array(BONES)
+        ext, step = style.grid_extent, style.grid_step
+        ticks = np.arange(-ext, ext + 1e-9, step)
+        starts = np.arange(-ext, ext, 1.0)
+        tt, ss_ = np.meshgrid(ticks, starts, indexing="ij")
+        tt, s0 = tt.ravel(), ss_.ravel()
+        s1 = np.minimum(s0 + 1.0, ext)
+        zero = np.zeros_like(tt)
+        # lines along z at x = tick, and along x at z = tick (floor-local, shifted per frame)
+        a = np.concatenate([np.stack([tt, zero, s0], -1), np.stack([s0, zero, tt], -1)])
+        b = np.concatenate([np.stack([tt, zero, s1], -1), np.stack([s1, zero, tt], -1)])
+        self._grid_local = (a, b)
+        # a unit circle on the ground, for contact marks
+        ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        self.ring = np.stack([np.cos(ang), np.zeros_like(ang), np.sin(ang)], -1)
+
+    # -- projection -----------------------------------------------------------------------
+    def _to_cam(self, k: int, pts: np.ndarray) -> np.ndarray:
+        return (pts - self.cam.eye[k]) @ self.cam.rotation.T
+
+    def _project(self, pc: np.ndarray) -> np.ndarray:
+        f = self.cam.focal
+        z = np.maximum(pc[..., 2], _NEAR)
+        u = self.sw / 2 + f * pc[..., 0] / z
+        v = self.cam.cy - f * pc[..., 1] / z
+        return np.stack([u, v], -1)
+
+    # -- layers ---------------------------------------------------------------------------
+    def _draw_floor(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+        st = self.style
+        ext = st.grid_extent
+        # centre the floor a little beyond the target so more of it lies in front of the camera;
+        # not snapped to the grid, so its far edge (the horizon) glides instead of jumping
+        cx, cz = self.cam.eye[k, 0], self.cam.eye[k, 2] - ext * 0.6
+        quad = np.array([[cx - ext, 0, cz - ext], [cx + ext, 0, cz - ext], [cx + ext, 0, cz + ext], [cx - ext, 0, cz + ext]])
+        poly = _clip_polygon(self._to_cam(k, quad))
+        if len(poly) >= 3:
+            draw.polygon([tuple(p) for p in self._project(poly)], fill=st.floor)
+
+        # Grid lines cut into 1 m pieces so each piece can fade into the floor with distance.
+        pa, pb, depth = self._grid_segments(k)
+        fade = np.clip((depth - 3.0) / (ext * 1.4), 0.0, 1.0)[:, None]
+        colours = np.rint(np.array(st.grid) + (np.array(st.floor) - np.array(st.grid)) * fade).astype(int)
+        # Off-screen pieces cost a PIL call each; cull them by their bounding box.
+        lo, hi = np.minimum(pa, pb), np.maximum(pa, pb)
+        vis = (hi[:, 0] >= 0) & (lo[:, 0] < self.sw) & (hi[:, 1] >= 0) & (lo[:, 1] < self.sh) & (fade[:, 0] < 1)
+        width = max(1, self.ss)
+        for i in np.flatnonzero(vis):
+            draw.line([tuple(pa[i]), tuple(pb[i])], fill=tuple(colours[i]), width=width)
+
+    def _grid_segments(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Projected grid pieces (N, 2) start/end pixels and their mean camera depth (N,)."""
+        step, ext = self.style.grid_step, self.style.grid_extent
+        cx = round(self.cam.eye[k, 0] / step) * step
+        cz = round((self.cam.eye[k, 2] - ext * 0.6) / step) * step
+        a, b = self._grid_local
+        shift = np.array([cx, 0.0, cz])
+        ac, bc, keep = _clip_segments(self._to_cam(k, a + shift), self._to_cam(k, b + shift))
+        ac, bc = ac[keep], bc[keep]
+        return self._project(ac), self._project(bc), 0.5 * (ac[:, 2] + bc[:, 2])
+
+    def _draw_shadow(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+        flat = self.joints[k].copy()
+        flat[:, 1] = 0.002
+        pc = self._to_cam(k, flat)
+        p = self._project(pc)
+        f = self.cam.focal
+        for (a, b) in BONES:
+            z = max(0.5 * (pc[a, 2] + pc[b, 2]), _NEAR)
+            w = max(1, int(f * self.style.bone_width * 1.3 / z))
+            draw.line([tuple(p[a]), tuple(p[b])], fill=self.style.shadow, width=w)
+
+    def _draw_contacts(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+        for c, j in enumerate(FOOT_JOINTS):
+            if not self.contacts[k, c]:
+                continue
+            centre = self.joints[k, j].copy()
+            centre[1] = 0.0
+            ring = centre + 0.07 * self.ring
+            pc = self._to_cam(k, ring)
+            if (pc[:, 2] <= _NEAR).any():
+                continue
+            pts = [tuple(q) for q in self._project(pc)]
+            draw.polygon(pts, outline=self.style.contact, width=max(1, self.ss * 2))
+
+    def _draw_body(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+        st = self.style
+        J = self.joints[k]
+        pc = self._to_cam(k, J)
+        p = self._project(pc)
+        f = self.cam.focal
+        z = np.maximum(pc[:, 2], _NEAR)
+        # head sphere centre: continue the neck->head bone
+        head_c = J[HEAD] + 0.9 * (J[HEAD] - J[_NECK])
+        hc = self._to_cam(k, head_c[None])[0]
+        # a nose dot shows which way the dancer faces (left-to-right shoulder x spine = forward)
+        facing = np.cross(J[13] - J[14], J[HEAD] - J[_NECK])
+        facing /= max(float(np.linalg.norm(facing)), 1e-9)
+        nose = self._to_cam(k, (head_c + 0.85 * st.head_radius * facing)[None])[0]
+        items: list[tuple[float, int, int]] = []  # (depth, kind, index): far first
+        for i, (a, b) in enumerate(BONES):
+            items.append((0.5 * (z[a] + z[b]), 0, i))
+        for j in range(NUM_JOINTS):
+            items.append((z[j] - 1e-3, 1, j))
+        items.append((hc[2], 2, 0))
+        items.sort(key=lambda t: -t[0])
+        contact_joint = {j: bool(self.contacts[k, c]) for c, j in enumerate(FOOT_JOINTS)}
+        for depth, kind, idx in items:
+            if depth <= _NEAR:
+                continue
+            if kind == 0:
+                a, b = BONES[idx]
+                w = max(1, int(f * st.bone_width / depth))
+                draw.line([tuple(p[a]), tuple(p[b])], fill=self.bone_colours[idx], width=w)
+            elif kind == 1:
+                r = f * st.joint_radius / depth
+                if contact_joint.get(idx):
+                    colour, r = st.contact, r * 1.35
+                else:
+                    colour = self.joint_colours[idx]
+                u, v = p[idx]
+                draw.ellipse([u - r, v - r, u + r, v + r], fill=colour)
+            else:
+                r = f * st.head_radius / depth
+                u, v = self._project(hc)
+                draw.ellipse([u - r, v - r, u + r, v + r], fill=st.centre, outline=(150, 150, 160), width=self.ss)
+                if nose[2] < hc[2] and nose[2] > _NEAR:  # only when the face is toward the camera
+                    u, v = self._project(nose)
+                    rn = 0.25 * r
+                    draw.ellipse([u - rn, v - rn, u + rn, v + rn], fill=(60, 60, 72))
+
+    def _caption_image(self, idx: int) -> Image.Image:
+        img = self._caption_cache.get(idx)
+        if img is not None:
+            return img
+        text = self.captions[idx]
+        size = max(12, self.H // 20)
+        font = _font(size)
+        probe = ImageDraw.Draw(Image.new("L", (1, 1)))
+        lines = _wrap(text, font, int(self.W * 0.86), probe) or [""]
+        line_h = int(size * 1.25)
+        text_w = max(int(probe.textlength(s, font=font)) for s in lines)
+        pad = size // 2
+        w, h = text_w + 2 * pad, line_h * len(lines) + pad
+        img = Image.new("RGBA", (w, h), (0, 0, 0, 0))
+        d = ImageDraw.Draw(img)
+        d.rounded_rectangle([0, 0, w - 1, h - 1], radius=pad, fill=(0, 0, 0, 150))
+        for i, s in enumerate(lines):
+            tw = d.textlength(s, font=font)
+            d.text(((w - tw) / 2, pad // 2 + i * line_h), s, font=font, fill=(255, 244, 190, 255))
+        self._caption_cache[idx] = img
+        return img
+
+    def _draw_hud(self, k: int, img: Image.Image) -> None:
+        draw = ImageDraw.Draw(img)
+        t = k / self.fps
+        text = f"{int(t // 60):02d}:{t % 60:05.2f}   frame {k + 1}/{self.T}"
+        m = max(4, self.H // 60)
+        draw.text((m, m), text, font=self.hud_font, fill=(200, 204, 214))
+        # a thin progress bar along the top edge
+        if self.T > 1:
+            draw.line([(0, 0), (int(self.W * k / (self.T - 1)), 0)], fill=(120, 160, 255), width=2)
+        if self.caption_index is not None and self.captions:
+            idx = int(self.caption_index[k])
+            if idx >= 0:
+                cap = self._caption_image(idx)
+                x = (self.W - cap.width) // 2
+                y = self.H - cap.height - max(6, self.H // 24)
+                img.paste(cap, (x, y), cap)
+
+    def frame(self, k: int) -> Image.Image:
+        """The rendered frame ``k`` as an RGB image of the output size."""
+        img = self.background.copy()
+        draw = ImageDraw.Draw(img)
+        self._draw_floor(k, draw)
+        self._draw_shadow(k, draw)
+        self._draw_contacts(k, draw)
+        self._draw_body(k, draw)
+        if self.ss > 1:
+            img = img.reduce(self.ss)
+        self._draw_hud(k, img)
+        return img
+
+
+def _make_renderer(
+    motion: Motion,
+    width: int,
+    height: int,
+    lyrics: Sequence[LyricLine] | None,
+    audio_offset: float,
+    style: str,
+    supersample: int,
+    render_style: RenderStyle | None,
+) -> _StickRenderer:
+    if style not in STYLES:
+        raise ValueError(f"unknown render style {style!r}; expected one of {STYLES}")
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise ValueError(f"width and height must be even and at least 16 pixels (yuv420p), got {width}x{height}")
+    if supersample < 1:
+        raise ValueError(f"supersample must be >= 1, got {supersample}")
+    joints = np.asarray(motion.joints(), dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
+        raise ValueError(f"motion.joints() must be (T, {NUM_JOINTS}, 3), got {joints.shape}")
+    if not np.isfinite(joints).all():
+        bad = int(np.where(~np.isfinite(joints).all(axis=(1, 2)))[0][0])
+        raise ValueError(f"motion has non-finite joint positions at frame {bad}")
+    fps = float(motion.fps)
+    captions, index = None, None
+    if lyrics:
+        from lmd_dataset.lyrics import frame_line_index
+
+        lines = list(lyrics)
+        captions = [ln.text for ln in lines]
+        index = np.asarray(frame_line_index(lines, joints.shape[0], fps=fps, t0=float(audio_offset)))
+    return _StickRenderer(joints, fps, width, height, captions, index, supersample, render_style or RenderStyle())
+
+
+def render_frames(
+    motion: Motion,
+    lyrics: Sequence[LyricLine] | None = None,
+    audio_offset: float = 0.0,
+    width: int = 640,
+    height: int = 480,
+    style: str = "stick",
+    supersample: int = 2,
+    render_style: RenderStyle | None = None,
+) -> Iterator[np.ndarray]:
+    """Yield the frames (height, width, 3) uint8 RGB, one per motion frame."""
+    r = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
+    for k in range(r.T):
+        yield np.asarray(r.frame(k))
+
+
+def render_frame(motion: Motion, k: int, **kwargs) -> Image.Image:
+    """Render the single frame ``k`` (e.g. a thumbnail); keyword arguments as ``render_frames``."""
+    kw = {key: kwargs[key] for key in ("lyrics", "audio_offset", "width", "height", "style", "supersample", "render_style") if key in kwargs}
+    defaults = dict(lyrics=None, audio_offset=0.0, width=640, height=480, style="stick", supersample=2, render_style=None)
+    defaults.update(kw)
+    r = _make_renderer(motion, **defaults)  # type: ignore[arg-type]
+    if not 0 <= k < r.T:
+        raise ValueError(f"frame {k} is out of range for a motion of {r.T} frames")
+    return r.frame(k)
+
+
+# --------------------------------------------------------------------------------------------
+# audio + ffmpeg
+
+
+def _ffmpeg() -> str:
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise FileNotFoundError("ffmpeg was not found on PATH; install it (Debian: apt-get install ffmpeg)")
+    return exe
+
+
+def _load_audio(audio: AudioLike) -> tuple[np.ndarray, int, str]:
+    """Return (samples (N, C) float32, sample rate, description for messages)."""
+    if isinstance(audio, tuple):
+        if len(audio) != 2:
+            raise ValueError("audio must be a path or a (samples, sample_rate) tuple")
+        arr, sr = np.asarray(audio[0], dtype=np.float32), int(audio[1])
+        desc = "the audio array"
+    else:
+        from lmd_dataset.music import load_audio
+
+        arr, sr = load_audio(audio, sr=None, mono=False)
+        arr = np.asarray(arr, dtype=np.float32)
+        desc = str(audio)
+    if sr <= 0:
+        raise ValueError(f"{desc}: sample rate must be positive, got {sr}")
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    elif arr.ndim == 2:
+        # librosa returns (channels, samples); soundfile (samples, channels)
+        if arr.shape[0] <= 8 and arr.shape[0] < arr.shape[1]:
+            arr = arr.T
+    else:
+        raise ValueError(f"{desc}: audio must be 1-D or 2-D, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{desc}: audio contains NaN or infinite samples")
+    return np.ascontiguousarray(arr), sr, desc
+
+
+def _audio_segment(arr: np.ndarray, sr: int, desc: str, offset: float, duration: float, fps: float) -> np.ndarray:
+    """Samples of song time [offset, offset + duration); silence before the song start."""
+    total = arr.shape[0] / sr
+    # Half a frame of slack: a song cut at a frame boundary may be a few samples short.
+    if offset + duration > total + 0.5 / fps:
+        raise ValueError(
+            f"{desc} is {total:.3f} s long but the motion needs {duration:.3f} s of audio from "
+            f"offset {offset:.3f} s (up to {offset + duration:.3f} s); shorten the motion or fix --audio-offset"
+        )
+    start = int(round(offset * sr))
+    n = int(round(duration * sr))
+    out = np.zeros((n, arr.shape[1]), dtype=np.float32)
+    src0, src1 = max(0, start), min(arr.shape[0], start + n)
+    if src1 > src0:
+        out[src0 - start : src1 - start] = arr[src0:src1]
+    return out
+
+
+def render_video(
+    path: str | os.PathLike,
+    motion: Motion,
+    audio: AudioLike | None = None,
+    lyrics: Sequence[LyricLine] | None = None,
+    audio_offset: float = 0.0,
+    width: int = 640,
+    height: int = 480,
+    style: str = "stick",
+    *,
+    supersample: int = 2,
+    crf: int = 20,
+    preset: str = "veryfast",
+    render_style: RenderStyle | None = None,
+) -> Path:
+    """Render ``motion`` to an MP4 at ``path`` (H.264 yuv420p, plus AAC audio when given).
+
+    Args:
+        path: output ``.mp4``; written atomically (nothing is left behind on error).
+        motion: the dance; T frames at ``motion.fps``. Output frame k shows motion frame k at k / fps.
+        audio: the song, as a path (any format ``lmd_dataset.music.load_audio`` reads) or a
+            ``(samples, sample_rate)`` tuple (samples (N,), (N, C) or (C, N)).
+        lyrics: timed lines (seconds, song time); the line active at each frame is the caption.
+        audio_offset: song time (seconds) at motion frame 0. Negative values start the song later
+            (silence first). The audio must cover ``[audio_offset, audio_offset + T / fps]``.
+        width, height: output size in pixels (even numbers).
+        style: ``"stick"`` (a stick figure with a head, coloured left = blue, right = orange).
+        supersample: drawing scale for anti-aliasing (2 draws at 2x and box-filters down).
+        crf, preset: libx264 quality and speed.
+
+    Returns:
+        The written path.
+
+    Raises:
+        ValueError: bad sizes, a motion with no frames, or audio shorter than the motion needs.
+        PermissionError: the destination folder is not writable.
+        RuntimeError: ffmpeg failed (its error output is included).
+    """
+    path = Path(path)
+    ffmpeg = _ffmpeg()
+    renderer = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
+    T, fps = renderer.T, renderer.fps
+    if T < 1:
+        raise ValueError("motion has no frames; nothing to render")
+    seg = None
+    if audio is not None:
+        arr, sr, desc = _load_audio(audio)
+        seg = _audio_segment(arr, sr, desc, float(audio_offset), T / fps, fps)
+
+    with tempfile.TemporaryDirectory(prefix="justlmd-render-") as tmpdir, atomic_path(path) as tmp:
+        cmd = [
+            ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
+            "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
+            "-i", "pipe:0",
+        ]  # fmt: skip
+        if seg is not None:
+            import soundfile as sf
+
+            wav = Path(tmpdir) / "audio.wav"
+            sf.write(wav, seg, sr, subtype="FLOAT")
+            cmd += ["-i", str(wav), "-map", "0:v:0", "-map", "1:a:0", "-c:a", "aac", "-b:a", "160k"]
+        cmd += [
+            "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+            "-r", f"{fps:g}", "-movflags", "+faststart", "-f", "mp4", str(tmp),
+        ]  # fmt: skip
+        err_path = Path(tmpdir) / "ffmpeg.log"
+        with open(err_path, "wb") as err:
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
+            try:
+                assert proc.stdin is not None
+                for k in range(T):
+                    proc.stdin.write(renderer.frame(k).tobytes())
+                proc.stdin.close()
+                rc = proc.wait()
+            except BrokenPipeError:
+                rc = proc.wait()
+            except BaseException:
+                proc.kill()
+                proc.wait()
+                raise
+        if rc != 0:
+            log = err_path.read_text(errors="replace").strip()
+            raise RuntimeError(f"ffmpeg failed (exit {rc}) writing {path}: {log[-2000:]}")
+    return path

@@ -1,0 +1,35 @@
+"""Shared test fixtures. Tests run offline and single-threaded (2-core CI machines)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_DIR = REPO.parent / "shared" / "justlmd_sample"
+
+
+@pytest.fixture(scope="session")
+def sample_dir() -> Path:
+    """The real JustLMD sample beside the repo (``../shared/justlmd_sample``), or skip."""
+    if not SAMPLE_DIR.is_dir():
+        pytest.skip("../shared/justlmd_sample is not present")
+    return SAMPLE_DIR
+
+
+@pytest.fixture(scope="session")
+def sample_motion_songs(sample_dir: Path) -> list[Path]:
+    """Song folders of the sample that carry a ``smplfull.json``."""
+    songs = sorted(p.parent for p in sample_dir.glob("Songs_*/*/smplfull.json"))
+    songs += sorted(p.parent.parent for p in sample_dir.glob("Songs_*/*/output-smpl-3d/smplfull.json"))
+    if not songs:
+        pytest.skip("no smplfull.json in the sample")
+    return songs

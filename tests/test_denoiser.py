@@ -1,0 +1,487 @@
+"""The denoiser, schedulers, guided sampling and losses (``models/``), with tiny random models."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import torch
+
+from models import (
+    PRESETS,
+    Conditioning,
+    LMDDenoiser,
+    LMDDenoiserOutput,
+    add_noise,
+    diffusion_losses,
+    make_scheduler,
+    predict_x0,
+    sample,
+)
+
+torch.set_num_threads(1)
+
+LYR = 16  # lyrics embedding size of the test models
+SMALL = dict(d_model=32, num_layers=2, num_heads=2, ff_dim=64, num_cond_layers=1, lyrics_dim=LYR, dropout=0.0)
+
+
+def _randomize(model: LMDDenoiser, seed: int = 0) -> LMDDenoiser:
+    """Give the zero-initialised FiLM / output layers random weights, so outputs depend on inputs."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if "film" in name or "output_proj" in name:
+                p.copy_(torch.randn(p.shape, generator=g) * 0.1)
+    return model
+
+
+def small_model(seed: int = 0, **kw) -> LMDDenoiser:
+    torch.manual_seed(seed)
+    return _randomize(LMDDenoiser(**{**SMALL, **kw}), seed).eval()
+
+
+def inputs(b: int = 2, t: int = 40, seed: int = 1):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(b, t, 151, generator=g)
+    music = torch.randn(b, t, 35, generator=g)
+    lyrics = torch.randn(b, t, LYR, generator=g)
+    active = torch.rand(b, t, generator=g) > 0.3
+    lyrics = lyrics * active[..., None]
+    ts = torch.randint(0, 1000, (b,), generator=g)
+    return x, ts, music, lyrics, active
+
+
+# ----------------------------------------------------------------------------- the denoiser
+
+
+@pytest.mark.parametrize("t", [120, 150, 200])
+def test_output_shape_any_length(t):
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, t)
+    with torch.no_grad():
+        out = model(x, ts, music, lyrics, active)
+    assert isinstance(out, LMDDenoiserOutput)
+    assert out.sample.shape == (2, t, 151)
+    assert torch.isfinite(out.sample).all()
+    pad = torch.ones(2, t, dtype=torch.bool)
+    pad[1, t // 2 :] = False
+    with torch.no_grad():
+        (y,) = model(x, ts, music, lyrics, active, padding_mask=pad, return_dict=False)
+    assert y.shape == (2, t, 151) and torch.isfinite(y).all()
+
+
+def test_fresh_model_predicts_zero_and_is_stable():
+    # Zero-initialised output projection: x0 = 0 (the data mean in normalised space) at step 0.
+    model = LMDDenoiser(**SMALL).eval()
+    x, ts, music, lyrics, active = inputs()
+    with torch.no_grad():
+        assert model(x, ts, music, lyrics, active).sample.abs().max() == 0
+
+
+def test_padding_does_not_affect_valid_frames():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, 50)
+    pad = torch.ones(2, 50, dtype=torch.bool)
+    pad[0, 30:] = False
+    pad[1, 45:] = False
+    x2, music2, lyrics2, active2 = x.clone(), music.clone(), lyrics.clone(), active.clone()
+    g = torch.Generator().manual_seed(7)
+    x2[~pad] = torch.randn(int((~pad).sum()), 151, generator=g) * 5
+    music2[~pad] = torch.randn(int((~pad).sum()), 35, generator=g) * 5
+    lyrics2[~pad] = torch.randn(int((~pad).sum()), LYR, generator=g) * 5
+    active2[~pad] = ~active2[~pad]
+    with torch.no_grad():
+        a = model(x, ts, music, lyrics, active, padding_mask=pad).sample
+        b = model(x2, ts, music2, lyrics2, active2, padding_mask=pad).sample
+        c = model(x, ts, music, lyrics, active).sample  # no mask: padded frames do matter
+    torch.testing.assert_close(a[pad], b[pad], atol=1e-5, rtol=1e-5)
+    assert (a[pad] - c[pad]).abs().max() > 1e-4
+
+
+def test_fully_padded_sample_is_finite():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, 20)
+    pad = torch.ones(2, 20, dtype=torch.bool)
+    pad[1] = False
+    with torch.no_grad():
+        y = model(x, ts, music, lyrics, active, padding_mask=pad).sample
+    assert torch.isfinite(y).all()
+
+
+def test_drop_flags_and_null_conditions():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, 30)
+    g = torch.Generator().manual_seed(3)
+    other_music = torch.randn(music.shape, generator=g)
+    other_lyrics = torch.randn(lyrics.shape, generator=g)
+    yes = torch.ones(2, dtype=torch.bool)
+    no = torch.zeros(2, dtype=torch.bool)
+    with torch.no_grad():
+        def f(m, ly, act, dm, dl):
+            return model(x, ts, m, ly, act, drop_music=dm, drop_lyrics=dl).sample
+
+        full = f(music, lyrics, active, no, no)
+        # Each flag changes the output.
+        assert (f(music, lyrics, active, yes, no) - full).abs().max() > 1e-4
+        assert (f(music, lyrics, active, no, yes) - full).abs().max() > 1e-4
+        # Without the flag, the inputs matter ...
+        assert (f(other_music, lyrics, active, no, no) - full).abs().max() > 1e-4
+        assert (f(music, other_lyrics, None, no, no) - full).abs().max() > 1e-4
+        # ... with it, that modality's input is ignored, and None means "dropped".
+        torch.testing.assert_close(f(music, lyrics, active, yes, no), f(other_music, lyrics, active, yes, no))
+        torch.testing.assert_close(f(music, lyrics, active, yes, no), f(None, lyrics, active, no, no))
+        torch.testing.assert_close(f(music, lyrics, active, no, yes), f(music, other_lyrics, None, no, yes))
+        torch.testing.assert_close(f(music, lyrics, active, no, yes), f(music, None, None, no, no))
+        # Per-sample flags: only sample 0 dropped.
+        mixed = f(music, lyrics, active, torch.tensor([True, False]), no)
+        torch.testing.assert_close(mixed[1], full[1])
+        assert (mixed[0] - full[0]).abs().max() > 1e-4
+
+
+def test_inactive_lyric_frames_ignore_their_embedding():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(1, 30)
+    lyrics2 = lyrics.clone()
+    lyrics2[~active] = 3.0  # content under inactive frames is replaced by the no-lyric vector
+    with torch.no_grad():
+        a = model(x, ts, music, lyrics, active).sample
+        b = model(x, ts, music, lyrics2, active).sample
+    torch.testing.assert_close(a, b)
+
+
+def test_bad_inputs_raise_clear_errors():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, 20)
+    with pytest.raises(ValueError, match="sample"):
+        model(x[..., :150], ts)
+    with pytest.raises(ValueError, match="music"):
+        model(x, ts, music[:, :10])
+    with pytest.raises(ValueError, match=rf"lyrics must have shape \(B, T, {LYR}\)"):
+        model(x, ts, music, torch.zeros(2, 20, LYR + 1))
+    with pytest.raises(ValueError, match="padding_mask"):
+        model(x, ts, music, padding_mask=torch.ones(2, 19, dtype=torch.bool))
+    with pytest.raises(ValueError, match="drop_music"):
+        model(x, ts, music, drop_music=torch.ones(3, dtype=torch.bool))
+    with pytest.raises(ValueError, match="timestep"):
+        model(x, torch.zeros(3), music)
+    with pytest.raises(ValueError, match="even head size"):
+        LMDDenoiser(d_model=30, num_heads=2)
+
+
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+def test_half_precision_forward(dtype):
+    model = small_model().to(dtype)
+    x, ts, music, lyrics, active = inputs(2, 24)
+    pad = torch.ones(2, 24, dtype=torch.bool)
+    pad[0, 20:] = False
+    with torch.no_grad():
+        y = model(x, ts, music, lyrics, active, padding_mask=pad).sample  # float32 inputs are cast
+        ref = model.float()(x, ts, music, lyrics, active, padding_mask=pad).sample
+    assert y.dtype == dtype and torch.isfinite(y).all()
+    assert (y.float() - ref).abs().max() < 0.1 * ref.abs().max() + 0.05
+
+
+def test_preset_parameter_counts():
+    counts = {}
+    for name in ("tiny", "reference"):
+        with torch.device("meta"):
+            counts[name] = sum(p.numel() for p in LMDDenoiser.from_preset(name).parameters())
+    assert 1_000_000 <= counts["tiny"] <= 3_000_000, counts
+    assert 40_000_000 <= counts["reference"] <= 60_000_000, counts
+    assert PRESETS["reference"]["d_model"] == 512 and PRESETS["reference"]["num_layers"] == 8
+    with pytest.raises(ValueError, match="unknown preset"):
+        LMDDenoiser.from_preset("huge")
+
+
+def test_save_load_round_trip(tmp_path):
+    model = small_model()
+    model.save_pretrained(tmp_path / "den")
+    assert (tmp_path / "den" / "diffusion_pytorch_model.safetensors").is_file()
+    loaded = LMDDenoiser.from_pretrained(tmp_path / "den").eval()
+    assert loaded.config.d_model == 32 and loaded.config.lyrics_dim == LYR
+    x, ts, music, lyrics, active = inputs()
+    with torch.no_grad():
+        torch.testing.assert_close(model(x, ts, music, lyrics, active).sample,
+                                   loaded(x, ts, music, lyrics, active).sample, rtol=0, atol=0)
+
+
+def test_gradient_checkpointing_matches():
+    model = small_model()
+    model.train()
+    x, ts, music, lyrics, active = inputs()
+    ref = model(x, ts, music, lyrics, active).sample.square().mean()
+    ref.backward()
+    g_ref = model.input_proj.weight.grad.clone()
+    model.zero_grad()
+    model.enable_gradient_checkpointing()
+    out = model(x, ts, music, lyrics, active).sample.square().mean()
+    out.backward()
+    torch.testing.assert_close(out, ref)
+    torch.testing.assert_close(model.input_proj.weight.grad, g_ref, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- guidance
+
+
+class _CountingModel(torch.nn.Module):
+    def __init__(self, inner):
+        super().__init__()
+        self.inner = inner
+        self.batches: list[int] = []
+
+    def forward(self, sample, *args, **kw):
+        self.batches.append(sample.shape[0])
+        return self.inner(sample, *args, **kw)
+
+
+def test_batched_guidance_matches_separate_passes():
+    model = small_model()
+    x, ts, music, lyrics, active = inputs(2, 30)
+    pad = torch.ones(2, 30, dtype=torch.bool)
+    pad[1, 25:] = False
+    cond = Conditioning(music, lyrics, active, pad)
+    yes = torch.ones(2, dtype=torch.bool)
+    with torch.no_grad():
+        full = model(x, ts, music, lyrics, active, pad).sample
+        mus = model(x, ts, music, lyrics, active, pad, drop_lyrics=yes).sample
+        unc = model(x, ts, music, lyrics, active, pad, drop_music=yes, drop_lyrics=yes).sample
+    counting = _CountingModel(model)
+    g, g_l = 2.0, 1.5
+    got = predict_x0(counting, x, ts, cond, g, g_l)
+    torch.testing.assert_close(got, unc + g * (full - unc) + g_l * (full - mus), atol=1e-5, rtol=1e-5)
+    assert counting.batches == [6]  # three rows, one pass
+
+    counting.batches.clear()
+    torch.testing.assert_close(predict_x0(counting, x, ts, cond, 1.0, 0.0), full, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(predict_x0(counting, x, ts, cond, 0.0, 0.0), unc, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(predict_x0(counting, x, ts, cond, 2.0, 0.0), unc + 2 * (full - unc),
+                               atol=1e-5, rtol=1e-5)
+    assert counting.batches == [2, 2, 4]
+    # No lyrics: the full and music-only rows coincide and are evaluated once.
+    counting.batches.clear()
+    no_lyr = Conditioning(music, None, None, pad)
+    with torch.no_grad():
+        full_m = model(x, ts, music, padding_mask=pad).sample
+    torch.testing.assert_close(predict_x0(counting, x, ts, no_lyr, 2.0, 3.0), unc + 2 * (full_m - unc),
+                               atol=1e-5, rtol=1e-5)
+    assert counting.batches == [4]
+
+
+# ----------------------------------------------------------------------------- schedulers / sampling
+
+
+@pytest.mark.parametrize("name", ["ddpm", "ddim", "dpmsolver", "unipc", "euler"])
+def test_every_scheduler_samples(name):
+    model = small_model()
+    _, _, music, lyrics, active = inputs(2, 24)
+    cond = Conditioning(music, lyrics, active, None)
+    sched = make_scheduler(name)
+    assert sched.config.prediction_type == "sample"
+    assert sched.config.beta_schedule == "squaredcos_cap_v2"
+    out = sample(model, sched, (2, 24, 151), cond, num_inference_steps=6,
+                 generator=torch.Generator().manual_seed(0), guidance_scale=2.0, lyrics_guidance_scale=0.5)
+    assert out.shape == (2, 24, 151) and out.dtype == torch.float32
+    assert torch.isfinite(out).all()
+    again = sample(model, sched, (2, 24, 151), cond, num_inference_steps=6,
+                   generator=torch.Generator().manual_seed(0), guidance_scale=2.0, lyrics_guidance_scale=0.5)
+    torch.testing.assert_close(out, again, rtol=0, atol=0)
+
+
+class _Oracle(torch.nn.Module):
+    """Always predicts the same x0: every x0-scheduler must then land exactly on it."""
+
+    def __init__(self, x0):
+        super().__init__()
+        self.x0 = torch.nn.Parameter(x0.clone(), requires_grad=False)
+        self.inputs: list[torch.Tensor] = []
+
+    def forward(self, sample, timestep, **kw):
+        self.inputs.append(sample.clone())
+        return LMDDenoiserOutput(sample=self.x0.expand(sample.shape[0] // self.x0.shape[0], -1, -1, -1)
+                                 .reshape(sample.shape))
+
+
+@pytest.mark.parametrize("name", ["ddpm", "ddim", "dpmsolver", "unipc", "euler"])
+def test_schedulers_consume_x0_predictions(name):
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(1, 16, 151, generator=g).clamp(-1, 1)
+    oracle = _Oracle(target)
+    sched = make_scheduler(name)
+    out = sample(oracle, sched, (1, 16, 151), Conditioning(), num_inference_steps=8, generator=g)
+    torch.testing.assert_close(out, target, atol=1e-3, rtol=1e-3)
+    # The model always sees the variance-preserving sample (unit-scale at t = 999), even for
+    # Euler, whose latents start at sigma_max ~ 2e4.
+    first = oracle.inputs[0]
+    assert 0.8 < float(first.std()) < 1.2, float(first.std())
+
+
+def test_step_hook_and_callback():
+    model = small_model()
+    _, _, music, lyrics, active = inputs(1, 16)
+    target = torch.full((1, 16, 151), 0.25)
+    calls = []
+
+    def hook(i, t, x0):
+        calls.append(i)
+        return target.clone()
+
+    seen = []
+    out = sample(model, make_scheduler("ddim"), (1, 16, 151), Conditioning(music, lyrics, active),
+                 num_inference_steps=5, generator=torch.Generator().manual_seed(0), step_hook=hook,
+                 callback=lambda i, t, x, x0: seen.append((i, x.shape)))
+    assert calls == [0, 1, 2, 3, 4] and [s[0] for s in seen] == calls
+    torch.testing.assert_close(out, target, atol=1e-4, rtol=1e-4)
+
+
+def test_scheduler_errors_and_add_noise():
+    with pytest.raises(ValueError, match="unknown scheduler"):
+        make_scheduler("heun")
+    with pytest.raises(ValueError, match="prediction_type"):
+        make_scheduler("ddim", prediction_type="epsilon")
+    eps_sched = make_scheduler("ddim")
+    eps_sched.register_to_config(prediction_type="epsilon")
+    with pytest.raises(ValueError, match="prediction_type='sample'"):
+        sample(small_model(), eps_sched, (1, 8, 151), Conditioning(), num_inference_steps=2)
+    x0 = torch.randn(3, 10, 151)
+    noise = torch.randn(3, 10, 151)
+    t = torch.tensor([0, 500, 999])
+    ddpm = make_scheduler("ddpm")
+    torch.testing.assert_close(add_noise(ddpm, x0, noise, t), ddpm.add_noise(x0, noise, t))
+    # Euler's own add_noise is variance-exploding; ours stays VP for every scheduler.
+    torch.testing.assert_close(add_noise(make_scheduler("euler"), x0, noise, t), ddpm.add_noise(x0, noise, t))
+    with pytest.raises(ValueError, match="timesteps"):
+        add_noise(ddpm, x0, noise, torch.tensor([0, 1, 1000]))
+
+
+# ----------------------------------------------------------------------------- losses
+
+
+def _clip(t: int = 32, seed: int = 0) -> torch.Tensor:
+    """Raw 151-d features of a smooth synthetic motion (swaying joints, drifting pelvis)."""
+    from lmd_dataset.motion import encode_motion
+
+    g = torch.Generator().manual_seed(seed)
+    phase = torch.rand(72, generator=g) * 2 * math.pi
+    amp = torch.rand(72, generator=g) * 0.4
+    time_ = torch.arange(t, dtype=torch.float32)[:, None] / 30.0
+    poses = amp * torch.sin(2 * math.pi * 1.0 * time_ + phase)
+    trans = torch.stack([0.2 * torch.sin(time_[:, 0]), 0.9 + 0.02 * torch.sin(6 * time_[:, 0]),
+                         0.1 * time_[:, 0]], -1)
+    return encode_motion(poses, trans)
+
+
+def _normalizer(features: torch.Tensor):
+    from lmd_dataset.normalizer import MotionNormalizer
+
+    return MotionNormalizer().fit(features)
+
+
+def test_losses_values_and_gradients():
+    raw = torch.stack([_clip(32, 0), _clip(32, 1)])
+    norm = _normalizer(raw)
+    true = norm.normalize(raw)
+    pred = (true + 0.1 * torch.randn_like(true)).requires_grad_(True)
+    losses = diffusion_losses(pred, true, norm)
+    assert set(losses) == {"simple", "velocity", "fk", "foot_skate", "total"}
+    for v in losses.values():
+        assert v.ndim == 0 and torch.isfinite(v)
+    expected = 0.636 * losses["simple"] + 2.964 * losses["velocity"] + 0.646 * losses["fk"] \
+        + 10.942 * losses["foot_skate"]
+    torch.testing.assert_close(losses["total"], expected)
+    torch.testing.assert_close(losses["simple"], (pred - true).square().mean())
+    losses["total"].backward()
+    assert pred.grad is not None and torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+    # The FK term alone reaches the rotation and root channels.
+    pred.grad = None
+    diffusion_losses(pred, true, norm, weights={"simple": 0, "velocity": 0, "fk": 1, "foot_skate": 0})[
+        "total"].backward()
+    assert pred.grad[..., 7:].abs().sum() > 0 and pred.grad[..., 4:7].abs().sum() > 0
+    assert pred.grad[..., :4].abs().sum() == 0
+
+    # Perfect prediction: the reconstruction terms vanish; foot skate keeps the ground truth's own
+    # slip under its contact labels, below CONTACT_THRESHOLD (0.01 m/frame) squared.
+    zero = diffusion_losses(true, true, norm)
+    for k in ("simple", "velocity", "fk"):
+        assert float(zero[k]) == pytest.approx(0.0, abs=1e-10)
+    assert 0.0 <= float(zero["foot_skate"]) < 0.01**2
+
+
+def test_foot_skate_uses_predicted_contacts():
+    raw = _clip(32, 0)[None]
+    norm = _normalizer(raw)
+    true = norm.normalize(raw)
+    # Sliding the prediction's pelvis moves every foot: skating wherever contact is predicted.
+    moved_raw = raw.clone()
+    moved_raw[..., 4] += torch.arange(32) * 0.05
+    planted, floating = moved_raw.clone(), moved_raw.clone()
+    planted[..., 0:4] = 1.0
+    floating[..., 0:4] = 0.0
+    l_planted = diffusion_losses(norm.normalize(planted), true, norm)["foot_skate"]
+    l_floating = diffusion_losses(norm.normalize(floating), true, norm)["foot_skate"]
+    assert float(l_floating) == 0.0
+    assert float(l_planted) > 1e-4
+
+
+def test_losses_respect_padding():
+    raw = torch.stack([_clip(32, 0), _clip(32, 1)])
+    norm = _normalizer(raw)
+    true = norm.normalize(raw)
+    pad = torch.ones(2, 32, dtype=torch.bool)
+    pad[1, 20:] = False
+    pred = true + 0.05 * torch.randn_like(true)
+    garbage = pred.clone()
+    garbage[~pad] = 50.0
+    a = diffusion_losses(pred, true, norm, padding_mask=pad)
+    b = diffusion_losses(garbage, true, norm, padding_mask=pad)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k])
+    with pytest.raises(ValueError, match="normalizer"):
+        diffusion_losses(pred, true, None)
+    only_simple = diffusion_losses(pred, true, None, weights={"fk": 0, "foot_skate": 0})
+    assert float(only_simple["fk"]) == 0.0
+    with pytest.raises(ValueError, match="unknown loss weight"):
+        diffusion_losses(pred, true, norm, weights={"fkk": 1})
+
+
+def test_tiny_model_overfits_one_clip():
+    """~100 Adam steps on one clip (random time steps) cut the loss at fixed time steps well down."""
+    torch.manual_seed(0)
+    t_len = 32
+    raw = _clip(t_len, 0)[None]
+    norm = _normalizer(raw)
+    x0 = norm.normalize(raw)
+    g = torch.Generator().manual_seed(0)
+    music = torch.randn(1, t_len, 35, generator=g)
+    model = LMDDenoiser(**{**SMALL, "dropout": 0.0})
+    sched = make_scheduler("ddpm")
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=0.0)
+    batch = 16
+
+    eval_t = torch.linspace(0, 999, batch).long()
+    eval_noise = torch.randn(batch, t_len, 151, generator=g)
+
+    def eval_loss() -> float:
+        model.eval()
+        with torch.no_grad():
+            x_t = add_noise(sched, x0.expand(batch, -1, -1), eval_noise, eval_t)
+            pred = model(x_t, eval_t, music.expand(batch, -1, -1)).sample
+            loss = diffusion_losses(pred, x0.expand(batch, -1, -1), norm)["total"]
+        model.train()
+        return float(loss)
+
+    before = eval_loss()
+    start = time.perf_counter()
+    for _ in range(100):
+        ts = torch.randint(0, 1000, (batch,), generator=g)
+        x_t = add_noise(sched, x0.expand(batch, -1, -1), torch.randn(batch, t_len, 151, generator=g), ts)
+        pred = model(x_t, ts, music.expand(batch, -1, -1)).sample
+        loss = diffusion_losses(pred, x0.expand(batch, -1, -1), norm)["total"]
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+    elapsed = time.perf_counter() - start
+    after = eval_loss()
+    assert after < 0.3 * before, (before, after)
+    assert elapsed < 20, elapsed
