@@ -228,7 +228,12 @@ def _finish_lines(
     for it in items:
         # Checked first so a line past the audio is reported as such, not as "end <= start".
         if duration is not None and math.isfinite(it.line.start) and it.line.start >= duration:
-            _validate_one(it.line, duration, source, it.lineno, it.raw)
+            raise LyricsFormatError(
+                f"start {it.line.start:.3f} s is at or beyond the audio's duration {duration:.3f} s",
+                source,
+                it.lineno,
+                it.raw,
+            )
     file_order = list(items)
     items = sorted(items, key=lambda it: it.line.start)
     starts = [it.line.start for it in items]
@@ -391,7 +396,7 @@ def parse_srt(text: str, source: str = "<string>", duration: float | None = None
             i += 1
             continue
         lineno = i + 1
-        if lines[i].strip().isdigit() and i + 1 < n and "-->" in lines[i + 1]:
+        if lines[i].strip().isdigit() and i + 1 < n and lines[i + 1].strip():
             i += 1
             lineno = i + 1
         cue = lines[i]
@@ -561,12 +566,16 @@ def _sniff(text: str) -> str:
 
 
 def _looks_like_path(obj: str) -> bool:
-    return (
-        "\n" not in obj
-        and "\r" not in obj
-        and len(obj) < 4096
-        and (Path(obj).suffix.lower() in (".lrc", ".srt", ".json", ".txt") or os.path.exists(obj))
-    )
+    """A string names a file if it exists, or if it is one short line that is not LRC/SRT/JSON
+    content and ends in a lyrics extension (so a missing file gives FileNotFoundError)."""
+    if "\n" in obj or "\r" in obj or len(obj) > 4096:
+        return False
+    try:
+        if os.path.isfile(obj):
+            return True
+    except (OSError, ValueError):
+        return False
+    return _sniff(obj) == "plain" and Path(obj).suffix.lower() in (".lrc", ".srt", ".json", ".txt")
 
 
 def _parse_text(text: str, kind: str, source: str, duration: float | None) -> list[LyricLine]:

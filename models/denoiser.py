@@ -48,9 +48,9 @@ __all__ = ["LMDDenoiser", "LMDDenoiserOutput", "PRESETS"]
 # at the default motion_dim=151, music_dim=35, lyrics_dim=384) are listed in the docstring of
 # ``LMDDenoiser.from_preset``.
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU-trainable (~2.1 M parameters): the bundled LMD-Synth model.
+    # CPU-trainable (2.11 M parameters): the bundled LMD-Synth model.
     "tiny": dict(d_model=128, num_layers=4, num_heads=4, ff_dim=512, num_cond_layers=2, dropout=0.1),
-    # EDGE's size (DESIGN.md §5): d=512, 8 layers, FF 1024, 8 heads, 2 condition layers (~45 M).
+    # EDGE's size (DESIGN.md §5): d=512, 8 layers, FF 1024, 8 heads, 2 condition layers (45.05 M).
     "reference": dict(d_model=512, num_layers=8, num_heads=8, ff_dim=1024, num_cond_layers=2, dropout=0.1),
 }
 
@@ -319,7 +319,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         """Build a randomly initialised model of a named size (``PRESETS``), with config overrides.
 
         Measured parameter counts (motion_dim=151, music_dim=35, lyrics_dim=384):
-        ``tiny`` 2,106,903; ``reference`` 44,957,335.
+        ``tiny`` 2,110,103; ``reference`` 45,050,007.
         """
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
@@ -353,7 +353,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         if music is None:
             m = null_m
         else:
-            m = self.music_proj(music.to(dtype)) + self.music_embedding.to(dtype)
+            m = self.music_proj(music.to(device=device, dtype=dtype)) + self.music_embedding.to(dtype)
             m = torch.where(drop_music[:, None, None], null_m, m)
 
         null_l = self.null_lyrics.to(dtype).expand(b, t, d)
@@ -368,7 +368,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
                     f"lyrics_active must have shape (B, T) = ({b}, {t}), got {tuple(lyrics_active.shape)}"
                 )
             lyrics_active = lyrics_active.to(device=device, dtype=torch.bool)
-            lyr = self.lyrics_proj(lyrics.to(dtype))
+            lyr = self.lyrics_proj(lyrics.to(device=device, dtype=dtype))
             lyr = torch.where(lyrics_active[..., None], lyr, self.no_lyric_embedding.to(dtype))
             lyr = lyr + self.lyrics_embedding.to(dtype)
             lyr = torch.where(drop_lyrics[:, None, None], null_l, lyr)
@@ -457,7 +457,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         pooled = (cond * weights).sum(dim=1) / weights.sum(dim=1)
         film_c = self.time_mlp(_sinusoidal_embedding(timestep, cfg.d_model).to(dtype)) + self.pool_mlp(pooled)
 
-        x = self.input_proj(sample.to(dtype))
+        x = self.input_proj(sample.to(device=device, dtype=dtype))
         for layer in self.layers:
             args = (x, cond, film_c, pos, cond_pos, valid, cond_mask)
             if torch.is_grad_enabled() and self.gradient_checkpointing:

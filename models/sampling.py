@@ -132,7 +132,7 @@ def predict_x0(
         lyrics_guidance_scale: g_l.
 
     Returns:
-        ``(B, T, C)`` float32 guided x0.
+        ``(B, T, C)`` float32 guided x0 (computed under ``torch.no_grad``: an inference helper).
     """
     if x_t.ndim != 3:
         raise ValueError(f"x_t must be (B, T, C), got {tuple(x_t.shape)}")

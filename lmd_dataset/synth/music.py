@@ -49,7 +49,7 @@ GROOVES: dict[str, dict[int, tuple[int, ...]]] = {
     "four_on_floor": {KICK: (0, 4, 8, 12), CLAP: (4, 12), HAT: (2, 6, 10, 14), SHAKER: (1, 3, 5, 7, 9, 11, 13, 15)},
     "rock": {KICK: (0, 8, 10), SNARE: (4, 12), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
     "funk": {KICK: (0, 3, 8, 11), SNARE: (4, 12), HAT: tuple(range(16))},
-    "dembow": {KICK: (0, 4, 8, 12), SNARE: (3, 6, 11, 14), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
+    "pop": {KICK: (0, 6, 8), SNARE: (4, 12), CLAP: (4, 12), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
     "disco": {KICK: (0, 4, 8, 12), SNARE: (4, 12), OPEN_HAT: (2, 6, 10, 14), HAT: (0, 4, 8, 12)},
     "boombap": {KICK: (0, 7, 8, 10), SNARE: (4, 12), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
 }
@@ -368,7 +368,7 @@ def build_midi(plan: SongPlan):
                     for p in triad:
                         add(chords, p, bar, s, 1.5, cvel + 6)
             elif style == "arpeggio":
-                seq = [triad[0], triad[1], triad[2], triad[1] + 12 if False else triad[2] + 5, triad[1], triad[2]]
+                seq = [triad[0], triad[1], triad[2], triad[0] + 12, triad[2], triad[1]]
                 for k, s in enumerate(range(0, 16, 2)):
                     add(chords, seq[k % len(seq)], bar, s, 2, cvel)
             else:  # quarters
@@ -376,7 +376,7 @@ def build_midi(plan: SongPlan):
                     for p in triad:
                         add(chords, p, bar, s, 3, cvel)
             # ---- lead melody: the section's 4-bar phrase, repeated
-            if sec.name in melodies and not (sec.name == "verse" and b % 8 >= 4 and sec.num_bars == 8 and False):
+            if sec.name in melodies:
                 phrase_bar = b % 4
                 for start, length, pitch, vel in melodies[sec.name]:
                     if phrase_bar * 16 <= start < (phrase_bar + 1) * 16:

@@ -38,6 +38,8 @@ from lmd_dataset.io_utils import atomic_path
 from lmd_dataset.rotations import axis_angle_to_matrix, euler_to_matrix, matrix_to_axis_angle, matrix_to_euler
 from lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
 
+from ._common import check_destination
+
 if TYPE_CHECKING:
     from lmd_dataset.motion import Motion
 
@@ -130,6 +132,7 @@ def write_bvh(
     Returns:
         The written path.
     """
+    check_destination(path)
     if units not in _UNIT_SCALE:
         raise ValueError(f"units must be 'cm' or 'm', got {units!r}")
     scale = _UNIT_SCALE[units]

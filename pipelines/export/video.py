@@ -32,6 +32,8 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from lmd_dataset.io_utils import atomic_path
 from lmd_dataset.skeleton import BONES, FOOT_JOINTS, HEAD, JOINT_NAMES, NUM_JOINTS
 
+from ._common import check_destination
+
 if TYPE_CHECKING:
     from lmd_dataset.lyrics import LyricLine
     from lmd_dataset.motion import Motion
@@ -581,7 +583,7 @@ def render_video(
         PermissionError: the destination folder is not writable.
         RuntimeError: ffmpeg failed (its error output is included).
     """
-    path = Path(path)
+    path = check_destination(path)
     ffmpeg = _ffmpeg()
     renderer = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
     T, fps = renderer.T, renderer.fps

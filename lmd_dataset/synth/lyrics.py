@@ -1,0 +1,230 @@
+"""LMD-Synth lyrics: lines on the bar grid, some calling for a gesture by one keyword.
+
+Gesture keywords (one per line at most; ``keyword_of`` finds it). The gesture the dancer
+performs for the whole line, and what the detector in ``lmd_dataset.synth.gestures`` looks for:
+
+=========  ==================================================  ===========================================
+keyword    gesture (upper body, held for the line's duration)  detector (body frame: x left, y up, z fwd)
+=========  ==================================================  ===========================================
+up         both arms raised overhead, pumping on the beat       both wrists above the head
+down       torso bent forward, both hands reaching to the knees both wrists low (well below the pelvis)
+clap       hands clap in front of the chest on every beat       wrists meet (within 0.5 s) at chest height
+wave       right arm raised, forearm waving side to side        one wrist above the head, the other low
+point      right arm extended forward at shoulder height        one wrist far forward at shoulder height
+no         forearms crossed in an X in front of the chest,      wrists crossed over the midline in front
+           head shaking                                         of the chest
+fly        both arms spread wide like wings, flapping           both wrists far out to the sides
+left       left arm extended out to the side, right arm down    left wrist far out, right wrist not
+=========  ==================================================  ===========================================
+
+Lines without a keyword use filler vocabulary that shares no word form with the keywords
+(checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;
+the lines of a repeated chorus are reused from the first chorus only sometimes, so the same
+music phrase carries different words (and gestures) across repeats.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .music import SongPlan
+
+#: The gesture keywords, in a fixed order (class index = position).
+KEYWORDS: tuple[str, ...] = ("up", "down", "clap", "wave", "point", "no", "fly", "left")
+
+#: Word forms that count as each keyword in ``keyword_of``.
+KEYWORD_FORMS: dict[str, str] = {
+    "up": "up",
+    "down": "down",
+    "clap": "clap", "claps": "clap", "clapping": "clap",
+    "wave": "wave", "waves": "wave", "waving": "wave",
+    "point": "point", "points": "point", "pointing": "point",
+    "no": "no",
+    "fly": "fly", "flies": "fly", "flying": "fly",
+    "left": "left",
+}  # fmt: skip
+
+GESTURE_DESCRIPTIONS: dict[str, str] = {
+    "up": "both arms raised overhead, pumping on the beat",
+    "down": "torso bent forward, both hands reaching down to the knees",
+    "clap": "hands clapping in front of the chest on every beat",
+    "wave": "right arm raised, forearm waving side to side",
+    "point": "right arm extended forward at shoulder height",
+    "no": "forearms crossed in an X in front of the chest, head shaking",
+    "fly": "both arms spread wide to the sides like wings, flapping",
+    "left": "left arm extended out to the side, right arm down",
+}
+
+# Keyword lines: templates with the keyword built in; {a} {b} are filled from short fillers.
+KEYWORD_TEMPLATES: dict[str, tuple[str, ...]] = {
+    "up": ("put your hands up {a}", "hands up {a}", "lift it up {b}", "we are going up {a}", "turn it up {b}",
+           "up to the sky {a}", "get up {b}"),
+    "down": ("get down {a}", "bring it down {b}", "get down low {a}", "going down {b}", "slow it down {a}",
+             "all the way down {b}", "down to the floor {a}"),
+    "clap": ("clap your hands {a}", "everybody clap {b}", "clap along {a}", "clap to the beat {b}",
+             "make them clap {a}", "clap clap {b}", "we clap {a}"),
+    "wave": ("wave your hand {a}", "wave to the crowd {b}", "say hello and wave {a}", "wave it high {b}",
+             "wave at me {a}", "wave goodbye {b}", "we wave {a}"),
+    "point": ("point at the stars {a}", "point it out {b}", "I point at you {a}", "point the way {b}",
+              "point to the light {a}", "point at me {b}", "point ahead {a}"),
+    "no": ("no no no {a}", "I said no {b}", "oh no {a}", "no way {b}", "tell them no {a}",
+           "no more {b}", "say no {a}"),
+    "fly": ("spread your wings and fly {a}", "we can fly {b}", "fly away {a}", "let me fly {b}",
+            "fly so high {a}", "like a bird we fly {b}", "fly with me {a}"),
+    "left": ("to the left {a}", "step to the left {b}", "left side {a}", "look to the left {b}",
+             "move it left {a}", "left and around {b}", "to the left now {a}"),
+}  # fmt: skip
+
+# Filler vocabulary (no keyword forms).
+SUBJECTS = ("we", "you", "I", "they", "everybody", "baby", "the city", "my heart", "the crowd")
+VERBS = ("dance", "move", "shine", "sing", "feel", "burn", "run", "dream", "glow", "ride", "sway",
+         "groove", "bounce", "spin", "swing", "shake", "jump", "roll", "call", "stay")  # fmt: skip
+PLACES = ("tonight", "all night", "in the light", "on the floor", "with me", "forever", "in the city",
+          "to the rhythm", "to the music", "in the summer", "with the beat", "like a star", "again",
+          "in the dark", "till the morning", "so bright", "together", "right now", "for you",
+          "in the rain", "like fire", "on the radio", "all the time", "in my mind")  # fmt: skip
+SHORT_FILL = ("tonight", "now", "yeah", "oh", "baby", "again", "with me", "all night", "for you",
+              "right now", "together", "so high", "hey", "oh oh", "")  # fmt: skip
+FILLER_TEMPLATES = (
+    "{s} {v} {p}",
+    "{s} {v} and {v2} {p}",
+    "oh {s} {v} {p}",
+    "{s} {v} {p} {f}",
+    "let it {v} {p}",
+    "can you feel it {p}",
+    "{s} keep on {v}ing",
+    "{p} {s} {v}",
+)
+
+_WORD_RE = re.compile(r"[a-z']+")
+
+
+def _words(text: str) -> list[str]:
+    return _WORD_RE.findall(text.lower())
+
+
+def keyword_of(text: str) -> str | None:
+    """The gesture keyword of a lyric line (the first keyword form in it), or None.
+
+    Matching is on whole words, case-insensitive, with the forms in :data:`KEYWORD_FORMS`
+    (``"Clapping!"`` -> ``"clap"``).
+    """
+    for w in _words(text):
+        if w in KEYWORD_FORMS:
+            return KEYWORD_FORMS[w]
+    return None
+
+
+def _check_vocabulary() -> None:
+    filler = set()
+    for group in (SUBJECTS, VERBS, PLACES, SHORT_FILL, FILLER_TEMPLATES):
+        for item in group:
+            filler.update(_words(item.replace("{", " ").replace("}", " ")))
+    filler.update(w + "ing" for w in VERBS)
+    clash = filler & set(KEYWORD_FORMS)
+    if clash:
+        raise RuntimeError(f"LMD-Synth filler vocabulary contains keyword forms: {sorted(clash)}")
+    for kw, templates in KEYWORD_TEMPLATES.items():
+        for t in templates:
+            found = {KEYWORD_FORMS[w] for w in _words(t) if w in KEYWORD_FORMS}
+            if found != {kw}:
+                raise RuntimeError(f"template {t!r} must contain exactly the keyword {kw!r}, has {found}")
+
+
+_check_vocabulary()
+
+
+@dataclass
+class SynthLine:
+    """One lyric line: text, [start, end) seconds on the audio clock, the gesture it calls for."""
+
+    text: str
+    start: float
+    end: float
+    gesture: str | None
+    section: str
+    bar: int
+    num_bars: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def filler_line(rng: np.random.Generator) -> str:
+    t = str(rng.choice(FILLER_TEMPLATES))
+    v, v2 = rng.choice(VERBS, size=2, replace=False)
+    text = t.format(s=rng.choice(SUBJECTS), v=v, v2=v2, p=rng.choice(PLACES), f=rng.choice(SHORT_FILL))
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def keyword_line(keyword: str, rng: np.random.Generator) -> str:
+    t = str(rng.choice(KEYWORD_TEMPLATES[keyword]))
+    text = t.format(a=rng.choice(SHORT_FILL), b=rng.choice(PLACES))
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def _line_text(rng: np.random.Generator, keyword_rate: float, last: str | None) -> tuple[str, str | None]:
+    if rng.random() < keyword_rate:
+        # Avoid the same gesture twice in a row: gestures then change at line boundaries.
+        choices = [k for k in KEYWORDS if k != last]
+        kw = str(rng.choice(choices))
+        return keyword_line(kw, rng), kw
+    return filler_line(rng), None
+
+
+def write_lyrics(plan: SongPlan, rng: np.random.Generator, keyword_rate: float = 0.6) -> list[SynthLine]:
+    """Lyric lines for every vocal section of ``plan``, on its bar grid.
+
+    A section's lines span 2 bars when a bar is shorter than 2.2 s (fast songs) and 1 bar
+    otherwise, with a few 2-bar lines mixed into slow songs; lines tile the section with no gap.
+    The first chorus's lines are kept for later choruses with probability 0.5 each (the music
+    repeats, the words sometimes do not), and at least one line of every repeat differs.
+    """
+    if not 0.0 <= keyword_rate <= 1.0:
+        raise ValueError(f"keyword_rate must be within [0, 1], got {keyword_rate}")
+    bar_s = plan.seconds_per_bar
+    lines: list[SynthLine] = []
+    first_chorus: list[tuple[str, str | None, int, int]] | None = None
+    last_kw: str | None = None
+    for sec in plan.sections:
+        if sec.name not in ("verse", "chorus", "bridge"):
+            continue
+        if sec.name == "chorus" and first_chorus is not None:
+            slots = []
+            changed = False
+            for k, (text, kw, rel, nb) in enumerate(first_chorus):
+                force = not changed and k == len(first_chorus) - 1
+                if force or rng.random() < 0.5:
+                    text, kw = _line_text(rng, keyword_rate, last_kw)
+                    changed = True
+                slots.append((text, kw, rel, nb))
+                last_kw = kw
+        else:
+            slots = []
+            rel = 0
+            while rel < sec.num_bars:
+                nb = 2 if bar_s < 2.2 else (2 if rng.random() < 0.2 else 1)
+                nb = min(nb, sec.num_bars - rel)
+                text, kw = _line_text(rng, keyword_rate, last_kw)
+                slots.append((text, kw, rel, nb))
+                last_kw = kw
+                rel += nb
+            if sec.name == "chorus":
+                first_chorus = list(slots)
+        for text, kw, rel, nb in slots:
+            bar = sec.start_bar + rel
+            lines.append(
+                SynthLine(
+                    text=text,
+                    start=round(plan.bar_time(bar), 3),
+                    end=round(plan.bar_time(bar + nb), 3),
+                    gesture=kw,
+                    section=sec.name,
+                    bar=bar,
+                    num_bars=nb,
+                )
+            )
+    return lines
