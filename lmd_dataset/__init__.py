@@ -14,4 +14,8 @@ def __getattr__(name: str):
         from .normalizer import MotionNormalizer
 
         return MotionNormalizer
+    if name == "JustLMD":
+        from .builder import JustLMD
+
+        return JustLMD
     raise AttributeError(name)

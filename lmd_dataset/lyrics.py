@@ -556,7 +556,7 @@ _HAS_STAMP_RE = re.compile(r"^\s*\[\s*\d+\s*:\s*\d", re.M)
 
 def _sniff(text: str) -> str:
     body = text.lstrip("\ufeff").lstrip()
-    if body.startswith("{") or (body.startswith("[") and re.match(r"^\[\s*[{\]]", body)):
+    if body.startswith("{") or re.match(r"^\[\s*[{\]\[\"]", body):
         return "json"
     if _SRT_SNIFF_RE.match(body):
         return "srt"

@@ -18,12 +18,26 @@ Frame ``f`` is centred at ``f / 30`` s (librosa's centred frames). librosa yield
 track. We keep ``T = floor(duration * 30)`` frames — the frames whose 1/30 s interval
 ``[f/30, (f+1)/30)`` lies inside the audio — which is what a motion of the same duration has
 (EDGE chops its 5 s clips to 150 frames the same way). ``num_frames=`` pads/crops to a motion.
+
+Measured property of the recipe (tests/test_music.py): librosa's ``onset_strength(center=True)``
+shifts the envelope by ``n_fft // (2 * hop)`` frames, which places a sharp onset about one frame
+late; on a 120 BPM click track the onset peaks and beats trail the clicks by 0.17–1.17 frames
+(0–33 ms late, never early) depending on where the click falls between frame centres. Kept as
+is, because it is the recipe EDGE-style models and the BAS metric are built on.
+
+Deviation from EDGE: when no ``start_bpm`` is given the beat tracker's starting tempo is
+estimated from the same 15360 Hz onset envelope (EDGE reads it from AIST++ file names, or
+estimates it from a 22050 Hz reload of the file).
+
+``NUMBA_CACHE_DIR`` defaults to ``~/.cache/justlmd/numba`` (XDG aware) when unset; it only takes
+effect if numba has not been imported before this module.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -111,8 +125,6 @@ def load_audio(path: str | os.PathLike, sr: int | None = None, mono: bool = True
         errors.append(f"soundfile: {exc}")
     if y is None:
         try:
-            import warnings
-
             import librosa
 
             with warnings.catch_warnings():
@@ -234,7 +246,12 @@ def music_features(
     y, total = _prepare(audio, sr)
     envelope = _envelope(y)
     mfcc = librosa.feature.mfcc(y=y, sr=MUSIC_SR, n_mfcc=20, hop_length=HOP)
-    chroma = librosa.feature.chroma_cens(y=y, sr=MUSIC_SR, hop_length=HOP, n_chroma=12)
+    with warnings.catch_warnings():
+        # Short clips and silence make the CQT's low octaves warn (n_fft > signal, no pitch to
+        # tune on); the result is still defined (finite), so these are noise here.
+        warnings.filterwarnings("ignore", message=r"n_fft=\d+ is too large", category=UserWarning)
+        warnings.filterwarnings("ignore", message="Trying to estimate tuning", category=UserWarning)
+        chroma = librosa.feature.chroma_cens(y=y, sr=MUSIC_SR, hop_length=HOP, n_chroma=12)
     n = min(envelope.shape[0], mfcc.shape[1], chroma.shape[1])
     peaks = librosa.onset.onset_detect(onset_envelope=envelope, sr=MUSIC_SR, hop_length=HOP, units="frames")
     peak_onehot = np.zeros(n, dtype=np.float32)

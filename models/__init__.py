@@ -5,15 +5,17 @@
 ``getattr(importlib.import_module("models"), "LMDDenoiser")`` on load.
 """
 
-from .denoiser import PRESETS, LMDDenoiser, LMDDenoiserOutput
+from .denoiser import PRESETS, ConditionCache, LMDDenoiser, LMDDenoiserOutput
 from .diffusion import SCHEDULERS, add_noise, make_scheduler
 from .losses import LossWeights, diffusion_losses
-from .sampling import Conditioning, predict_x0, sample
+from .sampling import Conditioning, GuidedCondition, predict_x0, predict_x0_guided, prepare_guidance, sample
 
 __all__ = [
     "PRESETS",
     "SCHEDULERS",
+    "ConditionCache",
     "Conditioning",
+    "GuidedCondition",
     "LMDDenoiser",
     "LMDDenoiserOutput",
     "LossWeights",
@@ -21,5 +23,7 @@ __all__ = [
     "diffusion_losses",
     "make_scheduler",
     "predict_x0",
+    "predict_x0_guided",
+    "prepare_guidance",
     "sample",
 ]

@@ -1,24 +1,39 @@
 """The cross-modal motion denoiser: noisy motion + time step + music + timed lyrics -> clean motion.
 
 Architecture (EDGE's FiLM transformer decoder, DESIGN.md §5, with lyrics added as a second
-condition modality):
+condition modality, and optional temporal patching):
 
-* motion ``(B, T, 151)`` -> Linear -> ``d_model`` tokens, one per frame (30 fps);
+* motion ``(B, T, 151)`` -> groups of ``p = patch_size`` frames -> Linear(p * 151 -> ``d_model``):
+  one token per patch (``p = 1``: one per frame, as in EDGE). ``T`` need not be a multiple of
+  ``p``: the last patch is padded internally (padded frames count as invalid) and the output is
+  cropped back to ``T`` frames;
 * time step -> sinusoidal embedding -> MLP -> ``d_model``;
-* condition tokens, one per frame and modality: music ``(B, T, 35)`` -> Linear and frame-aligned
-  lyric-line embeddings ``(B, T, lyrics_dim)`` -> Linear, each plus a learned modality embedding;
-  frames where no lyric line is sung get a learned "no-lyric" vector instead. The concatenation
-  ``[music; lyrics]`` (2T tokens) goes through ``num_cond_layers`` pre-norm encoder layers;
+* condition tokens, one per patch and modality: music ``(B, T, 35)`` -> Linear over the patch's
+  concatenated frames, and frame-aligned lyric-line embeddings ``(B, T, lyrics_dim)`` -> Linear
+  per frame, averaged over the patch; each plus a learned modality embedding, and frames where no
+  lyric line is sung get a learned "no-lyric" vector instead. The concatenation ``[music; lyrics]``
+  (``2 ceil(T / p)`` tokens) goes through ``num_cond_layers`` pre-norm encoder layers;
 * ``num_layers`` pre-norm decoder layers: self-attention, cross-attention to the condition tokens
   and a GELU feed-forward block, the output of each FiLM-modulated (``x * (1 + scale) + shift``) by
   the time embedding plus the mean-pooled condition tokens;
-* final LayerNorm -> Linear -> predicted clean motion x0 ``(B, T, 151)``.
+* final LayerNorm -> Linear(``d_model`` -> p * 151) -> predicted clean motion x0 ``(B, T, 151)``.
 
 Positions are rotary embeddings on queries and keys of every attention (self, cross and the
-condition encoder). Motion frame ``t``, music frame ``t`` and lyrics frame ``t`` all sit at
-position ``t`` of one shared timeline, so attention sees only frame offsets: the model works for
-any length ``T`` and temporal alignment between dance and music/lyrics is a relative-position
-pattern that is easy to learn.
+condition encoder), on one shared FRAME timeline: the token of patch ``k`` (motion, music and
+lyrics alike) sits at frame ``p k + (p - 1) / 2``, its centre (``p = 1``: frame ``t`` at ``t``).
+Attention therefore sees only frame offsets: the model works for any length ``T``, and temporal
+alignment between dance and music/lyrics is a relative-position pattern that is easy to learn.
+
+Why the condition tokens are patched too (and not kept one per frame): with ``p = 3`` and per-frame
+condition tokens, every cross-attention still reads ``2T`` keys/values for ``T / 3`` queries and
+their key/value projection dominates a cached sampling step; patching them as well made the tiny
+model's cached step (33 rows x 150 frames, 2 CPU threads) about 2x faster, see the measurements in
+``tests/test_denoiser.py::test_forward_speed_report``. Music keeps its frame resolution inside a
+token (frames are concatenated, not averaged); only lyric-line changes are blurred by < p frames.
+
+The conditions do not depend on x_t or t: :meth:`LMDDenoiser.encode_condition` runs the condition
+branch once into a :class:`ConditionCache` that ``forward(..., condition_cache=...)`` reuses at
+every diffusion step (``models.sampling.prepare_guidance`` does this for guided sampling).
 
 Classifier-free guidance uses two separate learned null conditions: ``drop_music`` replaces a
 sample's music tokens by a learned vector broadcast over time, ``drop_lyrics`` likewise for the
@@ -42,15 +57,20 @@ from diffusers.models.modeling_utils import ModelMixin
 from diffusers.utils import BaseOutput
 from torch import nn
 
-__all__ = ["LMDDenoiser", "LMDDenoiserOutput", "PRESETS"]
+__all__ = ["ConditionCache", "LMDDenoiser", "LMDDenoiserOutput", "PRESETS"]
 
 # Named sizes. Parameter counts (measured with ``LMDDenoiser.from_preset(name).num_parameters()``
 # at the default motion_dim=151, music_dim=35, lyrics_dim=384) are listed in the docstring of
 # ``LMDDenoiser.from_preset``.
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU-trainable (2.11 M parameters): the bundled LMD-Synth model.
-    "tiny": dict(d_model=128, num_layers=4, num_heads=4, ff_dim=512, num_cond_layers=2, dropout=0.1),
-    # EDGE's size (DESIGN.md §5): d=512, 8 layers, FF 1024, 8 heads, 2 condition layers (45.05 M).
+    # CPU-trainable (2.20 M parameters): the bundled LMD-Synth model. Patches of 3 frames (0.1 s) make
+    # the decoder and condition encoder run on 3x fewer tokens, which is what lets it sample faster
+    # than 10x real time on 2 CPU cores (50 guided DDIM steps).
+    "tiny": dict(
+        d_model=128, num_layers=4, num_heads=4, ff_dim=512, num_cond_layers=2, dropout=0.1, patch_size=3
+    ),
+    # EDGE's size (DESIGN.md §5): d=512, 8 layers, FF 1024, 8 heads, 2 condition layers, one token
+    # per frame (45.05 M).
     "reference": dict(d_model=512, num_layers=8, num_heads=8, ff_dim=1024, num_cond_layers=2, dropout=0.1),
 }
 
@@ -124,23 +144,22 @@ class _Attention(nn.Module):
         self,
         x: torch.Tensor,
         context: torch.Tensor,
-        q_pos: torch.Tensor,
-        k_pos: torch.Tensor,
-        key_mask: torch.Tensor,
+        q_rot: tuple[torch.Tensor, torch.Tensor],
+        k_rot: tuple[torch.Tensor, torch.Tensor],
+        key_mask: torch.Tensor | None,
     ) -> torch.Tensor:
-        """x ``(B, Lq, d)``, context ``(B, Lk, d)``, positions ``(Lq,)``/``(Lk,)``,
-        key_mask ``(B, Lk)`` bool (True = attend; every row has at least one True)."""
+        """x ``(B, Lq, d)``, context ``(B, Lk, d)``, rotary tables ``(cos, sin)`` of
+        :func:`_rotary` for ``(Lq,)``/``(Lk,)`` positions, key_mask ``(B, Lk)`` bool (True =
+        attend; every row has at least one True) or None (attend everywhere)."""
         q = self._heads(self.to_q(x))
         k, v = (self._heads(t) for t in self.to_kv(context).chunk(2, dim=-1))
-        cos_q, sin_q = _rotary(q_pos, self.head_dim, self.rotary_base)
-        cos_k, sin_k = _rotary(k_pos, self.head_dim, self.rotary_base)
-        q = _apply_rotary(q, cos_q, sin_q)
-        k = _apply_rotary(k, cos_k, sin_k)
+        q = _apply_rotary(q, *q_rot)
+        k = _apply_rotary(k, *k_rot)
         out = F.scaled_dot_product_attention(
             q,
             k,
             v,
-            attn_mask=key_mask[:, None, None, :],
+            attn_mask=None if key_mask is None else key_mask[:, None, None, :],
             dropout_p=self.dropout if self.training else 0.0,
         )
         b, _, n, _ = out.shape
@@ -183,9 +202,11 @@ class _CondEncoderLayer(nn.Module):
         self.ff = _FeedForward(d_model, ff_dim, dropout)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, rot: tuple[torch.Tensor, torch.Tensor], mask: torch.Tensor | None
+    ) -> torch.Tensor:
         h = self.norm1(x)
-        x = x + self.drop(self.attn(h, h, pos, pos, mask))
+        x = x + self.drop(self.attn(h, h, rot, rot, mask))
         return x + self.drop(self.ff(self.norm2(x)))
 
 
@@ -210,37 +231,97 @@ class _DecoderLayer(nn.Module):
         x: torch.Tensor,
         cond: torch.Tensor,
         film_c: torch.Tensor,
-        x_pos: torch.Tensor,
-        cond_pos: torch.Tensor,
-        x_mask: torch.Tensor,
-        cond_mask: torch.Tensor,
+        x_rot: tuple[torch.Tensor, torch.Tensor],
+        cond_rot: tuple[torch.Tensor, torch.Tensor],
+        x_mask: torch.Tensor | None,
+        cond_mask: torch.Tensor | None,
     ) -> torch.Tensor:
         h = self.norm1(x)
-        x = x + self.drop(self.film1(self.self_attn(h, h, x_pos, x_pos, x_mask), film_c))
+        x = x + self.drop(self.film1(self.self_attn(h, h, x_rot, x_rot, x_mask), film_c))
         h = self.norm2(x)
-        x = x + self.drop(self.film2(self.cross_attn(h, cond, x_pos, cond_pos, cond_mask), film_c))
+        x = x + self.drop(self.film2(self.cross_attn(h, cond, x_rot, cond_rot, cond_mask), film_c))
         return x + self.drop(self.film3(self.ff(self.norm3(x)), film_c))
 
 
 # ----------------------------------------------------------------------------- the model
 
 
-def _as_bool_rows(flag: torch.Tensor | bool | None, batch: int, device: torch.device, name: str) -> torch.Tensor:
+def _as_bool_rows(
+    flag: torch.Tensor | bool | None, batch: int, device: torch.device, name: str
+) -> torch.Tensor:
     if flag is None:
         return torch.zeros(batch, dtype=torch.bool, device=device)
     flag = torch.as_tensor(flag, device=device)
     if flag.ndim == 0:
         flag = flag.expand(batch)
     if flag.shape != (batch,):
-        raise ValueError(f"{name} must be a bool or a (B,) = ({batch},) tensor, got shape {tuple(flag.shape)}")
+        raise ValueError(
+            f"{name} must be a bool or a (B,) = ({batch},) tensor, got shape {tuple(flag.shape)}"
+        )
     return flag.to(torch.bool)
+
+
+def _patch_positions(num_patches: int, patch_size: int, device: torch.device) -> torch.Tensor:
+    """``(N,)`` float32 frame positions of patch centres: patch k covers frames ``[p k, p k + p)``."""
+    return torch.arange(num_patches, device=device, dtype=torch.float32) * patch_size + (patch_size - 1) / 2
+
+
+def _patch_mask(frame_mask: torch.Tensor, patch_size: int) -> torch.Tensor:
+    """``(B, T)`` valid frames -> ``(B, ceil(T / p))`` valid patches (any frame valid)."""
+    b, t = frame_mask.shape
+    n = -(-t // patch_size)
+    if patch_size == 1:
+        return frame_mask
+    return F.pad(frame_mask, (0, n * patch_size - t), value=False).view(b, n, patch_size).any(dim=-1)
+
+
+def _key_mask(mask: torch.Tensor) -> torch.Tensor | None:
+    """None when every key is valid, so attention skips the mask (faster and identical)."""
+    return None if bool(mask.all()) else mask
+
+
+@dataclass
+class ConditionCache:
+    """Everything a forward pass computes from the conditions alone (not from x_t or t).
+
+    Built once per batch by :meth:`LMDDenoiser.encode_condition` and passed as
+    ``forward(..., condition_cache=cache)`` at every diffusion step, so the condition encoder
+    runs once per sampling run instead of once per step.
+
+    Attributes:
+        tokens: ``(B, L, d_model)`` condition tokens after the encoder layers and their final
+            LayerNorm: the keys/values of every cross-attention. ``L = 2T`` (one music token and
+            one lyrics token per frame, ``[music; lyrics]``).
+        mask: ``(B, L)`` bool, True = the token may be attended to (its frame is valid).
+        positions: ``(L,)`` float32 frame index of each token on the 30 fps timeline.
+        pooled: ``(B, d_model)`` ``pool_mlp`` of the masked token mean: the conditions' share of
+            every FiLM modulation (added to the time embedding).
+        frame_mask: ``(B, T)`` bool, True = valid motion frame (``padding_mask``; a sample with no
+            valid frame counts as all valid, so attention stays finite).
+    """
+
+    tokens: torch.Tensor
+    mask: torch.Tensor
+    positions: torch.Tensor
+    pooled: torch.Tensor
+    frame_mask: torch.Tensor
+
+    @property
+    def batch_size(self) -> int:
+        """B."""
+        return int(self.tokens.shape[0])
+
+    @property
+    def num_frames(self) -> int:
+        """T (frames, 30 fps)."""
+        return int(self.frame_mask.shape[1])
 
 
 class LMDDenoiser(ModelMixin, ConfigMixin):
     r"""Predicts clean motion x0 from noisy motion, the diffusion time step, music and timed lyrics.
 
     All inputs are frame-aligned at 30 fps on one timeline of ``T`` frames; ``T`` may be any
-    length (rotary positions).
+    length (rotary positions) and need not be a multiple of ``patch_size``.
 
     Args:
         motion_dim: per-frame motion features (151: 4 contacts, 3 root, 24 x 6-D rotations).
@@ -253,6 +334,8 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         num_cond_layers: encoder layers over the condition tokens (0 allowed).
         dropout: dropout in attention, feed-forward and residual branches.
         rotary_base: rotary frequency base; wavelengths span 2*pi .. 2*pi*base frames.
+        patch_size: motion frames per decoder token (1 = one token per frame, EDGE). With ``p > 1``
+            the decoder runs on ``ceil(T / p)`` tokens: about ``p`` times less work per step.
     """
 
     _supports_gradient_checkpointing = True
@@ -270,6 +353,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         num_cond_layers: int = 2,
         dropout: float = 0.1,
         rotary_base: float = 10000.0,
+        patch_size: int = 1,
     ):
         super().__init__()
         if d_model % num_heads or (d_model // num_heads) % 2:
@@ -277,20 +361,29 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
                 f"d_model ({d_model}) must be divisible by num_heads ({num_heads}) into an even head size "
                 "(rotary embeddings rotate pairs of channels)"
             )
-        for name, value in (("motion_dim", motion_dim), ("music_dim", music_dim), ("lyrics_dim", lyrics_dim),
-                            ("num_layers", num_layers), ("ff_dim", ff_dim)):
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
+        for name, value in (
+            ("motion_dim", motion_dim),
+            ("music_dim", music_dim),
+            ("lyrics_dim", lyrics_dim),
+            ("num_layers", num_layers),
+            ("ff_dim", ff_dim),
+            ("patch_size", patch_size),
+        ):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if num_cond_layers < 0:
             raise ValueError(f"num_cond_layers must be >= 0, got {num_cond_layers}")
 
         self.gradient_checkpointing = False
         d = d_model
-        self.input_proj = nn.Linear(motion_dim, d)
+        p = int(patch_size)
+        # One token = p consecutive frames, concatenated frame-major: (p * motion_dim,).
+        self.input_proj = nn.Linear(p * motion_dim, d)
 
         self.time_mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.Mish(), nn.Linear(4 * d, d))
 
-        self.music_proj = nn.Linear(music_dim, d)
+        # Condition tokens are patched like the motion (see _condition_tokens).
+        self.music_proj = nn.Linear(p * music_dim, d)
         self.lyrics_proj = nn.Linear(lyrics_dim, d)
         # Small random init (not zeros) so the two modalities and the null/no-lyric vectors are
         # distinguishable from the first step.
@@ -310,7 +403,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
             _DecoderLayer(d, num_heads, ff_dim, dropout, rotary_base) for _ in range(num_layers)
         )
         self.final_norm = nn.LayerNorm(d)
-        self.output_proj = nn.Linear(d, motion_dim)
+        self.output_proj = nn.Linear(d, p * motion_dim)
         nn.init.zeros_(self.output_proj.weight)
         nn.init.zeros_(self.output_proj.bias)
 
@@ -319,7 +412,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         """Build a randomly initialised model of a named size (``PRESETS``), with config overrides.
 
         Measured parameter counts (motion_dim=151, music_dim=35, lyrics_dim=384):
-        ``tiny`` 2,110,103; ``reference`` 45,050,007.
+        ``tiny`` 2,196,677 (patch_size=3); ``reference`` 45,050,007.
         """
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
@@ -333,7 +426,29 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         if not isinstance(x, torch.Tensor):
             raise ValueError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
         if x.shape != (b, t, dim):
-            raise ValueError(f"{name} must have shape (B, T, {dim}) = ({b}, {t}, {dim}), got {tuple(x.shape)}")
+            raise ValueError(
+                f"{name} must have shape (B, T, {dim}) = ({b}, {t}, {dim}), got {tuple(x.shape)}"
+            )
+
+    def _rotary_tables(self, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.config
+        return _rotary(positions, cfg.d_model // cfg.num_heads, cfg.rotary_base)
+
+    def _frame_mask(self, padding_mask: torch.Tensor | None, b: int, t: int) -> torch.Tensor:
+        device = self.input_proj.weight.device
+        if padding_mask is None:
+            return torch.ones(b, t, dtype=torch.bool, device=device)
+        if not isinstance(padding_mask, torch.Tensor) or padding_mask.shape != (b, t):
+            shape = (
+                tuple(padding_mask.shape)
+                if isinstance(padding_mask, torch.Tensor)
+                else type(padding_mask).__name__
+            )
+            raise ValueError(f"padding_mask must have shape (B, T) = ({b}, {t}), got {shape}")
+        valid = padding_mask.to(device=device, dtype=torch.bool)
+        # A sample with no valid frame would give attention rows with nothing to attend to (NaN);
+        # let it attend everywhere instead (its output is meaningless but finite).
+        return valid | ~valid.any(dim=1, keepdim=True)
 
     def _condition_tokens(
         self,
@@ -342,37 +457,140 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         lyrics_active: torch.Tensor | None,
         drop_music: torch.Tensor,
         drop_lyrics: torch.Tensor,
-        b: int,
-        t: int,
+        valid: torch.Tensor,
         dtype: torch.dtype,
     ) -> torch.Tensor:
-        """-> ``(B, 2T, d)`` tokens ``[music; lyrics]`` before the condition encoder."""
+        """-> ``(B, 2N, d)`` tokens ``[music; lyrics]`` before the condition encoder, ``N = ceil(T / p)``.
+
+        ``p = 1``: one token per frame. ``p > 1``: one token per patch of ``p`` frames, like the
+        motion: music frames are concatenated (``music_proj`` is ``Linear(p * music_dim, d)``, so
+        onsets keep their frame within the patch); lyric frames are projected one by one (with
+        the no-lyric vector where no line is sung) and averaged over the patch's valid frames,
+        because a lyric line spans seconds and a mean only blurs a line change by < p frames.
+        Invalid frames are zeroed / left out, so their content never reaches a valid token.
+        """
         d = self.config.d_model
+        p = self.config.patch_size
+        b, t = valid.shape
+        n = -(-t // p)
         device = self.input_proj.weight.device
-        null_m = self.null_music.to(dtype).expand(b, t, d)
+
+        def patches(z: torch.Tensor) -> torch.Tensor:
+            """(B, T, C) -> (B, N, p, C), invalid and padded frames zero."""
+            z = z.masked_fill(~valid[..., None], 0.0)
+            if n * p != t:
+                z = F.pad(z, (0, 0, 0, n * p - t))
+            return z.reshape(b, n, p, z.shape[-1])
+
+        null_m = self.null_music.to(dtype).expand(b, n, d)
         if music is None:
             m = null_m
         else:
-            m = self.music_proj(music.to(device=device, dtype=dtype)) + self.music_embedding.to(dtype)
+            m = music.to(device=device, dtype=dtype)
+            if p > 1:
+                m = patches(m).reshape(b, n, p * m.shape[-1])
+            m = self.music_proj(m) + self.music_embedding.to(dtype)
             m = torch.where(drop_music[:, None, None], null_m, m)
 
-        null_l = self.null_lyrics.to(dtype).expand(b, t, d)
+        null_l = self.null_lyrics.to(dtype).expand(b, n, d)
         if lyrics is None:
             lyr = null_l
         else:
             if lyrics_active is None:
                 # Frames with no sung line carry all-zero embeddings (text_encoder.frame_embeddings).
                 lyrics_active = lyrics.abs().amax(dim=-1) > 0
-            elif lyrics_active.shape != (b, t):
-                raise ValueError(
-                    f"lyrics_active must have shape (B, T) = ({b}, {t}), got {tuple(lyrics_active.shape)}"
+            elif not isinstance(lyrics_active, torch.Tensor) or lyrics_active.shape != (b, t):
+                shape = (
+                    tuple(lyrics_active.shape) if isinstance(lyrics_active, torch.Tensor) else lyrics_active
                 )
+                raise ValueError(f"lyrics_active must have shape (B, T) = ({b}, {t}), got {shape}")
             lyrics_active = lyrics_active.to(device=device, dtype=torch.bool)
             lyr = self.lyrics_proj(lyrics.to(device=device, dtype=dtype))
             lyr = torch.where(lyrics_active[..., None], lyr, self.no_lyric_embedding.to(dtype))
+            if p > 1:
+                count = patches(torch.ones_like(lyr[..., :1])).sum(dim=2).clamp(min=1.0)
+                lyr = patches(lyr).sum(dim=2) / count
             lyr = lyr + self.lyrics_embedding.to(dtype)
             lyr = torch.where(drop_lyrics[:, None, None], null_l, lyr)
         return torch.cat([m, lyr], dim=1)
+
+    # ------------------------------------------------------------------ conditions
+
+    def encode_condition(
+        self,
+        music: torch.Tensor | None = None,
+        lyrics: torch.Tensor | None = None,
+        lyrics_active: torch.Tensor | None = None,
+        padding_mask: torch.Tensor | None = None,
+        drop_music: torch.Tensor | bool | None = None,
+        drop_lyrics: torch.Tensor | bool | None = None,
+        batch_size: int | None = None,
+        num_frames: int | None = None,
+    ) -> ConditionCache:
+        """Encode the conditions of a batch once, for reuse at every diffusion step.
+
+        Arguments as in :meth:`forward` (all frame-aligned, ``(B, T, ...)``). ``batch_size`` and
+        ``num_frames`` give ``B`` and ``T`` when no condition tensor does (everything dropped /
+        None); when given with tensors they must agree with them.
+
+        Returns:
+            a :class:`ConditionCache` for ``forward(sample (B, T, motion_dim), t,
+            condition_cache=cache)``; results equal those of passing the conditions directly.
+        """
+        cfg = self.config
+        if lyrics_active is not None and lyrics is None:
+            lyrics_active = None  # nothing to mark active: lyrics are dropped
+        shaped = [x for x in (music, lyrics, padding_mask) if isinstance(x, torch.Tensor) and x.ndim >= 2]
+        b = int(batch_size) if batch_size is not None else (int(shaped[0].shape[0]) if shaped else None)
+        t = int(num_frames) if num_frames is not None else (int(shaped[0].shape[1]) if shaped else None)
+        if b is None or t is None:
+            raise ValueError(
+                "encode_condition needs batch_size and num_frames when no condition tensor "
+                "(music, lyrics, padding_mask) gives B and T"
+            )
+        if b < 1 or t < 1:
+            raise ValueError(f"encode_condition needs B >= 1 and T >= 1 frames, got B={b}, T={t}")
+        self._check_input(music, "music", b, t, cfg.music_dim)
+        self._check_input(lyrics, "lyrics", b, t, cfg.lyrics_dim)
+        dtype = self.input_proj.weight.dtype
+        device = self.input_proj.weight.device
+        valid = self._frame_mask(padding_mask, b, t)
+        drop_m = _as_bool_rows(drop_music, b, device, "drop_music")
+        drop_l = _as_bool_rows(drop_lyrics, b, device, "drop_lyrics")
+
+        pos = _patch_positions(-(-t // cfg.patch_size), cfg.patch_size, device)
+        positions = torch.cat([pos, pos])
+        patch_valid = _patch_mask(valid, cfg.patch_size)
+        mask = torch.cat([patch_valid, patch_valid], dim=1)
+        tokens = self._condition_tokens(music, lyrics, lyrics_active, drop_m, drop_l, valid, dtype)
+        if len(self.cond_layers):
+            rot = self._rotary_tables(positions)
+            attn_mask = _key_mask(mask)
+            for layer in self.cond_layers:
+                tokens = layer(tokens, rot, attn_mask)
+        tokens = self.cond_norm(tokens)
+        weights = mask.to(dtype)[..., None]
+        pooled = self.pool_mlp((tokens * weights).sum(dim=1) / weights.sum(dim=1))
+        return ConditionCache(tokens=tokens, mask=mask, positions=positions, pooled=pooled, frame_mask=valid)
+
+    def _check_cache(self, cache: ConditionCache, b: int, t: int, padding_mask: torch.Tensor | None) -> None:
+        if not isinstance(cache, ConditionCache):
+            raise ValueError(f"condition_cache must be a ConditionCache, got {type(cache).__name__}")
+        if (cache.batch_size, cache.num_frames) != (b, t):
+            raise ValueError(
+                f"condition_cache was encoded for (B, T) = ({cache.batch_size}, {cache.num_frames}) "
+                f"but sample is ({b}, {t})"
+            )
+        weight = self.input_proj.weight
+        if cache.tokens.dtype != weight.dtype or cache.tokens.device != weight.device:
+            raise ValueError(
+                f"condition_cache holds {cache.tokens.dtype} on {cache.tokens.device} but the model is "
+                f"{weight.dtype} on {weight.device}: encode the conditions again after moving/casting the model"
+            )
+        if padding_mask is not None and not torch.equal(
+            self._frame_mask(padding_mask, b, t), cache.frame_mask
+        ):
+            raise ValueError("padding_mask differs from the one condition_cache was encoded with")
 
     # ------------------------------------------------------------------ forward
 
@@ -387,6 +605,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         drop_music: torch.Tensor | bool | None = None,
         drop_lyrics: torch.Tensor | bool | None = None,
         return_dict: bool = True,
+        condition_cache: ConditionCache | None = None,
     ) -> LMDDenoiserOutput | tuple[torch.Tensor]:
         """Predict clean motion.
 
@@ -401,14 +620,20 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
             lyrics_active: ``(B, T)`` bool, True where a lyric line is active; None = where ``lyrics``
                 is non-zero.
             padding_mask: ``(B, T)`` bool, True = valid frame; padded frames neither attend nor are
-                attended to and do not enter the pooled condition. None = all valid.
+                attended to and do not enter the pooled condition (with ``patch_size > 1`` a patch
+                is valid if any of its frames is; padded frames inside it are zeroed first, so
+                their content never matters). None = all valid.
             drop_music: ``(B,)`` bool (or one bool); True replaces that sample's music tokens by the
                 learned null music condition.
             drop_lyrics: ``(B,)`` bool (or one bool); likewise for lyrics.
             return_dict: return :class:`LMDDenoiserOutput` (True) or a 1-tuple.
+            condition_cache: the output of :meth:`encode_condition` for this batch; when given,
+                the conditions are not encoded again and music, lyrics, lyrics_active, drop_music
+                and drop_lyrics must be None (padding_mask may be None or the same mask).
 
         Returns:
-            ``(B, T, motion_dim)`` predicted x0 in the model's dtype.
+            ``(B, T, motion_dim)`` predicted x0 in the model's dtype (output frames that were
+            padding are arbitrary).
         """
         cfg = self.config
         if not isinstance(sample, torch.Tensor) or sample.ndim != 3 or sample.shape[-1] != cfg.motion_dim:
@@ -417,10 +642,36 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         b, t, _ = sample.shape
         if t < 1:
             raise ValueError("sample has no frames (T = 0)")
-        self._check_input(music, "music", b, t, cfg.music_dim)
-        self._check_input(lyrics, "lyrics", b, t, cfg.lyrics_dim)
-        if lyrics_active is not None and lyrics is None:
-            lyrics_active = None  # nothing to mark active: lyrics are dropped
+        if condition_cache is None:
+            cache = self.encode_condition(
+                music,
+                lyrics,
+                lyrics_active,
+                padding_mask,
+                drop_music,
+                drop_lyrics,
+                batch_size=b,
+                num_frames=t,
+            )
+        else:
+            given = [
+                name
+                for name, x in (
+                    ("music", music),
+                    ("lyrics", lyrics),
+                    ("lyrics_active", lyrics_active),
+                    ("drop_music", drop_music),
+                    ("drop_lyrics", drop_lyrics),
+                )
+                if x is not None
+            ]
+            if given:
+                raise ValueError(
+                    f"pass either condition_cache or the conditions, not both (got {', '.join(given)}): "
+                    "the cache already holds the encoded conditions"
+                )
+            self._check_cache(condition_cache, b, t, padding_mask)
+            cache = condition_cache
         dtype = self.input_proj.weight.dtype
         device = self.input_proj.weight.device
 
@@ -428,43 +679,37 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         if timestep.ndim == 0:
             timestep = timestep.expand(b)
         if timestep.shape != (b,):
-            raise ValueError(f"timestep must be a scalar or a (B,) = ({b},) tensor, got {tuple(timestep.shape)}")
+            raise ValueError(
+                f"timestep must be a scalar or a (B,) = ({b},) tensor, got {tuple(timestep.shape)}"
+            )
+        film_c = self.time_mlp(_sinusoidal_embedding(timestep, cfg.d_model).to(dtype)) + cache.pooled
 
-        if padding_mask is None:
-            valid = torch.ones(b, t, dtype=torch.bool, device=device)
-        else:
-            if padding_mask.shape != (b, t):
-                raise ValueError(
-                    f"padding_mask must have shape (B, T) = ({b}, {t}), got {tuple(padding_mask.shape)}"
-                )
-            valid = padding_mask.to(device=device, dtype=torch.bool)
-        # A sample with no valid frame would give attention rows with nothing to attend to (NaN);
-        # let it attend everywhere instead (its output is meaningless but finite).
-        valid = valid | ~valid.any(dim=1, keepdim=True)
-        drop_m = _as_bool_rows(drop_music, b, device, "drop_music")
-        drop_l = _as_bool_rows(drop_lyrics, b, device, "drop_lyrics")
+        # Temporal patching: frames [p k, p k + p) -> token k at the patch centre p k + (p - 1) / 2 of
+        # the frame timeline the condition tokens use, so cross-attention sees true frame offsets.
+        p = cfg.patch_size
+        n = -(-t // p)
+        x = sample.to(device=device, dtype=dtype)
+        if p > 1:
+            # Padded frames share a token with valid ones: zero them so their content cannot leak.
+            x = x.masked_fill(~cache.frame_mask[..., None], 0.0)
+            if n * p != t:
+                x = F.pad(x, (0, 0, 0, n * p - t))
+            x = x.reshape(b, n, p * cfg.motion_dim)
+        valid = _patch_mask(cache.frame_mask, p)
+        x_rot = self._rotary_tables(_patch_positions(n, p, device))
+        cond_rot = self._rotary_tables(cache.positions)
+        x_mask, cond_mask = _key_mask(valid), _key_mask(cache.mask)
 
-        pos = torch.arange(t, device=device)
-        cond_pos = torch.cat([pos, pos])
-        cond_mask = torch.cat([valid, valid], dim=1)
-
-        # Condition tokens -> encoder -> pooled summary for FiLM.
-        cond = self._condition_tokens(music, lyrics, lyrics_active, drop_m, drop_l, b, t, dtype)
-        for layer in self.cond_layers:
-            cond = layer(cond, cond_pos, cond_mask)
-        cond = self.cond_norm(cond)
-        weights = cond_mask.to(dtype)[..., None]
-        pooled = (cond * weights).sum(dim=1) / weights.sum(dim=1)
-        film_c = self.time_mlp(_sinusoidal_embedding(timestep, cfg.d_model).to(dtype)) + self.pool_mlp(pooled)
-
-        x = self.input_proj(sample.to(device=device, dtype=dtype))
+        x = self.input_proj(x)
         for layer in self.layers:
-            args = (x, cond, film_c, pos, cond_pos, valid, cond_mask)
+            args = (x, cache.tokens, film_c, x_rot, cond_rot, x_mask, cond_mask)
             if torch.is_grad_enabled() and self.gradient_checkpointing:
                 x = self._gradient_checkpointing_func(layer, *args)
             else:
                 x = layer(*args)
         out = self.output_proj(self.final_norm(x))
+        if p > 1:
+            out = out.reshape(b, n * p, cfg.motion_dim)[:, :t]
         if not return_dict:
             return (out,)
         return LMDDenoiserOutput(sample=out)

@@ -15,6 +15,10 @@ Guidance (two conditions, two learned null conditions in the denoiser)::
 Only the rows a setting needs are evaluated, all in one batched forward pass: ``g = 1, g_l = 0``
 costs one row per sample, ``g != 1`` adds the unconditional row, ``g_l != 0`` the music-only row.
 Rows whose conditions coincide (e.g. no lyrics given: full == music-only) are evaluated once.
+
+The conditions do not change between diffusion steps, so :func:`prepare_guidance` expands the
+rows and runs the denoiser's condition encoder once (``LMDDenoiser.encode_condition``), and
+:func:`predict_x0_guided` reuses that at every step; :func:`predict_x0` does both per call.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from dataclasses import dataclass
 import torch
 from diffusers.utils.torch_utils import randn_tensor
 
-__all__ = ["Conditioning", "predict_x0", "sample"]
+from .denoiser import ConditionCache
+
+__all__ = ["Conditioning", "GuidedCondition", "predict_x0", "predict_x0_guided", "prepare_guidance", "sample"]
 
 
 @dataclass
@@ -79,18 +85,29 @@ class Conditioning:
             return x.to(device=device, dtype=dtype if cast and dtype is not None else x.dtype)
 
         return Conditioning(
-            mv(self.music, True), mv(self.lyrics, True), mv(self.lyrics_active, False), mv(self.padding_mask, False)
+            mv(self.music, True),
+            mv(self.lyrics, True),
+            mv(self.lyrics_active, False),
+            mv(self.padding_mask, False),
         )
 
     def slice_frames(self, start: int, end: int) -> Conditioning:
         """Frames ``[start, end)`` of every tensor (for windowed long-form sampling)."""
-        return Conditioning(*(None if x is None else x[:, start:end] for x in
-                              (self.music, self.lyrics, self.lyrics_active, self.padding_mask)))
+        return Conditioning(
+            *(
+                None if x is None else x[:, start:end]
+                for x in (self.music, self.lyrics, self.lyrics_active, self.padding_mask)
+            )
+        )
 
     def repeat(self, n: int) -> Conditioning:
         """Stack ``n`` copies along the batch: ``[c, c, ..., c]`` (``torch.cat``, not interleave)."""
-        return Conditioning(*(None if x is None else torch.cat([x] * n, dim=0) for x in
-                              (self.music, self.lyrics, self.lyrics_active, self.padding_mask)))
+        return Conditioning(
+            *(
+                None if x is None else torch.cat([x] * n, dim=0)
+                for x in (self.music, self.lyrics, self.lyrics_active, self.padding_mask)
+            )
+        )
 
 
 def _rows_needed(cond: Conditioning, g: float, g_l: float) -> dict[str, tuple[bool, bool]]:
@@ -108,6 +125,182 @@ def _rows_needed(cond: Conditioning, g: float, g_l: float) -> dict[str, tuple[bo
     return rows
 
 
+@dataclass
+class GuidedCondition:
+    """The guidance rows of a batch, expanded and encoded once for a whole sampling run.
+
+    Built by :func:`prepare_guidance`; consumed by :func:`predict_x0_guided` at every step. The
+    denoiser sees ``k * B`` rows: ``k`` blocks of the ``B`` samples, block ``j`` under the
+    condition ``flags[j]``.
+
+    Attributes:
+        batch_size: ``B``, samples per block.
+        num_frames: ``T``, frames (30 fps).
+        guidance_scale: ``g``.
+        lyrics_guidance_scale: ``g_l``.
+        flags: the ``k`` distinct ``(drop_music, drop_lyrics)`` conditions, in block order.
+        rows: guidance row (``"full"``, ``"music"``, ``"uncond"``) -> index into ``flags`` (rows
+            whose conditions coincide share a block).
+        cache: :class:`~models.denoiser.ConditionCache` of the ``k * B`` rows, or None for a
+            denoiser without ``encode_condition`` (it then gets ``expanded`` and the drop flags).
+        expanded: the ``k * B``-row :class:`Conditioning`.
+        drop_music: ``(k * B,)`` bool.
+        drop_lyrics: ``(k * B,)`` bool.
+    """
+
+    batch_size: int
+    num_frames: int
+    guidance_scale: float
+    lyrics_guidance_scale: float
+    flags: list[tuple[bool, bool]]
+    rows: dict[str, int]
+    cache: ConditionCache | None
+    expanded: Conditioning
+    drop_music: torch.Tensor
+    drop_lyrics: torch.Tensor
+
+    @property
+    def num_blocks(self) -> int:
+        """``k``: forward rows per sample."""
+        return len(self.flags)
+
+
+@torch.no_grad()
+def prepare_guidance(
+    denoiser: torch.nn.Module,
+    cond: Conditioning,
+    guidance_scale: float = 1.0,
+    lyrics_guidance_scale: float = 0.0,
+    *,
+    batch_size: int | None = None,
+    num_frames: int | None = None,
+) -> GuidedCondition:
+    """Expand ``cond`` into the guidance rows ``(g, g_l)`` needs and encode them once.
+
+    Only the rows the weights use are kept, and rows with identical effective conditions are
+    merged (module docstring). With an :class:`~models.denoiser.LMDDenoiser` the condition
+    encoder runs here, once, instead of at every diffusion step.
+
+    Args:
+        denoiser: the x0 model; its ``encode_condition`` is used when it has one.
+        cond: the batch's :class:`Conditioning` ``(B, T, ...)``.
+        guidance_scale: g.
+        lyrics_guidance_scale: g_l.
+        batch_size, num_frames: ``B`` and ``T`` when ``cond`` holds no tensor (else checked
+            against it).
+
+    Returns:
+        a :class:`GuidedCondition` for :func:`predict_x0_guided`.
+    """
+    b = batch_size if batch_size is not None else cond.batch_size
+    n = num_frames if num_frames is not None else cond.num_frames
+    if b is None or n is None:
+        raise ValueError("prepare_guidance needs batch_size and num_frames when cond holds no tensor")
+    b, n = int(b), int(n)
+    cond.validate(b, n)
+    g, g_l = float(guidance_scale), float(lyrics_guidance_scale)
+    rows = _rows_needed(cond, g, g_l)
+    flags: list[tuple[bool, bool]] = list(dict.fromkeys(rows.values()))
+    k = len(flags)
+    device = next((x.device for x in cond._tensors()), None)
+    if device is None:
+        param = next(denoiser.parameters(), None)
+        device = param.device if param is not None else torch.device("cpu")
+    drop_music = torch.cat([torch.full((b,), dm, dtype=torch.bool, device=device) for dm, _ in flags])
+    drop_lyrics = torch.cat([torch.full((b,), dl, dtype=torch.bool, device=device) for _, dl in flags])
+    expanded = cond.repeat(k)
+    cache = None
+    encode = getattr(denoiser, "encode_condition", None)
+    if callable(encode):
+        cache = encode(
+            expanded.music,
+            expanded.lyrics,
+            expanded.lyrics_active,
+            expanded.padding_mask,
+            drop_music,
+            drop_lyrics,
+            batch_size=k * b,
+            num_frames=n,
+        )
+    return GuidedCondition(
+        batch_size=b,
+        num_frames=n,
+        guidance_scale=g,
+        lyrics_guidance_scale=g_l,
+        flags=flags,
+        rows={name: flags.index(f) for name, f in rows.items()},
+        cache=cache,
+        expanded=expanded,
+        drop_music=drop_music,
+        drop_lyrics=drop_lyrics,
+    )
+
+
+@torch.no_grad()
+def predict_x0_guided(
+    denoiser: torch.nn.Module,
+    x_t: torch.Tensor,
+    t: torch.Tensor | float | int,
+    guided: GuidedCondition,
+) -> torch.Tensor:
+    """Guided clean-motion prediction from prepared guidance rows, in one batched forward pass.
+
+    ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)`` (module docstring), with ``g`` and
+    ``g_l`` those given to :func:`prepare_guidance`.
+
+    Args:
+        denoiser: the model ``guided`` was prepared with.
+        x_t: ``(B, T, C)`` model input (already through the scheduler's ``scale_model_input``).
+        t: scalar or ``(B,)`` time step.
+        guided: from :func:`prepare_guidance` for this ``(B, T)``.
+
+    Returns:
+        ``(B, T, C)`` float32 guided x0 (computed under ``torch.no_grad``: an inference helper).
+    """
+    if x_t.ndim != 3:
+        raise ValueError(f"x_t must be (B, T, C), got {tuple(x_t.shape)}")
+    b, n, _ = x_t.shape
+    if (b, n) != (guided.batch_size, guided.num_frames):
+        raise ValueError(
+            f"x_t is (B, T) = ({b}, {n}) but the guidance was prepared for "
+            f"({guided.batch_size}, {guided.num_frames})"
+        )
+    k = guided.num_blocks
+    t = torch.as_tensor(t, device=x_t.device)
+    t = t.expand(b) if t.ndim == 0 else t
+    if t.shape != (b,):
+        raise ValueError(f"t must be a scalar or (B,) = ({b},), got {tuple(t.shape)}")
+
+    x_in, t_in = torch.cat([x_t] * k, dim=0), torch.cat([t] * k, dim=0)
+    if guided.cache is not None:
+        out = denoiser(x_in, t_in, condition_cache=guided.cache)
+    else:
+        c = guided.expanded
+        out = denoiser(
+            x_in,
+            t_in,
+            music=c.music,
+            lyrics=c.lyrics,
+            lyrics_active=c.lyrics_active,
+            padding_mask=c.padding_mask,
+            drop_music=guided.drop_music,
+            drop_lyrics=guided.drop_lyrics,
+        )
+    pred = out.sample if hasattr(out, "sample") else out[0]
+    chunks = pred.float().chunk(k, dim=0)
+    x = {name: chunks[j] for name, j in guided.rows.items()}
+
+    g, g_l = guided.guidance_scale, guided.lyrics_guidance_scale
+    if "uncond" in x:
+        # g = 0 leaves the unconditional prediction (the "full" row is then not evaluated).
+        result = x["uncond"] + g * (x["full"] - x["uncond"]) if g != 0.0 else x["uncond"]
+    else:  # g == 1: x_u + 1 * (x_full - x_u) = x_full, no unconditional row needed
+        result = x["full"]
+    if g_l != 0.0:
+        result = result + g_l * (x["full"] - x["music"])
+    return result
+
+
 @torch.no_grad()
 def predict_x0(
     denoiser: torch.nn.Module,
@@ -117,11 +310,13 @@ def predict_x0(
     guidance_scale: float = 1.0,
     lyrics_guidance_scale: float = 0.0,
 ) -> torch.Tensor:
-    """Guided clean-motion prediction in one batched forward pass.
+    """Guided clean-motion prediction in one batched forward pass (conditions encoded each call).
 
     ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)`` with ``g = guidance_scale`` and
     ``g_l = lyrics_guidance_scale`` (module docstring). ``g = 1, g_l = 0`` is the plain
-    conditional prediction; ``g = 0, g_l = 0`` the unconditional one.
+    conditional prediction; ``g = 0, g_l = 0`` the unconditional one. Equivalent to
+    ``predict_x0_guided(denoiser, x_t, t, prepare_guidance(denoiser, cond, g, g_l))``; when the
+    conditions stay the same over many steps, prepare them once instead.
 
     Args:
         denoiser: an :class:`~models.denoiser.LMDDenoiser` (or anything with its forward).
@@ -137,47 +332,10 @@ def predict_x0(
     if x_t.ndim != 3:
         raise ValueError(f"x_t must be (B, T, C), got {tuple(x_t.shape)}")
     b, n, _ = x_t.shape
-    cond.validate(b, n)
-    g, g_l = float(guidance_scale), float(lyrics_guidance_scale)
-    rows = _rows_needed(cond, g, g_l)
-    # Deduplicate rows with identical effective conditions.
-    unique: list[tuple[bool, bool]] = list(dict.fromkeys(rows.values()))
-    k = len(unique)
-
-    t = torch.as_tensor(t, device=x_t.device)
-    t = t.expand(b) if t.ndim == 0 else t
-    if t.shape != (b,):
-        raise ValueError(f"t must be a scalar or (B,) = ({b},), got {tuple(t.shape)}")
-
-    def rep(x: torch.Tensor | None) -> torch.Tensor | None:
-        return None if x is None else torch.cat([x] * k, dim=0)
-
-    device = x_t.device
-    drop_music = torch.cat([torch.full((b,), dm, dtype=torch.bool, device=device) for dm, _ in unique])
-    drop_lyrics = torch.cat([torch.full((b,), dl, dtype=torch.bool, device=device) for _, dl in unique])
-    out = denoiser(
-        rep(x_t),
-        rep(t),
-        music=rep(cond.music),
-        lyrics=rep(cond.lyrics),
-        lyrics_active=rep(cond.lyrics_active),
-        padding_mask=rep(cond.padding_mask),
-        drop_music=drop_music,
-        drop_lyrics=drop_lyrics,
+    guided = prepare_guidance(
+        denoiser, cond, guidance_scale, lyrics_guidance_scale, batch_size=b, num_frames=n
     )
-    pred = out.sample if hasattr(out, "sample") else out[0]
-    chunks = pred.float().chunk(k, dim=0)
-    by_flags = dict(zip(unique, chunks))
-    x = {name: by_flags[flags] for name, flags in rows.items()}
-
-    if "uncond" in x:
-        # g = 0 leaves the unconditional prediction (the "full" row is then not evaluated).
-        result = x["uncond"] + g * (x["full"] - x["uncond"]) if g != 0.0 else x["uncond"]
-    else:  # g == 1: x_u + 1 * (x_full - x_u) = x_full, no unconditional row needed
-        result = x["full"]
-    if g_l != 0.0:
-        result = result + g_l * (x["full"] - x["music"])
-    return result
+    return predict_x0_guided(denoiser, x_t, t, guided)
 
 
 def _step_kwargs(scheduler, generator, eta: float) -> dict:
@@ -210,9 +368,10 @@ def sample(
 ) -> torch.Tensor:
     """Denoise a full sequence from noise with any scheduler of :func:`models.diffusion.make_scheduler`.
 
-    Per step ``i`` with time step ``t``::
+    The guidance rows are prepared (and the conditions encoded) once,
+    ``guided = prepare_guidance(denoiser, cond, g, g_l)``; then per step ``i`` with time step ``t``::
 
-        x0 = predict_x0(denoiser, scheduler.scale_model_input(x, t), t, cond, g, g_l)
+        x0 = predict_x0_guided(denoiser, scheduler.scale_model_input(x, t), t, guided)
         x0 = step_hook(i, t, x0)                  # optional: e.g. make window overlaps agree
         x  = scheduler.step(x0, t, x, ...).prev_sample
         x  = callback(i, t, x, x0) or x           # optional: inspect / replace the latents
@@ -263,11 +422,15 @@ def sample(
     x = latents.to(device=device, dtype=torch.float32) * scheduler.init_noise_sigma
     step_kw = _step_kwargs(scheduler, generator, eta)
 
+    # The conditions do not change between steps: expand and encode them once.
+    guided = prepare_guidance(
+        denoiser, cond, guidance_scale, lyrics_guidance_scale, batch_size=b, num_frames=n
+    )
     timesteps = scheduler.timesteps
     iterator = progress_bar(timesteps) if progress_bar is not None else timesteps
     for i, t in enumerate(iterator):
         model_in = scheduler.scale_model_input(x, t).to(model_dtype)
-        x0 = predict_x0(denoiser, model_in, t, cond, guidance_scale, lyrics_guidance_scale)
+        x0 = predict_x0_guided(denoiser, model_in, t, guided)
         if step_hook is not None:
             x0 = step_hook(i, t, x0)
             if x0 is None or tuple(x0.shape) != tuple(shape):
@@ -279,4 +442,3 @@ def sample(
             if new is not None:
                 x = new.float()
     return x
-

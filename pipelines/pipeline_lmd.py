@@ -185,7 +185,9 @@ class LMDPipeline(DiffusionPipeline):
             if isinstance(audio, torch.Tensor):
                 audio = audio.detach().cpu().float().numpy()
             if not isinstance(audio, np.ndarray):
-                raise TypeError(f"audio must be a path, numpy array or torch tensor, got {type(audio).__name__}")
+                raise TypeError(
+                    f"audio must be a path, numpy array or torch tensor, got {type(audio).__name__}"
+                )
             if sampling_rate is None:
                 raise ValueError("audio given as an array needs sampling_rate= (Hz)")
             if audio.size == 0:
@@ -196,16 +198,22 @@ class LMDPipeline(DiffusionPipeline):
             elif y.ndim != 1:
                 raise ValueError(f"audio must be (N,), (C, N) or (N, C), got shape {audio.shape}")
             if not np.isfinite(y).all():
-                raise ValueError(f"audio contains NaN or infinite samples (first at {int(np.argmax(~np.isfinite(y)))})")
+                raise ValueError(
+                    f"audio contains NaN or infinite samples (first at {int(np.argmax(~np.isfinite(y)))})"
+                )
             sr = int(sampling_rate)
             if sr <= 0:
                 raise ValueError(f"sampling_rate must be positive, got {sampling_rate}")
             name = "audio array"
         seconds = y.shape[-1] / sr
         if seconds < MIN_AUDIO_SECONDS:
-            raise ValueError(f"{name} is {seconds:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed")
+            raise ValueError(
+                f"{name} is {seconds:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed"
+            )
         if float(np.abs(y).max()) < 1e-4:
-            warnings.warn(f"{name} is silent: the dance will follow the lyrics only", UserWarning, stacklevel=3)
+            warnings.warn(
+                f"{name} is silent: the dance will follow the lyrics only", UserWarning, stacklevel=3
+            )
         return y, sr, name
 
     def encode_conditions(
@@ -224,7 +232,9 @@ class LMDPipeline(DiffusionPipeline):
             music = np.concatenate([music, pad], 0)
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
-        music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(device)
+        music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
+            device
+        )
         if lines:
             emb, active = self.lyrics_encoder.frame_embeddings(lines, num_frames, fps=FPS, t0=start)
             lyrics_t, active_t = emb.to(device)[None], active.to(device)[None]
@@ -357,7 +367,9 @@ class LMDPipeline(DiffusionPipeline):
         cond = cond.repeat(n).to(device, dtype)
 
         self.scheduler.set_timesteps(steps, device=device)
-        latents = randn_tensor((n, num_frames, MOTION_DIM), generator=generator, device=device, dtype=torch.float32)
+        latents = randn_tensor(
+            (n, num_frames, MOTION_DIM), generator=generator, device=device, dtype=torch.float32
+        )
         latents = latents * self.scheduler.init_noise_sigma
         step_kwargs = {}
         import inspect
@@ -401,7 +413,13 @@ class LMDPipeline(DiffusionPipeline):
         if output_type == "pt":
             return LMDPipelineOutput(poses, trans, joints, feats, FPS, lines, start)
         return LMDPipelineOutput(
-            poses.cpu().numpy(), trans.cpu().numpy(), joints.cpu().numpy(), feats.cpu().numpy(), FPS, lines, start
+            poses.cpu().numpy(),
+            trans.cpu().numpy(),
+            joints.cpu().numpy(),
+            feats.cpu().numpy(),
+            FPS,
+            lines,
+            start,
         )
 
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import statistics
 import time
 
 import pytest
@@ -10,13 +13,17 @@ import torch
 
 from models import (
     PRESETS,
+    ConditionCache,
     Conditioning,
+    GuidedCondition,
     LMDDenoiser,
     LMDDenoiserOutput,
     add_noise,
     diffusion_losses,
     make_scheduler,
     predict_x0,
+    predict_x0_guided,
+    prepare_guidance,
     sample,
 )
 
@@ -79,12 +86,16 @@ def test_fresh_model_predicts_zero_and_is_stable():
         assert model(x, ts, music, lyrics, active).sample.abs().max() == 0
 
 
-def test_padding_does_not_affect_valid_frames():
-    model = small_model()
+@pytest.mark.parametrize("patch", [1, 2, 3])
+def test_padding_does_not_affect_valid_frames(patch):
+    # Padding ends mid-patch (31, 44, and a hole at 10..13): a valid patch then holds padded frames,
+    # whose content must still not leak into the valid frames' outputs.
+    model = small_model(patch_size=patch)
     x, ts, music, lyrics, active = inputs(2, 50)
     pad = torch.ones(2, 50, dtype=torch.bool)
-    pad[0, 30:] = False
-    pad[1, 45:] = False
+    pad[0, 31:] = False
+    pad[1, 44:] = False
+    pad[1, 10:13] = False
     x2, music2, lyrics2, active2 = x.clone(), music.clone(), lyrics.clone(), active.clone()
     g = torch.Generator().manual_seed(7)
     x2[~pad] = torch.randn(int((~pad).sum()), 151, generator=g) * 5
@@ -118,6 +129,7 @@ def test_drop_flags_and_null_conditions():
     yes = torch.ones(2, dtype=torch.bool)
     no = torch.zeros(2, dtype=torch.bool)
     with torch.no_grad():
+
         def f(m, ly, act, dm, dl):
             return model(x, ts, m, ly, act, drop_music=dm, drop_lyrics=dl).sample
 
@@ -190,6 +202,7 @@ def test_preset_parameter_counts():
     assert 1_000_000 <= counts["tiny"] <= 3_000_000, counts
     assert 40_000_000 <= counts["reference"] <= 60_000_000, counts
     assert PRESETS["reference"]["d_model"] == 512 and PRESETS["reference"]["num_layers"] == 8
+    assert PRESETS["tiny"]["patch_size"] == 3 and PRESETS["reference"].get("patch_size", 1) == 1
     with pytest.raises(ValueError, match="unknown preset"):
         LMDDenoiser.from_preset("huge")
 
@@ -202,8 +215,12 @@ def test_save_load_round_trip(tmp_path):
     assert loaded.config.d_model == 32 and loaded.config.lyrics_dim == LYR
     x, ts, music, lyrics, active = inputs()
     with torch.no_grad():
-        torch.testing.assert_close(model(x, ts, music, lyrics, active).sample,
-                                   loaded(x, ts, music, lyrics, active).sample, rtol=0, atol=0)
+        torch.testing.assert_close(
+            model(x, ts, music, lyrics, active).sample,
+            loaded(x, ts, music, lyrics, active).sample,
+            rtol=0,
+            atol=0,
+        )
 
 
 def test_gradient_checkpointing_matches():
@@ -219,6 +236,183 @@ def test_gradient_checkpointing_matches():
     out.backward()
     torch.testing.assert_close(out, ref)
     torch.testing.assert_close(model.input_proj.weight.grad, g_ref, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- temporal patching
+
+
+@pytest.mark.parametrize("patch", [1, 2, 3])
+@pytest.mark.parametrize("t", [150, 151, 200])
+def test_patched_shapes_any_length(patch, t):
+    model = small_model(patch_size=patch)
+    assert model.input_proj.in_features == patch * 151 and model.output_proj.out_features == patch * 151
+    x, ts, music, lyrics, active = inputs(2, t)
+    pad = torch.ones(2, t, dtype=torch.bool)
+    pad[1, t // 2 + 1 :] = False
+    with torch.no_grad():
+        y = model(x, ts, music, lyrics, active).sample
+        y_pad = model(x, ts, music, lyrics, active, padding_mask=pad).sample
+        cache = model.encode_condition(music, lyrics, active, pad)
+    n = -(-t // patch)
+    assert y.shape == y_pad.shape == (2, t, 151)
+    assert torch.isfinite(y).all() and torch.isfinite(y_pad).all()
+    assert cache.tokens.shape == (2, 2 * n, SMALL["d_model"]) and cache.mask.shape == (2, 2 * n)
+    assert cache.frame_mask.shape == (2, t)
+    # A patch is valid if any of its frames is.
+    valid_patches = [n, -(-(t // 2 + 1) // patch)]
+    assert cache.mask[:, :n].sum(dim=1).tolist() == valid_patches
+
+
+@pytest.mark.parametrize(
+    "patch, expected",
+    [(1, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), (2, [0.5, 2.5, 4.5, 6.5]), (3, [1.0, 4.0, 7.0])],
+)
+def test_patch_positions_share_the_frame_timeline(patch, expected, monkeypatch):
+    # Patch k of p frames sits at its centre frame p k + (p - 1) / 2, for motion and condition tokens.
+    model = small_model(patch_size=patch)
+    x, ts, music, lyrics, active = inputs(1, 7)
+    cache = model.encode_condition(music, lyrics, active)
+    assert cache.positions.dtype == torch.float32
+    assert cache.positions.tolist() == expected * 2
+    # The decoder's motion tokens use the same positions (recorded at the rotary tables).
+    seen: list[list[float]] = []
+    inner = model._rotary_tables
+
+    def record(pos):
+        seen.append(pos.tolist())
+        return inner(pos)
+
+    monkeypatch.setattr(model, "_rotary_tables", record)
+    with torch.no_grad():
+        model(x, ts, condition_cache=cache)
+    assert seen == [expected, expected * 2]
+
+
+@pytest.mark.parametrize("patch", [2, 3])
+def test_internal_padding_equals_explicit_padding(patch):
+    # T = 151 is padded internally to a multiple of p; padding it ourselves (and masking the padded
+    # frames) must give the same valid frames, and the same as a batch with other padded content.
+    model = small_model(patch_size=patch)
+    x, ts, music, lyrics, active = inputs(2, 151)
+    n = -(-151 // patch) * patch
+    extra = n - 151
+    g = torch.Generator().manual_seed(5)
+
+    def padded(z):
+        return torch.cat([z, torch.randn(z.shape[0], extra, *z.shape[2:], generator=g).to(z.dtype)], dim=1)
+
+    pad = torch.ones(2, n, dtype=torch.bool)
+    pad[:, 151:] = False
+    with torch.no_grad():
+        a = model(x, ts, music, lyrics, active).sample
+        b = model(padded(x), ts, padded(music), padded(lyrics), padded(active), padding_mask=pad).sample
+    torch.testing.assert_close(a, b[:, :151], atol=1e-5, rtol=1e-5)
+
+
+def test_patched_model_fresh_zero_checkpointing_and_round_trip(tmp_path):
+    model = LMDDenoiser(**SMALL, patch_size=3).eval()
+    x, ts, music, lyrics, active = inputs(2, 40)
+    with torch.no_grad():
+        assert model(x, ts, music, lyrics, active).sample.abs().max() == 0
+    model = small_model(patch_size=3)
+    model.save_pretrained(tmp_path / "den")
+    loaded = LMDDenoiser.from_pretrained(tmp_path / "den").eval()
+    assert loaded.config.patch_size == 3
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model(x, ts, music, lyrics, active).sample,
+            loaded(x, ts, music, lyrics, active).sample,
+            rtol=0,
+            atol=0,
+        )
+    model.train()
+    ref = model(x, ts, music, lyrics, active).sample.square().mean()
+    ref.backward()
+    g_ref = model.input_proj.weight.grad.clone()
+    model.zero_grad()
+    model.enable_gradient_checkpointing()
+    model(x, ts, music, lyrics, active).sample.square().mean().backward()
+    torch.testing.assert_close(model.input_proj.weight.grad, g_ref, rtol=1e-4, atol=1e-6)
+
+
+def test_configs_saved_before_patching_load_as_patch_1(tmp_path):
+    model = small_model()
+    model.save_pretrained(tmp_path / "old")
+    cfg_path = tmp_path / "old" / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    del cfg["patch_size"]  # what a checkpoint written before patch_size existed looks like
+    cfg_path.write_text(json.dumps(cfg))
+    loaded = LMDDenoiser.from_pretrained(tmp_path / "old").eval()
+    assert loaded.config.patch_size == 1
+    x, ts, music, lyrics, active = inputs()
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model(x, ts, music, lyrics, active).sample,
+            loaded(x, ts, music, lyrics, active).sample,
+            rtol=0,
+            atol=0,
+        )
+
+
+def test_bad_patch_size_raises():
+    for bad in (0, -2, 1.5):
+        with pytest.raises(ValueError, match="patch_size"):
+            LMDDenoiser(**{**SMALL, "patch_size": bad})
+
+
+# ----------------------------------------------------------------------------- condition cache
+
+
+@pytest.mark.parametrize("patch", [1, 3])
+def test_cached_condition_equals_uncached(patch):
+    model = small_model(patch_size=patch)
+    x, ts, music, lyrics, active = inputs(4, 37)
+    pad = torch.ones(4, 37, dtype=torch.bool)
+    pad[1, 20:] = False
+    pad[3] = False  # fully padded row
+    dm = torch.tensor([False, True, False, True])
+    dl = torch.tensor([False, False, True, True])
+    with torch.no_grad():
+        cache = model.encode_condition(music, lyrics, active, pad, dm, dl)
+        assert isinstance(cache, ConditionCache)
+        assert (cache.batch_size, cache.num_frames) == (4, 37)
+        for seed in (0, 1):  # the same cache serves any x_t and t
+            g = torch.Generator().manual_seed(seed)
+            xs, tt = torch.randn(x.shape, generator=g), torch.randint(0, 1000, (4,), generator=g)
+            ref = model(xs, tt, music, lyrics, active, padding_mask=pad, drop_music=dm, drop_lyrics=dl).sample
+            got = model(xs, tt, condition_cache=cache).sample
+            torch.testing.assert_close(got, ref, atol=1e-6, rtol=0)
+            got = model(xs, tt, padding_mask=pad, condition_cache=cache, return_dict=False)[0]
+            torch.testing.assert_close(got, ref, atol=1e-6, rtol=0)
+        # No condition tensors at all: B and T come from the arguments.
+        empty = model.encode_condition(batch_size=4, num_frames=37)
+        torch.testing.assert_close(
+            model(x, ts, condition_cache=empty).sample, model(x, ts).sample, atol=1e-6, rtol=0
+        )
+
+
+def test_condition_cache_misuse_raises():
+    model = small_model(patch_size=3)
+    x, ts, music, lyrics, active = inputs(2, 30)
+    with torch.no_grad():
+        cache = model.encode_condition(music, lyrics, active)
+        with pytest.raises(ValueError, match="not both"):
+            model(x, ts, music, condition_cache=cache)
+        with pytest.raises(ValueError, match=r"encoded for \(B, T\) = \(2, 30\)"):
+            model(x[:, :29], ts, condition_cache=cache)
+        with pytest.raises(ValueError, match="padding_mask differs"):
+            model(
+                x,
+                ts,
+                padding_mask=torch.zeros(2, 30, dtype=torch.bool).index_fill_(1, torch.tensor([0]), True),
+                condition_cache=cache,
+            )
+        with pytest.raises(ValueError, match="batch_size and num_frames"):
+            model.encode_condition()
+        with pytest.raises(ValueError, match="music"):
+            model.encode_condition(music, batch_size=3)
+        with pytest.raises(ValueError, match="encode the conditions again"):
+            model.to(torch.float16)(x, ts, condition_cache=cache)
 
 
 # ----------------------------------------------------------------------------- guidance
@@ -255,17 +449,87 @@ def test_batched_guidance_matches_separate_passes():
     counting.batches.clear()
     torch.testing.assert_close(predict_x0(counting, x, ts, cond, 1.0, 0.0), full, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(predict_x0(counting, x, ts, cond, 0.0, 0.0), unc, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(predict_x0(counting, x, ts, cond, 2.0, 0.0), unc + 2 * (full - unc),
-                               atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(
+        predict_x0(counting, x, ts, cond, 2.0, 0.0), unc + 2 * (full - unc), atol=1e-5, rtol=1e-5
+    )
     assert counting.batches == [2, 2, 4]
     # No lyrics: the full and music-only rows coincide and are evaluated once.
     counting.batches.clear()
     no_lyr = Conditioning(music, None, None, pad)
     with torch.no_grad():
         full_m = model(x, ts, music, padding_mask=pad).sample
-    torch.testing.assert_close(predict_x0(counting, x, ts, no_lyr, 2.0, 3.0), unc + 2 * (full_m - unc),
-                               atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(
+        predict_x0(counting, x, ts, no_lyr, 2.0, 3.0), unc + 2 * (full_m - unc), atol=1e-5, rtol=1e-5
+    )
     assert counting.batches == [4]
+
+
+class _CountingEncoder(_CountingModel):
+    """Like _CountingModel, and exposes (and counts) the inner model's condition encoder."""
+
+    def __init__(self, inner):
+        super().__init__(inner)
+        self.encodes: list[int] = []
+
+    def encode_condition(self, *args, **kw):
+        cache = self.inner.encode_condition(*args, **kw)
+        self.encodes.append(cache.batch_size)
+        return cache
+
+
+@pytest.mark.parametrize("patch", [1, 3])
+def test_prepare_guidance_then_predict_equals_predict_x0(patch):
+    model = small_model(patch_size=patch)
+    x, ts, music, lyrics, active = inputs(2, 31)
+    pad = torch.ones(2, 31, dtype=torch.bool)
+    pad[1, 22:] = False
+    cond = Conditioning(music, lyrics, active, pad)
+    for g, g_l, blocks in ((2.0, 1.5, 3), (1.0, 0.0, 1), (0.0, 0.0, 1), (2.0, 0.0, 2), (1.0, 2.0, 2)):
+        counting = _CountingEncoder(model)
+        guided = prepare_guidance(counting, cond, g, g_l)
+        assert isinstance(guided, GuidedCondition) and guided.cache is not None
+        assert guided.num_blocks == blocks and counting.encodes == [2 * blocks]
+        for t in (999, ts):
+            ref = predict_x0(model, x, t, cond, g, g_l)
+            got = predict_x0_guided(counting, x, t, guided)
+            torch.testing.assert_close(got, ref, atol=1e-6, rtol=0)
+        assert counting.encodes == [2 * blocks] and counting.batches == [2 * blocks] * 2
+    # No lyrics: full and music-only coincide (one block fewer); no tensors: B, T as arguments.
+    guided = prepare_guidance(model, Conditioning(music, None, None, pad), 2.0, 3.0)
+    assert guided.num_blocks == 2 and guided.rows["full"] == guided.rows["music"]
+    torch.testing.assert_close(
+        predict_x0_guided(model, x, ts, guided),
+        predict_x0(model, x, ts, Conditioning(music, None, None, pad), 2.0, 3.0),
+        atol=1e-6,
+        rtol=0,
+    )
+    unc = prepare_guidance(model, Conditioning(), 2.0, 0.0, batch_size=2, num_frames=31)
+    torch.testing.assert_close(
+        predict_x0_guided(model, x, ts, unc), predict_x0(model, x, ts, Conditioning(), 2.0), atol=1e-6, rtol=0
+    )
+    with pytest.raises(ValueError, match="batch_size and num_frames"):
+        prepare_guidance(model, Conditioning(), 2.0)
+    with pytest.raises(ValueError, match="prepared for"):
+        predict_x0_guided(model, x[:, :30], ts, guided)
+
+
+def test_sample_encodes_conditions_once():
+    model = small_model(patch_size=3)
+    _, _, music, lyrics, active = inputs(2, 20)
+    cond = Conditioning(music, lyrics, active)
+    counting = _CountingEncoder(model)
+    kw = dict(num_inference_steps=5, guidance_scale=2.0, lyrics_guidance_scale=0.5)
+    out = sample(
+        counting, make_scheduler("ddim"), (2, 20, 151), cond, generator=torch.Generator().manual_seed(0), **kw
+    )
+    assert counting.encodes == [6] and counting.batches == [6] * 5
+    # The same run through a wrapper without encode_condition (conditions passed every step).
+    plain = _CountingModel(model)
+    ref = sample(
+        plain, make_scheduler("ddim"), (2, 20, 151), cond, generator=torch.Generator().manual_seed(0), **kw
+    )
+    assert plain.batches == [6] * 5
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
 
 
 # ----------------------------------------------------------------------------- schedulers / sampling
@@ -279,12 +543,28 @@ def test_every_scheduler_samples(name):
     sched = make_scheduler(name)
     assert sched.config.prediction_type == "sample"
     assert sched.config.beta_schedule == "squaredcos_cap_v2"
-    out = sample(model, sched, (2, 24, 151), cond, num_inference_steps=6,
-                 generator=torch.Generator().manual_seed(0), guidance_scale=2.0, lyrics_guidance_scale=0.5)
+    out = sample(
+        model,
+        sched,
+        (2, 24, 151),
+        cond,
+        num_inference_steps=6,
+        generator=torch.Generator().manual_seed(0),
+        guidance_scale=2.0,
+        lyrics_guidance_scale=0.5,
+    )
     assert out.shape == (2, 24, 151) and out.dtype == torch.float32
     assert torch.isfinite(out).all()
-    again = sample(model, sched, (2, 24, 151), cond, num_inference_steps=6,
-                   generator=torch.Generator().manual_seed(0), guidance_scale=2.0, lyrics_guidance_scale=0.5)
+    again = sample(
+        model,
+        sched,
+        (2, 24, 151),
+        cond,
+        num_inference_steps=6,
+        generator=torch.Generator().manual_seed(0),
+        guidance_scale=2.0,
+        lyrics_guidance_scale=0.5,
+    )
     torch.testing.assert_close(out, again, rtol=0, atol=0)
 
 
@@ -298,8 +578,9 @@ class _Oracle(torch.nn.Module):
 
     def forward(self, sample, timestep, **kw):
         self.inputs.append(sample.clone())
-        return LMDDenoiserOutput(sample=self.x0.expand(sample.shape[0] // self.x0.shape[0], -1, -1, -1)
-                                 .reshape(sample.shape))
+        return LMDDenoiserOutput(
+            sample=self.x0.expand(sample.shape[0] // self.x0.shape[0], -1, -1, -1).reshape(sample.shape)
+        )
 
 
 @pytest.mark.parametrize("name", ["ddpm", "ddim", "dpmsolver", "unipc", "euler"])
@@ -327,9 +608,16 @@ def test_step_hook_and_callback():
         return target.clone()
 
     seen = []
-    out = sample(model, make_scheduler("ddim"), (1, 16, 151), Conditioning(music, lyrics, active),
-                 num_inference_steps=5, generator=torch.Generator().manual_seed(0), step_hook=hook,
-                 callback=lambda i, t, x, x0: seen.append((i, x.shape)))
+    out = sample(
+        model,
+        make_scheduler("ddim"),
+        (1, 16, 151),
+        Conditioning(music, lyrics, active),
+        num_inference_steps=5,
+        generator=torch.Generator().manual_seed(0),
+        step_hook=hook,
+        callback=lambda i, t, x, x0: seen.append((i, x.shape)),
+    )
     assert calls == [0, 1, 2, 3, 4] and [s[0] for s in seen] == calls
     torch.testing.assert_close(out, target, atol=1e-4, rtol=1e-4)
 
@@ -366,8 +654,9 @@ def _clip(t: int = 32, seed: int = 0) -> torch.Tensor:
     amp = torch.rand(72, generator=g) * 0.4
     time_ = torch.arange(t, dtype=torch.float32)[:, None] / 30.0
     poses = amp * torch.sin(2 * math.pi * 1.0 * time_ + phase)
-    trans = torch.stack([0.2 * torch.sin(time_[:, 0]), 0.9 + 0.02 * torch.sin(6 * time_[:, 0]),
-                         0.1 * time_[:, 0]], -1)
+    trans = torch.stack(
+        [0.2 * torch.sin(time_[:, 0]), 0.9 + 0.02 * torch.sin(6 * time_[:, 0]), 0.1 * time_[:, 0]], -1
+    )
     return encode_motion(poses, trans)
 
 
@@ -386,8 +675,12 @@ def test_losses_values_and_gradients():
     assert set(losses) == {"simple", "velocity", "fk", "foot_skate", "total"}
     for v in losses.values():
         assert v.ndim == 0 and torch.isfinite(v)
-    expected = 0.636 * losses["simple"] + 2.964 * losses["velocity"] + 0.646 * losses["fk"] \
+    expected = (
+        0.636 * losses["simple"]
+        + 2.964 * losses["velocity"]
+        + 0.646 * losses["fk"]
         + 10.942 * losses["foot_skate"]
+    )
     torch.testing.assert_close(losses["total"], expected)
     torch.testing.assert_close(losses["simple"], (pred - true).square().mean())
     losses["total"].backward()
@@ -395,7 +688,8 @@ def test_losses_values_and_gradients():
     # The FK term alone reaches the rotation and root channels.
     pred.grad = None
     diffusion_losses(pred, true, norm, weights={"simple": 0, "velocity": 0, "fk": 1, "foot_skate": 0})[
-        "total"].backward()
+        "total"
+    ].backward()
     assert pred.grad[..., 7:].abs().sum() > 0 and pred.grad[..., 4:7].abs().sum() > 0
     assert pred.grad[..., :4].abs().sum() == 0
 
@@ -444,8 +738,13 @@ def test_losses_respect_padding():
         diffusion_losses(pred, true, norm, weights={"fkk": 1})
 
 
-def test_tiny_model_overfits_one_clip():
-    """~100 Adam steps on one clip (random time steps) cut the loss at fixed time steps well down."""
+@pytest.mark.parametrize("patch", [1, 3])
+def test_tiny_model_overfits_one_clip(patch):
+    """~100 Adam steps on one clip (random time steps) cut the loss at fixed time steps well down.
+
+    ``patch=3`` is the tiny preset's patching; 32 frames is not a multiple of 3, so the internal
+    padding of the last patch is trained through as well.
+    """
     torch.manual_seed(0)
     t_len = 32
     raw = _clip(t_len, 0)[None]
@@ -453,7 +752,7 @@ def test_tiny_model_overfits_one_clip():
     x0 = norm.normalize(raw)
     g = torch.Generator().manual_seed(0)
     music = torch.randn(1, t_len, 35, generator=g)
-    model = LMDDenoiser(**{**SMALL, "dropout": 0.0})
+    model = LMDDenoiser(**{**SMALL, "dropout": 0.0, "patch_size": patch})
     sched = make_scheduler("ddpm")
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=0.0)
     batch = 16
@@ -485,3 +784,59 @@ def test_tiny_model_overfits_one_clip():
     after = eval_loss()
     assert after < 0.3 * before, (before, after)
     assert elapsed < 20, elapsed
+
+
+def _median_ms(f, repeats: int = 5) -> float:
+    f()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def _time_tiny(patch: int, x, ts, music, lyrics, active, dm, dl) -> str:
+    torch.manual_seed(0)
+    model = _randomize(LMDDenoiser.from_preset("tiny", patch_size=patch)).eval()
+    cond = dict(music=music, lyrics=lyrics, lyrics_active=active, drop_music=dm, drop_lyrics=dl)
+    with torch.no_grad():
+        cache = model.encode_condition(**cond)
+        torch.testing.assert_close(
+            model(x, ts, condition_cache=cache).sample, model(x, ts, **cond).sample, atol=1e-6, rtol=0
+        )
+        uncached = _median_ms(lambda: model(x, ts, **cond))
+        cached = _median_ms(lambda: model(x, ts, condition_cache=cache))
+        encode = _median_ms(lambda: model.encode_condition(**cond))
+    return (
+        f"tiny patch_size={patch} ({model.num_parameters():,} params), 33x150 frames: "
+        f"forward {uncached:.1f} ms with condition encoding, {cached:.1f} ms cached "
+        f"(encode once {encode:.1f} ms); 50 steps ~ {50 * uncached / 1e3:.2f} s vs "
+        f"{(50 * cached + encode) / 1e3:.2f} s"
+    )
+
+
+@pytest.mark.skipif(
+    os.environ.get("JUSTLMD_BENCH") != "1", reason="timing report: set JUSTLMD_BENCH=1 (~1 min)"
+)
+def test_forward_speed_report(capsys):
+    """Prints forward times of the tiny preset for one guided step of a 30 s song (11 windows of
+    150 frames x 3 guidance rows = 33 rows), 2 threads, median of 5 after a warm-up. Times are
+    printed, not asserted (the machine is shared); the cached outputs are checked."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        b, t = 33, 150
+        g = torch.Generator().manual_seed(0)
+        x = torch.randn(b, t, 151, generator=g)
+        music = torch.randn(b, t, 35, generator=g)
+        lyrics = torch.randn(b, t, 384, generator=g)
+        active = torch.rand(b, t, generator=g) > 0.3
+        dm = torch.arange(b) >= 22  # row blocks: full, music-only, unconditional
+        dl = torch.arange(b) >= 11
+        ts = torch.full((b,), 500)
+        lines = [_time_tiny(patch, x, ts, music, lyrics, active, dm, dl) for patch in (1, 3)]
+        with capsys.disabled():
+            print("\n" + "\n".join(lines))
+    finally:
+        torch.set_num_threads(threads)

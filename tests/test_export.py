@@ -17,7 +17,9 @@ from pipelines.export.bvh import BVH_ROTATION_ORDER, BvhFormatError, read_bvh, w
 from pipelines.export.gltf import glb_node_count, write_glb
 
 MM = 1e-3
-needs_ffmpeg = pytest.mark.skipif(shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None, reason="no ffmpeg")
+needs_ffmpeg = pytest.mark.skipif(
+    shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None, reason="no ffmpeg"
+)
 
 
 def make_dance(T: int = 60, fps: float = 30.0, seed: int = 0, amplitude: float = 0.5) -> Motion:
@@ -30,7 +32,14 @@ def make_dance(T: int = 60, fps: float = 30.0, seed: int = 0, amplitude: float =
     poses += 0.5 * amplitude * np.sin(2 * np.pi * freq[None, ..., 1] * t[:, None, None] + phase[None, ..., 1])
     poses[:, 0] = 0.1 * poses[:, 0]
     poses[:, 0, 1] = 2 * np.pi * t / 4.0  # one full turn every 4 s: exercises Euler unwrapping
-    trans = np.stack([0.6 * np.sin(2 * np.pi * t / 3), 0.9 + 0.04 * np.sin(4 * np.pi * t), 0.4 * np.cos(2 * np.pi * t / 5)], -1)
+    trans = np.stack(
+        [
+            0.6 * np.sin(2 * np.pi * t / 3),
+            0.9 + 0.04 * np.sin(4 * np.pi * t),
+            0.4 * np.cos(2 * np.pi * t / 5),
+        ],
+        -1,
+    )
     return Motion(poses=poses.reshape(T, 72), trans=trans, fps=fps)
 
 
@@ -53,7 +62,9 @@ def test_bvh_structure_and_own_reader_round_trip(tmp_path: Path) -> None:
         smpl = JOINT_NAMES.index(name)
         parent = JOINT_NAMES[PARENTS[smpl]] if PARENTS[smpl] >= 0 else None
         assert (bvh.names[bvh.parents[j]] if bvh.parents[j] >= 0 else None) == parent
-    assert bvh.channels[0] == ["Xposition", "Yposition", "Zposition"] + [f"{a}rotation" for a in BVH_ROTATION_ORDER]
+    assert bvh.channels[0] == ["Xposition", "Yposition", "Zposition"] + [
+        f"{a}rotation" for a in BVH_ROTATION_ORDER
+    ]
     assert all(c == [f"{a}rotation" for a in BVH_ROTATION_ORDER] for c in bvh.channels[1:])
     assert bvh.num_frames == 45
     assert bvh.frame_time == pytest.approx(1 / 30, abs=1e-8)
@@ -116,6 +127,17 @@ def test_bvh_gimbal_pose_round_trip(tmp_path: Path) -> None:
     m = Motion(poses=poses.reshape(T, 72), trans=np.tile([0.0, 0.9, 0.0], (T, 1)))
     bvh = read_bvh(write_bvh(tmp_path / "g.bvh", m))
     assert np.abs(bvh.to_motion().joints() - m.joints()).max() < MM
+
+
+def test_bvh_to_motion_rejects_other_skeletons(tmp_path: Path) -> None:
+    text = (
+        write_bvh(tmp_path / "ok.bvh", make_dance(3)).read_text().replace("JOINT l_knee", "JOINT knee_left")
+    )
+    (tmp_path / "other.bvh").write_text(text)
+    bvh = read_bvh(tmp_path / "other.bvh")
+    assert "knee_left" in bvh.names and bvh.joint_positions().shape == (3, NUM_JOINTS, 3)
+    with pytest.raises(BvhFormatError, match=r"missing joints \['l_knee'\]"):
+        bvh.to_motion()
 
 
 def test_read_bvh_errors_name_the_line(tmp_path: Path) -> None:
@@ -182,7 +204,10 @@ def test_glb_structure_and_sampled_joints(tmp_path: Path) -> None:
     assert {n.mesh for n in g.nodes if n.mesh is not None} == set(range(len(g.meshes)))
 
     parent = {c: i for i, n in enumerate(g.nodes) for c in (n.children or [])}
-    outputs = {(c.target.node, c.target.path): _read_accessor(g, blob, anim.samplers[c.sampler].output) for c in anim.channels}
+    outputs = {
+        (c.target.node, c.target.path): _read_accessor(g, blob, anim.samplers[c.sampler].output)
+        for c in anim.channels
+    }
     ref = m.joints()
     for k in (0, 21, 49):
         pos = np.stack([_node_world(g, outputs, parent, i, k)[:3, 3] for i in joint_nodes])
@@ -192,12 +217,48 @@ def test_glb_structure_and_sampled_joints(tmp_path: Path) -> None:
 def _node_world(g, outputs: dict, parent: dict, i: int, k: int) -> np.ndarray:
     """World matrix of node ``i`` at keyframe ``k``: animated T/R where a channel exists, else the node's."""
     node = g.nodes[i]
-    t = outputs[(i, "translation")][k] if (i, "translation") in outputs else (node.translation or [0.0, 0.0, 0.0])
+    t = (
+        outputs[(i, "translation")][k]
+        if (i, "translation") in outputs
+        else (node.translation or [0.0, 0.0, 0.0])
+    )
     r = outputs[(i, "rotation")][k] if (i, "rotation") in outputs else (node.rotation or [0.0, 0.0, 0.0, 1.0])
     mat = np.eye(4)
     mat[:3, :3] = _quat_matrix(np.asarray(r, float)) * np.asarray(node.scale or [1.0, 1.0, 1.0], float)
     mat[:3, 3] = t
     return _node_world(g, outputs, parent, parent[i], k) @ mat if i in parent else mat
+
+
+def test_glb_mannequin_body(tmp_path: Path) -> None:
+    gl = pytest.importorskip("pygltflib")
+    pytest.importorskip("mannequin")
+    m = make_dance(20, seed=5)
+    g = gl.GLTF2().load(str(write_glb(tmp_path / "b.glb", m, body="mannequin")))
+    blob = g.binary_blob()
+    assert len(g.nodes) == glb_node_count(body="mannequin") == 48
+    names = [n.name for n in g.nodes]
+    parts = [n for n in g.nodes if n.name.startswith("body_")]
+    assert len(parts) == 22 and all(p.mesh is not None for p in parts)
+    anim = g.animations[0]
+    assert len(anim.channels) == NUM_JOINTS + 1
+    parent = {c: i for i, n in enumerate(g.nodes) for c in (n.children or [])}
+    outputs = {
+        (c.target.node, c.target.path): _read_accessor(g, blob, anim.samplers[c.sampler].output)
+        for c in anim.channels
+    }
+    k = 12
+    ref = m.joints()[k]
+    pos = np.stack([_node_world(g, outputs, parent, names.index(n), k)[:3, 3] for n in JOINT_NAMES])
+    assert np.abs(pos - ref).max() < MM
+    # the head part sits around the head joint, the left shin part between left knee and ankle
+    for part, lo_j, hi_j in (("body_head", "head", "head"), ("body_l_knee", "l_knee", "l_ankle")):
+        i = names.index(part)
+        prim = g.meshes[g.nodes[i].mesh].primitives[0]
+        local = _read_accessor(g, blob, prim.attributes.POSITION).astype(np.float64)
+        world = _node_world(g, outputs, parent, i, k)
+        centre = (world[:3, :3] @ local.mean(0)) + world[:3, 3]
+        mid = 0.5 * (ref[JOINT_NAMES.index(lo_j)] + ref[JOINT_NAMES.index(hi_j)])
+        assert np.linalg.norm(centre - mid) < 0.15, part
 
 
 def test_glb_without_floor(tmp_path: Path) -> None:
@@ -258,7 +319,17 @@ def test_json_round_trip_real_sample(tmp_path: Path, sample_motion_songs: list[P
 
 def _probe(path: Path) -> dict:
     out = subprocess.run(
-        ["ffprobe", "-v", "error", "-count_frames", "-show_streams", "-show_format", "-of", "json", str(path)],
+        [
+            "ffprobe",
+            "-v",
+            "error",
+            "-count_frames",
+            "-show_streams",
+            "-show_format",
+            "-of",
+            "json",
+            str(path),
+        ],
         check=True,
         capture_output=True,
         text=True,
@@ -286,7 +357,9 @@ def test_video_streams_frames_and_duration(tmp_path: Path) -> None:
 
     m = make_dance(60)
     lyrics = [LyricLine("hello there", 0.5, 1.5), LyricLine("second line", 1.5, 2.6)]
-    path = render_video(tmp_path / "v.mp4", m, audio=_tone(4.0), lyrics=lyrics, audio_offset=0.5, width=160, height=120)
+    path = render_video(
+        tmp_path / "v.mp4", m, audio=_tone(4.0), lyrics=lyrics, audio_offset=0.5, width=160, height=120
+    )
     info = _probe(path)
     video = [s for s in info["streams"] if s["codec_type"] == "video"]
     audio = [s for s in info["streams"] if s["codec_type"] == "audio"]
@@ -313,26 +386,90 @@ def test_video_frame_k_shows_motion_frame_k(tmp_path: Path) -> None:
     # the moving dancer makes frames half a second apart clearly different
     assert np.abs(frames[10] - frames[25]).mean() > 1.0
     for k in (5, 20, 40):
-        diffs = [np.abs(frames[k] - np.asarray(render_frame(m, j, width=160, height=120), np.int16)).mean() for j in (k - 1, k, k + 1)]
+        diffs = [
+            np.abs(frames[k] - np.asarray(render_frame(m, j, width=160, height=120), np.int16)).mean()
+            for j in (k - 1, k, k + 1)
+        ]
         assert int(np.argmin(diffs)) == 1, (k, diffs)
+
+
+def test_video_caption_follows_lyric_timing() -> None:
+    from pipelines.export.video import render_frame
+
+    m = make_dance(40)
+    lines = [LyricLine("caption here", 0.5, 1.0)]  # song time
+
+    def caption_band(k: int, offset: float) -> float:
+        kw = dict(width=160, height=120, audio_offset=offset)
+        with_l = np.asarray(render_frame(m, k, lyrics=lines, **kw), np.int16)
+        without = np.asarray(render_frame(m, k, **kw), np.int16)
+        return float(np.abs(with_l - without)[90:].mean())
+
+    assert caption_band(20, 0.0) > 1.0  # 0.667 s: the line is sung
+    assert caption_band(5, 0.0) == 0.0  # 0.167 s: before it
+    assert caption_band(5, 0.5) > 1.0  # frame 5 is song time 0.667 s when the motion starts at 0.5 s
+    assert caption_band(35, 0.0) == 0.0  # 1.167 s: after it
+
+
+def test_audio_segment_pads_before_the_song() -> None:
+    from pipelines.export.video import _audio_segment
+
+    seg = _audio_segment(np.ones((100, 2), np.float32), 100, "song", -0.2, 1.0, 30.0)
+    assert seg.shape == (100, 2)
+    assert (seg[:20] == 0).all() and (seg[20:] == 1).all()
+    with pytest.raises(ValueError, match="song is 1.000 s long"):
+        _audio_segment(np.ones((100, 1), np.float32), 100, "song", 0.1, 1.0, 30.0)
+
+
+@needs_ffmpeg
+def test_video_mannequin_style(tmp_path: Path) -> None:
+    pytest.importorskip("mannequin")
+    from pipelines.export.video import render_video
+
+    m = make_dance(30, amplitude=0.8)
+    path = render_video(tmp_path / "b.mp4", m, width=128, height=96, style="mannequin")
+    frames = _decode(path, 128, 96).astype(np.int16)
+    assert frames.shape[0] == 30
+    assert np.abs(frames[5] - frames[20]).mean() > 1.0
+    with pytest.raises(ValueError, match="unknown render style"):
+        render_video(tmp_path / "c.mp4", m, style="cartoon")
+    assert folder_listing(tmp_path) == ["b.mp4"]
 
 
 @needs_ffmpeg
 def test_video_audio_is_cut_at_the_offset(tmp_path: Path) -> None:
     from pipelines.export.video import render_video
 
-    sr = 16000
+    sr = 18000  # the JustLMD release rate, which AAC cannot store: it is resampled to 48 kHz
     audio = np.zeros(int(3.0 * sr), np.float32)
     audio[int(1.0 * sr) : int(1.2 * sr)] = 0.5  # a burst at song time 1.0 s
-    path = render_video(tmp_path / "v.mp4", make_dance(30), audio=(audio, sr), audio_offset=0.6, width=64, height=48)
+    path = render_video(
+        tmp_path / "v.mp4", make_dance(30), audio=(audio, sr), audio_offset=0.6, width=64, height=48
+    )
     pcm = subprocess.run(
-        ["ffmpeg", "-v", "error", "-i", str(path), "-vn", "-f", "f32le", "-ac", "1", "-ar", str(sr), "pipe:1"],
+        [
+            "ffmpeg",
+            "-v",
+            "error",
+            "-i",
+            str(path),
+            "-vn",
+            "-f",
+            "f32le",
+            "-ac",
+            "1",
+            "-ar",
+            str(sr),
+            "pipe:1",
+        ],
         check=True,
         capture_output=True,
     ).stdout
     y = np.abs(np.frombuffer(pcm, np.float32))
     onset = np.argmax(y > 0.1) / sr
     assert onset == pytest.approx(0.4, abs=0.03)  # song 1.0 s plays at video 0.4 s
+    audio_stream = [st for st in _probe(path)["streams"] if st["codec_type"] == "audio"][0]
+    assert audio_stream["sample_rate"] == "48000"
 
 
 @needs_ffmpeg
@@ -351,14 +488,14 @@ def test_video_errors_leave_nothing_behind(tmp_path: Path, monkeypatch: pytest.M
         video.render_video(blocker / "v.mp4", m, width=64, height=48)
 
     # a failure half-way through rendering removes the partial mp4 and kills ffmpeg
-    original = video._StickRenderer.frame
+    original = video._Renderer.frame
 
     def failing(self, k):
         if k == 20:
             raise RuntimeError("boom")
         return original(self, k)
 
-    monkeypatch.setattr(video._StickRenderer, "frame", failing)
+    monkeypatch.setattr(video._Renderer, "frame", failing)
     with pytest.raises(RuntimeError, match="boom"):
         video.render_video(tmp_path / "v.mp4", m, audio=_tone(3.0), width=64, height=48)
     assert folder_listing(tmp_path) == ["file"]
@@ -380,6 +517,8 @@ def test_cli_all_formats(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     for fmt in ("bvh", "glb", "json"):
         assert _cli(str(src), "--to", fmt) == 0
     assert sorted(folder_listing(tmp_path)) == ["dance.bvh", "dance.glb", "dance.npz", "dance.smplfull.json"]
+    # the EasyMocap file reads back (canonicalised by the reader, so compare shape and length)
+    assert Motion.load(tmp_path / "dance.smplfull.json").num_frames == 30
     # npz from the bvh we just wrote, back to the same joints
     assert _cli(str(tmp_path / "dance.bvh"), "--to", "npz", "--out", str(tmp_path / "from_bvh.npz")) == 0
     assert np.abs(Motion.load(tmp_path / "from_bvh.npz").joints() - m.joints()).max() < MM
@@ -407,7 +546,9 @@ def test_cli_errors_are_clean(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
 
     src = make_dance(90).save_npz(tmp_path / "dance.npz")
     sf.write(tmp_path / "short.wav", _tone(2.0)[0], 16000)
-    rc = _cli(str(src), "--to", "mp4", "--audio", str(tmp_path / "short.wav"), "--width", "64", "--height", "48")
+    rc = _cli(
+        str(src), "--to", "mp4", "--audio", str(tmp_path / "short.wav"), "--width", "64", "--height", "48"
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "short.wav is 2.000 s long but the motion needs 3.000 s" in err

@@ -527,3 +527,8 @@ def test_one_line_lrc_mentioning_a_file_name_is_content_not_a_path():
     assert lyrics_from_any("[00:01.00] lyrics.lrc")[0].text == "lyrics.lrc"
     with pytest.raises(FileNotFoundError):
         lyrics_from_any("does/not/exist.lrc")
+
+
+def test_json_list_of_lists_is_sniffed():
+    lines = read_lyrics('[["a", 1, 2], ["b", 2]]')
+    assert _times(lines) == [("a", 1.0, 2.0), ("b", 2.0, 2.0 + DEFAULT_LAST_LINE_SECONDS)]

@@ -78,25 +78,38 @@ KEYWORD_TEMPLATES: dict[str, tuple[str, ...]] = {
              "move it left {a}", "left and around {b}", "to the left now {a}"),
 }  # fmt: skip
 
-# Filler vocabulary (no keyword forms).
-SUBJECTS = ("we", "you", "I", "they", "everybody", "baby", "the city", "my heart", "the crowd")
-VERBS = ("dance", "move", "shine", "sing", "feel", "burn", "run", "dream", "glow", "ride", "sway",
-         "groove", "bounce", "spin", "swing", "shake", "jump", "roll", "call", "stay")  # fmt: skip
+# Filler vocabulary (no keyword forms). Subjects carry whether the verb takes an -s.
+SUBJECTS = (("we", False), ("you", False), ("I", False), ("they", False), ("everybody", True),
+            ("baby", True), ("the city", True), ("my heart", True), ("the crowd", True))  # fmt: skip
+# verb: (third person singular, gerund)
+VERBS = {
+    "dance": ("dances", "dancing"), "move": ("moves", "moving"), "shine": ("shines", "shining"),
+    "sing": ("sings", "singing"), "feel": ("feels", "feeling"), "burn": ("burns", "burning"),
+    "run": ("runs", "running"), "dream": ("dreams", "dreaming"), "glow": ("glows", "glowing"),
+    "ride": ("rides", "riding"), "sway": ("sways", "swaying"), "groove": ("grooves", "grooving"),
+    "bounce": ("bounces", "bouncing"), "spin": ("spins", "spinning"), "swing": ("swings", "swinging"),
+    "shake": ("shakes", "shaking"), "jump": ("jumps", "jumping"), "roll": ("rolls", "rolling"),
+    "call": ("calls", "calling"), "stay": ("stays", "staying"),
+}
+_KEEP = {"keep": ("keeps", "keeping")}  # fmt: skip
 PLACES = ("tonight", "all night", "in the light", "on the floor", "with me", "forever", "in the city",
           "to the rhythm", "to the music", "in the summer", "with the beat", "like a star", "again",
           "in the dark", "till the morning", "so bright", "together", "right now", "for you",
           "in the rain", "like fire", "on the radio", "all the time", "in my mind")  # fmt: skip
 SHORT_FILL = ("tonight", "now", "yeah", "oh", "baby", "again", "with me", "all night", "for you",
               "right now", "together", "so high", "hey", "oh oh", "")  # fmt: skip
+# {v}/{v2}: verbs agreeing with {s}; {g}: a gerund; {b}: a bare verb.
 FILLER_TEMPLATES = (
     "{s} {v} {p}",
     "{s} {v} and {v2} {p}",
     "oh {s} {v} {p}",
     "{s} {v} {p} {f}",
-    "let it {v} {p}",
+    "let it {b} {p}",
     "can you feel it {p}",
-    "{s} keep on {v}ing",
+    "{s} {k} on {g}",
     "{p} {s} {v}",
+    "we keep {g} {p}",
+    "{g} {p}",
 )
 
 _WORD_RE = re.compile(r"[a-z']+")
@@ -120,10 +133,10 @@ def keyword_of(text: str) -> str | None:
 
 def _check_vocabulary() -> None:
     filler = set()
-    for group in (SUBJECTS, VERBS, PLACES, SHORT_FILL, FILLER_TEMPLATES):
-        for item in group:
-            filler.update(_words(item.replace("{", " ").replace("}", " ")))
-    filler.update(w + "ing" for w in VERBS)
+    items = [s for s, _ in SUBJECTS] + list(PLACES) + list(SHORT_FILL) + list(FILLER_TEMPLATES)
+    items += [w for verb, forms in VERBS.items() for w in (verb, *forms)]
+    for item in items:
+        filler.update(_words(item.replace("{", " ").replace("}", " ")))
     clash = filler & set(KEYWORD_FORMS)
     if clash:
         raise RuntimeError(f"LMD-Synth filler vocabulary contains keyword forms: {sorted(clash)}")
@@ -154,13 +167,21 @@ class SynthLine:
 
 
 def filler_line(rng: np.random.Generator) -> str:
+    """A line with no gesture keyword."""
     t = str(rng.choice(FILLER_TEMPLATES))
-    v, v2 = rng.choice(VERBS, size=2, replace=False)
-    text = t.format(s=rng.choice(SUBJECTS), v=v, v2=v2, p=rng.choice(PLACES), f=rng.choice(SHORT_FILL))
+    verbs = sorted(VERBS)
+    v, v2 = (verbs[int(i)] for i in rng.choice(len(verbs), size=2, replace=False))
+    subj, singular = SUBJECTS[int(rng.integers(len(SUBJECTS)))]
+
+    def agree(verb: str) -> str:
+        return {**VERBS, **_KEEP}[verb][0] if singular else verb
+
+    text = t.format(s=subj, k=agree("keep"), v=agree(v), v2=agree(v2), b=v, g=VERBS[v][1], p=rng.choice(PLACES), f=rng.choice(SHORT_FILL))
     return re.sub(r"\s+", " ", text).strip()
 
 
 def keyword_line(keyword: str, rng: np.random.Generator) -> str:
+    """A line built around ``keyword`` (one of :data:`KEYWORDS`)."""
     t = str(rng.choice(KEYWORD_TEMPLATES[keyword]))
     text = t.format(a=rng.choice(SHORT_FILL), b=rng.choice(PLACES))
     return re.sub(r"\s+", " ", text).strip()

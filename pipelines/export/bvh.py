@@ -290,7 +290,9 @@ class BvhFile:
             want = JOINT_NAMES[PARENTS[j]] if PARENTS[j] >= 0 else None
             have = self.names[self.parents[fi]] if self.parents[fi] >= 0 else None
             if want != have:
-                raise BvhFormatError(f"{self.source}: joint {JOINT_NAMES[j]!r} has parent {have!r}, expected {want!r}")
+                raise BvhFormatError(
+                    f"{self.source}: joint {JOINT_NAMES[j]!r} has parent {have!r}, expected {want!r}"
+                )
         scale = self.unit_scale() if units == "auto" else _UNIT_SCALE[units]
         rot, pos = self.local_transforms()
         offsets_m = self.offsets[idx] / scale
@@ -356,7 +358,7 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
             raise BvhFormatError(f"{src}:{n}: expected {expect!r}, got {t!r}")
         return t, n
 
-    def number(n_hint: int) -> float:
+    def number() -> float:
         t, n = take()
         try:
             return float(t)
@@ -378,14 +380,15 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
         parents.append(parent)
         take("{")
         take("OFFSET")
-        offsets.append([number(n), number(n), number(n)])
+        offsets.append([number(), number(), number()])
         t, n = take("CHANNELS")
-        k = int(number(n))
+        k = int(number())
         chans = [take()[0] for _ in range(k)]
-        for c in chans:
-            if c.capitalize() not in _VALID_CHANNELS and c not in _VALID_CHANNELS:
+        norm = [c[:1].upper() + c[1:].lower() for c in chans]  # "XROTATION" / "xrotation" -> "Xrotation"
+        for c, nc in zip(chans, norm):
+            if nc not in _VALID_CHANNELS:
                 raise BvhFormatError(f"{src}:{n}: unknown channel {c!r} for joint {name!r}")
-        channels.append([c[0].upper() + c[1:].lower() for c in chans])
+        channels.append(norm)
         while True:
             t, n = take()
             u = t.upper()
@@ -395,12 +398,14 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
                 take("Site")
                 take("{")
                 take("OFFSET")
-                end_sites[me] = np.array([number(n), number(n), number(n)])
+                end_sites[me] = np.array([number(), number(), number()])
                 take("}")
             elif t == "}":
                 return
             else:
-                raise BvhFormatError(f"{src}:{n}: expected JOINT, End Site or '}}' in joint {name!r}, got {t!r}")
+                raise BvhFormatError(
+                    f"{src}:{n}: expected JOINT, End Site or '}}' in joint {name!r}, got {t!r}"
+                )
 
     take("ROOT")
     joint(-1)
@@ -408,6 +413,7 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
         raise BvhFormatError(f"{src}:{toks[pos][1]}: unexpected {toks[pos][0]!r} after the root joint")
 
     rest = lines[motion_line:]
+
     def header(i: int, key: str) -> str:
         if i >= len(rest) or not rest[i].strip().lower().startswith(key.lower()):
             raise BvhFormatError(f"{src}:{motion_line + i + 1}: expected '{key} ...'")

@@ -1,0 +1,26 @@
+# The bundled default model: the tiny denoiser trained on LMD-Synth (synthetic) on 2 CPU cores.
+# justlmd synth --out data/lmd-synth --hours 1 --seed 0
+# justlmd train --config configs/lmd_synth_tiny.yaml
+output_dir: runs/lmd-synth-tiny
+seed: 0
+max_steps: 20000
+time_limit_minutes: 55
+batch_size: 32
+learning_rate: 4.0e-4
+weight_decay: 0.02
+warmup_steps: 300
+ema_decay: 0.999
+drop_music_prob: 0.2
+drop_lyrics_prob: 0.3
+log_every: 50
+val_every: 1000
+checkpoint_every: 1000
+sample_steps: 20
+data:
+  data_dir: data/lmd-synth
+  config: clips
+  clip_frames: 150
+  stride_frames: 15
+  validation_fraction: 0.1
+model:
+  preset: tiny

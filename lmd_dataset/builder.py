@@ -1,0 +1,807 @@
+"""JustLMD as a ``datasets`` builder: typed motion, audio and timed-lyrics features.
+
+``data_dir`` is the root of a raw JustLMD download (or an LMD-Synth folder, same layout)::
+
+    <data_dir>/Songs_2020/<song>/audio.wav          full track (the release: stereo, 18 kHz)
+                                /lyrics.lrc         one line per row, ``[mm:ss.xxx] text``
+                                /sliced.json        ``{"mm:ss.xxx": text}`` 6 s lyric groups
+                                /smplfull.json      EasyMocap SMPL fit, 30 fps (or under
+                                                    ``output-smpl-3d/``)
+    <data_dir>/Songs_Test/<song>/...                the official test songs -> split "test"
+
+Files the builder does not know (LMD-Synth's ``synth.json`` sidecar, videos, ...) are ignored.
+
+Timing (DESIGN.md §2): motion frame 0 is the **first LRC timestamp** ``t0`` on the audio's
+clock, frame ``f`` is audio time ``t0 + f / 30`` s. Every time stored by the builder is in
+seconds; ``songs`` rows use the audio clock, clip rows are relative to the clip's first frame
+except ``start`` (audio clock).
+
+Motion is in the canonical world of :mod:`lmd_dataset.easymocap`: SMPL y-up, metres,
+right-handed, ground levelled at y = 0, ``trans`` = world position of the pelvis (joint 0).
+
+Configs:
+
+- ``songs``: one row per song (full motion, full-track audio by path, all lyric lines).
+- ``clips``: fixed windows of ``clip_frames`` (default 150 = 5 s) every ``stride_frames``
+  (default 15 = 0.5 s) with the matching audio excerpt, 35-d music features, the window's
+  lyrics and a per-frame active-line index.
+
+  The excerpt is stored as the bytes of a 16-bit PCM WAV at the track's own rate and channels
+  (``{"bytes", "path": "<song>_<frame>.wav"}``): it needs no encoder at build time, is embedded
+  in the Parquet export as is, and decodes with torchcodec (``row["audio"].get_all_samples()``
+  or ``row["audio"]["array"]``). Music features are computed once per song on the full track
+  and sliced (see ``_SongAudio.music``), as the pipeline computes them at inference.
+- ``sliced``: the release's 6 s lyric-anchored groups of ``sliced.json`` (one row per group
+  whose start lies inside the motion, clipped to the motion's end).
+
+Use::
+
+    from lmd_dataset.builder import JustLMD
+    b = JustLMD(config_name="clips", data_dir="/data/JustLMD", stride_frames=30)
+    b.download_and_prepare()
+    ds = b.as_dataset()            # DatasetDict: train / validation / test (empty ones omitted)
+
+or :func:`build_dataset`. The builder's ``datasets`` cache is keyed by the config, ``data_dir`` and
+:func:`cache_fingerprint` (the raw files' names, sizes and mtimes and the feature code), so an
+edited raw folder is rebuilt; ``download_mode="force_redownload"`` forces a rebuild.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import datasets
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "AUDIO_FILE",
+    "LYRICS_FILE",
+    "SLICED_FILE",
+    "MOTION_FILE",
+    "MOTION_SUBDIR",
+    "BadSongError",
+    "JustLMDConfig",
+    "JustLMD",
+    "SongSource",
+    "LoadedSong",
+    "find_songs",
+    "load_song",
+    "is_validation_song",
+    "assign_split",
+    "build_dataset",
+    "cache_fingerprint",
+    "songs_features",
+    "clips_features",
+    "sliced_features",
+]
+
+AUDIO_FILE = "audio.wav"
+LYRICS_FILE = "lyrics.lrc"
+SLICED_FILE = "sliced.json"
+MOTION_FILE = "smplfull.json"
+MOTION_SUBDIR = "output-smpl-3d"
+GROUP_PREFIX = "Songs_"
+TEST_GROUP = "Test"
+SYNTH_GROUP = "Synth"
+SYNTH_SIDECAR = "synth.json"  # LMD-Synth's ground truth; only its presence is looked at
+
+DEFAULT_CLIP_FRAMES = 150  # 5 s at 30 fps (EDGE)
+DEFAULT_STRIDE_FRAMES = 15  # 0.5 s (EDGE)
+DEFAULT_SLICED_SECONDS = 6.0  # the release's lyric-group window
+DEFAULT_VALIDATION_FRACTION = 0.1
+# The audio may end inside the last motion frame's 1/30 s (frame rounding when the release cut
+# the tracks); up to half a frame short is accepted and the excerpt is padded with silence.
+AUDIO_SHORTFALL_FRAMES = 0.5
+
+SPLIT_ORDER = ("train", "validation", "test")
+
+
+class BadSongError(ValueError):
+    """A raw song folder that cannot be built; the message names the song and the file.
+
+    Attributes: ``song`` (the song id), ``file`` (the offending path), ``problem`` (the detail).
+    """
+
+    def __init__(self, song: str, file: str | Path, problem: str):
+        self.song = str(song)
+        self.file = Path(file)
+        self.problem = problem
+        super().__init__(f"song '{song}': {self.file}: {problem}")
+
+
+# ----------------------------------------------------------------------------------------------
+# Features
+
+
+def _line_feature() -> dict:
+    return {
+        "text": datasets.Value("string"),
+        "start": datasets.Value("float64"),
+        "end": datasets.Value("float64"),
+    }
+
+
+def songs_features() -> datasets.Features:
+    """Features of the ``songs`` config (one row per song)."""
+    return datasets.Features(
+        {
+            "id": datasets.Value("string"),
+            "group": datasets.Value("string"),
+            "synthetic": datasets.Value("bool"),
+            "fps": datasets.Value("float32"),
+            "num_frames": datasets.Value("int32"),
+            "betas": datasets.List(datasets.Value("float32"), length=10),
+            "poses": datasets.Array2D(shape=(None, 72), dtype="float32"),
+            "trans": datasets.Array2D(shape=(None, 3), dtype="float32"),
+            "motion": datasets.Array2D(shape=(None, 151), dtype="float32"),
+            "audio": datasets.Audio(),
+            "audio_duration": datasets.Value("float64"),
+            "motion_offset": datasets.Value("float64"),
+            "lyrics": datasets.List(_line_feature()),
+            "words": datasets.List(_line_feature()),
+        }
+    )
+
+
+def _window_features(frames: int | None, clip_audio: bool) -> dict:
+    feats: dict[str, Any] = {
+        "song_id": datasets.Value("string"),
+        "group": datasets.Value("string"),
+        "synthetic": datasets.Value("bool"),
+        "start": datasets.Value("float64"),
+        "start_frame": datasets.Value("int32"),
+        "num_frames": datasets.Value("int32"),
+        "motion": datasets.Array2D(shape=(frames, 151), dtype="float32"),
+        "music": datasets.Array2D(shape=(frames, 35), dtype="float32"),
+    }
+    if clip_audio:
+        feats["audio"] = datasets.Audio()
+    feats["lyrics"] = datasets.List(_line_feature())
+    feats["words"] = datasets.List(_line_feature())
+    feats["line_index"] = datasets.List(datasets.Value("int32"), length=-1 if frames is None else frames)
+    return feats
+
+
+def clips_features(clip_frames: int = DEFAULT_CLIP_FRAMES, clip_audio: bool = True) -> datasets.Features:
+    """Features of the ``clips`` config (fixed ``clip_frames`` windows)."""
+    return datasets.Features(_window_features(clip_frames, clip_audio))
+
+
+def sliced_features(clip_audio: bool = True) -> datasets.Features:
+    """Features of the ``sliced`` config (the release's lyric groups; variable length)."""
+    feats = _window_features(None, clip_audio)
+    out: dict[str, Any] = {}
+    for k, v in feats.items():
+        out[k] = v
+        if k == "start_frame":
+            out["key"] = datasets.Value("string")
+            out["text"] = datasets.Value("string")
+    return datasets.Features(out)
+
+
+# ----------------------------------------------------------------------------------------------
+# Raw layout
+
+
+@dataclass
+class SongSource:
+    """Where one song's files are. ``sliced`` is None when the folder has no ``sliced.json``."""
+
+    song_id: str
+    group: str
+    folder: Path
+    audio: Path
+    lyrics: Path
+    motion: Path
+    sliced: Path | None
+    synthetic: bool
+
+
+def _group_name(folder: Path) -> str:
+    return folder.name[len(GROUP_PREFIX) :] if folder.name.startswith(GROUP_PREFIX) else folder.name
+
+
+def find_songs(
+    data_dir: str | Path, require_sliced: bool = False
+) -> tuple[list[SongSource], list[BadSongError]]:
+    """Scan ``data_dir/Songs_*/<song>/`` (sorted by group, then song id).
+
+    Returns ``(songs, problems)``: ``problems`` lists the folders that miss a required file
+    (``audio.wav``, ``lyrics.lrc``, ``smplfull.json`` at the root or under ``output-smpl-3d/``,
+    and ``sliced.json`` when ``require_sliced``). The caller raises or skips them.
+
+    Raises:
+        FileNotFoundError: ``data_dir`` is not a folder. ValueError: no ``Songs_*`` folder with a
+        song in it, or the same song id in two groups.
+    """
+    root = Path(data_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"raw JustLMD folder not found: {root}")
+    groups = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(GROUP_PREFIX))
+    songs: list[SongSource] = []
+    problems: list[BadSongError] = []
+    seen: dict[str, Path] = {}
+    for gdir in groups:
+        group = _group_name(gdir)
+        for folder in sorted(p for p in gdir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+            song_id = folder.name
+            if song_id in seen:
+                raise ValueError(
+                    f"song id '{song_id}' appears twice: {seen[song_id]} and {folder}; song ids must be unique"
+                )
+            seen[song_id] = folder
+            motion = folder / MOTION_FILE
+            if not motion.is_file() and (folder / MOTION_SUBDIR / MOTION_FILE).is_file():
+                motion = folder / MOTION_SUBDIR / MOTION_FILE
+            sliced = folder / SLICED_FILE
+            required = [folder / AUDIO_FILE, folder / LYRICS_FILE, motion]
+            if require_sliced:
+                required.append(sliced)
+            missing = [p for p in required if not p.is_file()]
+            if missing:
+                where = missing[0]
+                extra = f" (nor {MOTION_SUBDIR}/{MOTION_FILE})" if where == folder / MOTION_FILE else ""
+                problems.append(BadSongError(song_id, where, f"file missing{extra}"))
+                continue
+            synthetic = group.lower().startswith(SYNTH_GROUP.lower()) or (folder / SYNTH_SIDECAR).is_file()
+            songs.append(
+                SongSource(
+                    song_id=song_id,
+                    group=group,
+                    folder=folder,
+                    audio=folder / AUDIO_FILE,
+                    lyrics=folder / LYRICS_FILE,
+                    motion=motion,
+                    sliced=sliced if sliced.is_file() else None,
+                    synthetic=synthetic,
+                )
+            )
+    if not songs and not problems:
+        raise ValueError(
+            f"{root}: no song folders found; expected {GROUP_PREFIX}<group>/<song>/ with {AUDIO_FILE}, "
+            f"{LYRICS_FILE} and {MOTION_FILE}"
+        )
+    return songs, problems
+
+
+def is_validation_song(song_id: str, fraction: float) -> bool:
+    """The deterministic validation rule: the first 8 bytes of SHA-256(song id), read as a
+    fraction of 2**64, fall below ``fraction``. Stable across machines, Python versions and
+    additions of other songs (each song's split depends on its own id only)."""
+    digest = hashlib.sha256(song_id.encode("utf-8")).digest()
+    return int.from_bytes(digest[:8], "big") / 2.0**64 < fraction
+
+
+def assign_split(
+    source: SongSource,
+    validation_fraction: float = DEFAULT_VALIDATION_FRACTION,
+    validation_songs: Sequence[str] | None = None,
+) -> str:
+    """``"test"`` for ``Songs_Test``; ``"validation"`` for the ids in ``validation_songs`` (when
+    given) or else by :func:`is_validation_song`; ``"train"`` otherwise."""
+    if source.group.lower() == TEST_GROUP.lower():
+        return "test"
+    if validation_songs is not None:
+        return "validation" if source.song_id in set(validation_songs) else "train"
+    return "validation" if is_validation_song(source.song_id, validation_fraction) else "train"
+
+
+# ----------------------------------------------------------------------------------------------
+# Loading one song
+
+
+@dataclass
+class LoadedSong:
+    """A validated song, ready to be turned into rows.
+
+    Attributes:
+        source: its files.
+        motion: canonical :class:`~lmd_dataset.motion.Motion` (y-up world, 30 fps).
+        features: (T, 151) float32 motion features.
+        lines: lyric lines sorted by start, seconds on the audio clock (ends clipped to the audio).
+        motion_offset: ``t0``, seconds of audio at motion frame 0 (the first LRC timestamp).
+        audio_sr, audio_frames, audio_channels: the audio file's rate (Hz), length (samples)
+            and channel count.
+    """
+
+    source: SongSource
+    motion: Any
+    features: np.ndarray
+    lines: list
+    motion_offset: float
+    audio_sr: int
+    audio_frames: int
+    audio_channels: int
+
+    @property
+    def audio_duration(self) -> float:
+        return self.audio_frames / self.audio_sr
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.motion.num_frames)
+
+    @property
+    def fps(self) -> float:
+        return float(self.motion.fps)
+
+
+def _audio_info(source: SongSource) -> tuple[int, int, int]:
+    """(sample rate, number of samples, channels) without decoding when libsndfile can read it."""
+    try:
+        import soundfile
+
+        info = soundfile.info(str(source.audio))
+        if info.frames > 0 and info.samplerate > 0:
+            return int(info.samplerate), int(info.frames), int(info.channels)
+    except Exception:  # libsndfile's own error types; fall back to a full decode below
+        pass
+    from .music import load_audio
+
+    try:
+        y, sr = load_audio(source.audio, mono=False)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        raise BadSongError(source.song_id, source.audio, str(exc)) from exc
+    return int(sr), int(y.shape[-1]), int(y.shape[0])
+
+
+def load_song(source: SongSource) -> LoadedSong:
+    """Read and validate one song's motion, lyrics and audio header.
+
+    Raises:
+        BadSongError: naming the song and file, for a frame gap / NaN / malformed field in
+        ``smplfull.json`` (the frame is named), malformed lyrics or a line at or beyond the
+        audio's end (the line is named), an undecodable audio file, or audio that ends before
+        the motion does.
+    """
+    from .easymocap import load_smplfull, smplfit_to_motion
+    from .lyrics import read_lyrics
+
+    sr, n_samples, channels = _audio_info(source)
+    duration = n_samples / sr
+    try:
+        lines = read_lyrics(source.lyrics, duration=duration)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        raise BadSongError(source.song_id, source.lyrics, str(exc)) from exc
+    if not lines:
+        raise BadSongError(
+            source.song_id, source.lyrics, "no timed lyric line (motion frame 0 is the first LRC timestamp)"
+        )
+    t0 = float(lines[0].start)
+    try:
+        fit = load_smplfull(source.motion)
+        motion = smplfit_to_motion(fit)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        raise BadSongError(source.song_id, source.motion, str(exc)) from exc
+    needed = t0 + motion.num_frames / motion.fps
+    if duration < needed - AUDIO_SHORTFALL_FRAMES / motion.fps:
+        raise BadSongError(
+            source.song_id,
+            source.audio,
+            f"audio is shorter than the motion: it lasts {duration:.3f} s but the motion's "
+            f"{motion.num_frames} frames at {motion.fps:g} fps starting at the first lyric stamp "
+            f"{t0:.3f} s need {needed:.3f} s",
+        )
+    return LoadedSong(
+        source=source,
+        motion=motion,
+        features=np.ascontiguousarray(motion.features(), dtype=np.float32),
+        lines=lines,
+        motion_offset=t0,
+        audio_sr=sr,
+        audio_frames=n_samples,
+        audio_channels=channels,
+    )
+
+
+def read_sliced(source: SongSource) -> list[tuple[str, float, str]]:
+    """``sliced.json`` -> ``[(key "mm:ss.xxx", seconds, text)]`` in file order.
+
+    Raises BadSongError naming the file for invalid JSON, a non-timestamp key or a non-string text.
+    """
+    from .lyrics import parse_timestamp
+
+    path = source.sliced if source.sliced is not None else source.folder / SLICED_FILE
+    if not path.is_file():
+        raise BadSongError(source.song_id, path, "file missing (the 'sliced' config needs it)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8-sig"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BadSongError(source.song_id, path, f"not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise BadSongError(source.song_id, path, 'expected a JSON object {"mm:ss.xxx": "text", ...}')
+    out = []
+    for key, text in data.items():
+        try:
+            t = parse_timestamp(key)
+        except ValueError as exc:
+            raise BadSongError(source.song_id, path, f"key {key!r}: {exc}") from exc
+        if not isinstance(text, str):
+            raise BadSongError(
+                source.song_id, path, f"key {key!r}: expected a string, got {type(text).__name__}"
+            )
+        out.append((key, t, text))
+    return out
+
+
+class _SongAudio:
+    """A song's audio, for the clips' excerpts and the music features."""
+
+    def __init__(self, song: LoadedSong):
+        from .music import load_audio
+
+        try:
+            y, sr = load_audio(song.source.audio, mono=False)
+        except (ValueError, FileNotFoundError, OSError) as exc:
+            raise BadSongError(song.source.song_id, song.source.audio, str(exc)) from exc
+        self.sr = int(sr)
+        self.fps = song.fps
+        self.full = y
+        first = int(round(song.motion_offset * self.sr))
+        # The motion's span, padded with silence when the audio ends up to half a frame early.
+        span = int(round(song.num_frames / self.fps * self.sr))
+        seg = y[:, first : first + span]
+        if seg.shape[1] < span:
+            seg = np.pad(seg, ((0, 0), (0, span - seg.shape[1])))
+        self.samples = np.ascontiguousarray(seg, dtype=np.float32)
+        self.song = song
+
+    def music(self) -> np.ndarray:
+        """(T, 35) music features under the motion: computed once on the whole track, then sliced.
+
+        The track's first ``t0 mod 1/30`` s are dropped first, so that music frame ``K =
+        floor(t0 * 30)`` is centred exactly on motion frame 0 (librosa's frame f is centred at
+        f / 30 s); indexing the untrimmed track's features would be off by up to half a frame.
+        """
+        from .music import music_features
+
+        t0 = self.song.motion_offset
+        k = int(math.floor(t0 * self.fps + 1e-9))
+        lead = int(round((t0 - k / self.fps) * self.sr))
+        try:
+            # num_frames pads the end when the audio stops up to half a frame before the motion.
+            feats = music_features(self.full[:, lead:], self.sr, num_frames=k + self.song.num_frames)
+        except ValueError as exc:
+            raise BadSongError(self.song.source.song_id, self.song.source.audio, str(exc)) from exc
+        return np.ascontiguousarray(feats[k : k + self.song.num_frames])
+
+    def excerpt_wav(self, start_frame: int, num_frames: int) -> bytes:
+        """16-bit PCM WAV bytes of frames [start_frame, start_frame + num_frames), native rate and channels."""
+        import soundfile
+
+        a = int(round(start_frame / self.fps * self.sr))
+        n = int(round(num_frames / self.fps * self.sr))
+        seg = self.samples[:, a : a + n]
+        buf = io.BytesIO()
+        soundfile.write(buf, np.clip(seg.T, -1.0, 1.0), self.sr, format="WAV", subtype="PCM_16")
+        return buf.getvalue()
+
+
+def _line_dicts(lines) -> list[dict]:
+    return [{"text": ln.text, "start": float(ln.start), "end": float(ln.end)} for ln in lines]
+
+
+def _word_dicts(lines) -> list[dict]:
+    return [
+        {"text": w.text, "start": float(w.start), "end": float(w.end)}
+        for ln in lines
+        for w in (ln.words or ())
+    ]
+
+
+def song_row(song: LoadedSong) -> dict[str, Any]:
+    """The ``songs`` row of a loaded song (audio by absolute path)."""
+    m = song.motion
+    betas = m.betas if m.betas is not None else np.zeros(10, np.float32)
+    return {
+        "id": song.source.song_id,
+        "group": song.source.group,
+        "synthetic": song.source.synthetic,
+        "fps": song.fps,
+        "num_frames": song.num_frames,
+        "betas": np.asarray(betas, np.float32).reshape(10),
+        "poses": m.poses.astype(np.float32),
+        "trans": m.trans.astype(np.float32),
+        "motion": song.features,
+        "audio": str(song.source.audio.resolve()),
+        "audio_duration": song.audio_duration,
+        "motion_offset": song.motion_offset,
+        "lyrics": _line_dicts(song.lines),
+        "words": _word_dicts(song.lines),
+    }
+
+
+def window_row(
+    song: LoadedSong,
+    audio: _SongAudio,
+    music: np.ndarray,
+    start_frame: int,
+    num_frames: int,
+    with_audio: bool,
+) -> dict[str, Any]:
+    """A clip row: frames [start_frame, start_frame + num_frames) of the song."""
+    from .lyrics import frame_line_index, window_lines
+
+    fps = song.fps
+    start = song.motion_offset + start_frame / fps
+    lines = window_lines(song.lines, start, start + num_frames / fps)
+    row: dict[str, Any] = {
+        "song_id": song.source.song_id,
+        "group": song.source.group,
+        "synthetic": song.source.synthetic,
+        "start": start,
+        "start_frame": int(start_frame),
+        "num_frames": int(num_frames),
+        "motion": song.features[start_frame : start_frame + num_frames],
+        "music": music[start_frame : start_frame + num_frames],
+    }
+    if with_audio:
+        row["audio"] = {
+            "bytes": audio.excerpt_wav(start_frame, num_frames),
+            "path": f"{song.source.song_id}_{start_frame:06d}.wav",
+        }
+    row["lyrics"] = _line_dicts(lines)
+    row["words"] = _word_dicts(lines)
+    row["line_index"] = frame_line_index(lines, num_frames, fps=fps, t0=0.0).astype(np.int32)
+    return row
+
+
+def clip_starts(num_frames: int, clip_frames: int, stride_frames: int) -> list[int]:
+    """First frames of the full windows: 0, stride, 2 stride, ... while the window fits."""
+    return list(range(0, num_frames - clip_frames + 1, stride_frames))
+
+
+# ----------------------------------------------------------------------------------------------
+# The builder
+
+
+@dataclass
+class JustLMDConfig(datasets.BuilderConfig):
+    """Config of :class:`JustLMD`. ``name`` is ``songs``, ``clips`` or ``sliced``.
+
+    Attributes:
+        clip_frames: ``clips`` window length in frames (30 fps; default 150 = 5 s).
+        stride_frames: ``clips`` hop between windows in frames (default 15 = 0.5 s).
+        sliced_seconds: ``sliced`` window length in seconds (the release: 6).
+        validation_fraction: share of non-test songs put in validation by the hash rule
+            (:func:`is_validation_song`); 0 disables validation.
+        validation_songs: explicit validation song ids (overrides ``validation_fraction``).
+        skip_bad_songs: log a warning and skip a bad song folder instead of raising.
+        clip_audio: store the audio excerpt in ``clips`` / ``sliced`` rows.
+    """
+
+    clip_frames: int = DEFAULT_CLIP_FRAMES
+    stride_frames: int = DEFAULT_STRIDE_FRAMES
+    sliced_seconds: float = DEFAULT_SLICED_SECONDS
+    validation_fraction: float = DEFAULT_VALIDATION_FRACTION
+    validation_songs: tuple[str, ...] | None = None
+    skip_bad_songs: bool = False
+    clip_audio: bool = True
+
+    def check(self) -> None:
+        """Validate the parameters (they may be set after construction by ``datasets``)."""
+        if self.name not in ("songs", "clips", "sliced"):
+            raise ValueError(f"unknown JustLMD config {self.name!r}: expected 'songs', 'clips' or 'sliced'")
+        for attr in ("clip_frames", "stride_frames"):
+            value = getattr(self, attr)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{attr} must be a positive whole number of frames, got {value!r}")
+        if not (isinstance(self.sliced_seconds, int | float) and self.sliced_seconds > 0):
+            raise ValueError(f"sliced_seconds must be > 0, got {self.sliced_seconds!r}")
+        f = self.validation_fraction
+        if not (isinstance(f, int | float) and 0.0 <= f < 1.0 and math.isfinite(f)):
+            raise ValueError(f"validation_fraction must be in [0, 1), got {f!r}")
+        if self.validation_songs is not None:
+            if isinstance(self.validation_songs, str):
+                raise ValueError("validation_songs must be a list of song ids, not one string")
+            self.validation_songs = tuple(str(s) for s in self.validation_songs)
+
+
+class JustLMD(datasets.GeneratorBasedBuilder):
+    """The JustLMD dataset (music, timed lyrics, SMPL dance) from its raw layout.
+
+    See the module docstring for the layout, configs and timing; :func:`songs_features`,
+    :func:`clips_features`, :func:`sliced_features` for the schemas.
+    """
+
+    BUILDER_CONFIG_CLASS = JustLMDConfig
+    BUILDER_CONFIGS = [
+        JustLMDConfig(
+            name="songs", description="One row per song: full motion, full-track audio, timed lyrics."
+        ),
+        JustLMDConfig(
+            name="clips",
+            description="Fixed windows (default 150 frames = 5 s, stride 15) with audio, music features, lyrics.",
+        ),
+        JustLMDConfig(name="sliced", description="The release's 6 s lyric-anchored groups of sliced.json."),
+    ]
+    DEFAULT_CONFIG_NAME = "songs"
+    # Rows hold whole songs or clips with audio bytes: keep Arrow batches small in memory.
+    DEFAULT_WRITER_BATCH_SIZE = 16
+
+    config: JustLMDConfig
+
+    def __init__(self, *args, dataset_name: str | None = "justlmd", **kwargs):
+        data_dir = kwargs.get("data_dir")
+        if kwargs.get("hash") is None and data_dir and Path(data_dir).is_dir():
+            # datasets keys its cache by config and data_dir only; this makes an edited raw folder
+            # or a change to the feature code rebuild instead of returning stale rows.
+            kwargs["hash"] = cache_fingerprint(data_dir)
+        super().__init__(*args, dataset_name=dataset_name, **kwargs)
+        #: (song id, reason) of the songs skipped by ``skip_bad_songs`` during the last build.
+        self.skipped: list[tuple[str, str]] = []
+
+    def _info(self) -> datasets.DatasetInfo:
+        self.config.check()
+        if self.config.name == "songs":
+            features = songs_features()
+        elif self.config.name == "clips":
+            features = clips_features(self.config.clip_frames, self.config.clip_audio)
+        else:
+            features = sliced_features(self.config.clip_audio)
+        from .hub_export import CITATION
+
+        return datasets.DatasetInfo(
+            description=self.config.description or "JustLMD",
+            features=features,
+            citation=CITATION,
+            license="mit",
+        )
+
+    def _bad(self, err: BadSongError) -> None:
+        if not self.config.skip_bad_songs:
+            raise err
+        logger.warning("skipping %s", err)
+        self.skipped.append((err.song, str(err)))
+
+    def _split_generators(self, dl_manager) -> list[datasets.SplitGenerator]:
+        if not self.config.data_dir:
+            raise ValueError(
+                "JustLMD needs data_dir: the raw folder that holds Songs_*/<song>/ "
+                "(e.g. JustLMD(config_name='songs', data_dir='/data/JustLMD'))"
+            )
+        self.skipped = []
+        root = Path(self.config.data_dir).expanduser().resolve()
+        songs, problems = find_songs(root, require_sliced=self.config.name == "sliced")
+        for err in problems:
+            self._bad(err)
+        if not songs:
+            raise ValueError(f"{root}: no usable song folder (all {len(problems)} skipped as bad)")
+        if self.config.validation_songs is not None:
+            known = {s.song_id: s for s in songs} | {p.song: None for p in problems}
+            unknown = [s for s in self.config.validation_songs if s not in known]
+            if unknown:
+                raise ValueError(f"validation_songs not found under {root}: {', '.join(unknown)}")
+            test = [s for s in self.config.validation_songs if known[s] and assign_split(known[s]) == "test"]
+            if test:
+                raise ValueError(f"validation_songs are test songs ({TEST_GROUP} group): {', '.join(test)}")
+        by_split: dict[str, list[SongSource]] = {k: [] for k in SPLIT_ORDER}
+        for s in songs:
+            split = assign_split(s, self.config.validation_fraction, self.config.validation_songs)
+            by_split[split].append(s)
+        return [
+            datasets.SplitGenerator(name=name, gen_kwargs={"songs": by_split[name], "split": name})
+            for name in SPLIT_ORDER
+            if by_split[name]
+        ]
+
+    def _download_and_prepare(self, dl_manager, verification_mode, **prepare_split_kwargs):
+        try:
+            super()._download_and_prepare(dl_manager, verification_mode, **prepare_split_kwargs)
+        except datasets.exceptions.DatasetGenerationError as exc:
+            # datasets wraps every generator error in a generic message; the user needs ours,
+            # which names the song and the file.
+            if isinstance(exc.__cause__, BadSongError):
+                raise exc.__cause__ from None
+            raise
+
+    def _generate_examples(self, songs: list[SongSource], split: str) -> Iterator[tuple[str, dict[str, Any]]]:
+        from datasets.utils.tqdm import tqdm
+
+        cfg = self.config
+        for source in tqdm(songs, desc=f"JustLMD {cfg.name} ({split})", unit="song", leave=False):
+            try:
+                rows = list(self._song_rows(source))
+            except BadSongError as err:
+                self._bad(err)
+                continue
+            yield from rows
+
+    def _song_rows(self, source: SongSource) -> Iterator[tuple[str, dict[str, Any]]]:
+        """All rows of one song, computed before any is yielded so a bad song yields nothing."""
+        cfg = self.config
+        sliced = read_sliced(source) if cfg.name == "sliced" else None
+        song = load_song(source)
+        if cfg.name == "songs":
+            yield source.song_id, song_row(song)
+            return
+        audio = _SongAudio(song)
+        music = audio.music()
+        if cfg.name == "clips":
+            starts = clip_starts(song.num_frames, cfg.clip_frames, cfg.stride_frames)
+            if not starts:
+                logger.warning(
+                    "song '%s' has %d frames, fewer than one %d-frame clip: no clips",
+                    source.song_id,
+                    song.num_frames,
+                    cfg.clip_frames,
+                )
+            for f in starts:
+                yield (
+                    f"{source.song_id}/{f:06d}",
+                    window_row(song, audio, music, f, cfg.clip_frames, cfg.clip_audio),
+                )
+            return
+        window = int(round(cfg.sliced_seconds * song.fps))
+        for key, t, text in sliced or []:
+            f = int(round((t - song.motion_offset) * song.fps))
+            if f < 0 or f >= song.num_frames:
+                continue  # the group starts before or after the motion
+            n = min(window, song.num_frames - f)
+            row = window_row(song, audio, music, f, n, cfg.clip_audio)
+            row["key"] = key
+            row["text"] = text
+            yield f"{source.song_id}/{key}", row
+
+
+# The modules whose code decides the rows: a change to any of them invalidates cached builds.
+_CODE_MODULES = (
+    "builder.py",
+    "easymocap.py",
+    "motion.py",
+    "rotations.py",
+    "kinematics.py",
+    "skeleton.py",
+    "lyrics.py",
+    "music.py",
+)
+
+
+def cache_fingerprint(data_dir: str | Path) -> str:
+    """16 hex digits of SHA-256 over the raw song files' names, sizes and modification times and
+    the source of the modules that compute the rows. Stat calls only: no file is read."""
+    h = hashlib.sha256()
+    root = Path(data_dir)
+    for group in sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(GROUP_PREFIX)):
+        for path in sorted(group.rglob("*")):
+            if path.is_file():
+                st = path.stat()
+                h.update(f"{path.relative_to(root).as_posix()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+    here = Path(__file__).resolve().parent
+    for name in _CODE_MODULES:
+        f = here / name
+        if f.is_file():
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build_dataset(
+    data_dir: str | Path,
+    config_name: str = "songs",
+    cache_dir: str | Path | None = None,
+    force: bool = False,
+    **config_kwargs,
+) -> datasets.DatasetDict:
+    """Build (or reuse from the cache) a config and return its :class:`datasets.DatasetDict`.
+
+    ``config_kwargs`` are :class:`JustLMDConfig` fields (``clip_frames=90``, ...). ``force``
+    regenerates even when the cache holds this config for this ``data_dir``.
+    """
+    builder = JustLMD(
+        config_name=config_name,
+        data_dir=str(Path(data_dir).expanduser().resolve()),
+        cache_dir=None if cache_dir is None else str(cache_dir),
+        **config_kwargs,
+    )
+    builder.download_and_prepare(download_mode="force_redownload" if force else None)
+    return builder.as_dataset()

@@ -1,0 +1,402 @@
+"""Export a built JustLMD config to the script-free Hugging Face Hub layout.
+
+Layout written (atomically: into a temporary folder beside ``out_dir``, renamed at the end)::
+
+    <out_dir>/README.md                                 dataset card (YAML front matter + prose)
+    <out_dir>/data/<split>-00000-of-0000N.parquet      shards, audio bytes embedded
+
+``datasets.load_dataset(str(out_dir))`` (also ``streaming=True``) then returns the builder's
+features and values: the features are stored both in each shard's Arrow schema metadata and in
+the card's ``dataset_info``. Audio referenced by path (the ``songs`` config) is read and
+embedded with ``datasets.table.embed_table_storage``, as ``push_to_hub`` does; its ``path``
+becomes the file's base name.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import datasets
+import pyarrow as pa
+import pyarrow.parquet as pq
+import yaml
+
+from .io_utils import atomic_dir
+
+__all__ = ["CITATION", "FIELD_DOCS", "export_to_hub_layout", "dataset_card"]
+
+CITATION = """@misc{yin2023justlmd,
+  title         = {Music- and Lyrics-driven Dance Synthesis},
+  author        = {Yin, Wenjie and Yao, Qingyuan and Yu, Yi and Yin, Hang and Kragic, Danica and Bj{\\"o}rkman, M{\\aa}rten},
+  year          = {2023},
+  eprint        = {2310.00455},
+  archivePrefix = {arXiv}
+}"""
+
+SPLIT_ORDER = ("train", "validation", "test")
+# Parquet row groups are the unit a streaming reader fetches: keep them around this size.
+ROW_GROUP_BYTES = 64 * 2**20
+
+_LINE = "`{text, start, end}`: text (str), start and end in seconds (float64)"
+
+#: One description per column, with units and frame rates. The card lists every column of the
+#: exported features from here (a column without an entry is an error).
+FIELD_DOCS: dict[str, str] = {
+    "id": "Song id: the raw folder name.",
+    "song_id": "Id of the song the clip comes from (the `id` of the `songs` config).",
+    "group": "Release group, from the folder `Songs_<group>/`: `2020`, `2021`, `2022` (Just Dance game year), "
+    "`Test` (the official held-out songs), `Synth` (LMD-Synth).",
+    "synthetic": "True for LMD-Synth songs (generated music, lyrics and dance; NOT real people dancing).",
+    "fps": "Motion frame rate in frames per second (30).",
+    "num_frames": "Number of motion frames T (`songs`: the number of frames in `smplfull.json`).",
+    "betas": "SMPL shape coefficients (10,), float32, constant per song, as fitted by EasyMocap. Carried "
+    "along only: joint positions use the mean SMPL skeleton.",
+    "poses": "SMPL pose (T, 72) float32, axis-angle in radians, 24 joints x 3, joint-major; joint 0 is the "
+    "global orientation in the y-up world (EasyMocap's camera-space `Rh` folded in).",
+    "trans": "World position of the pelvis (joint 0), (T, 3) float32, metres, y-up, ground at y = 0, "
+    "x/z centred on the song's mean.",
+    "motion": "151-d motion features (T, 151) float32 at 30 fps: [0:4] foot contacts of l_ankle, r_ankle, "
+    "l_foot, r_foot (1.0 where the joint moves less than 0.01 m to the next frame); [4:7] pelvis position "
+    "in metres (= `trans`); [7:151] for each of the 24 joints the first two columns of its local rotation "
+    "matrix (joint j at 7+6j:13+6j, `[R[:,0], R[:,1]]`; joint 0 = global orientation).",
+    "audio": "Audio (`datasets.Audio`, decoded with torchcodec: `a['array']`, `a['sampling_rate']`). "
+    "`songs`: the full, untrimmed track (the release: stereo 18 kHz WAV). `clips`/`sliced`: the excerpt "
+    "under the clip's frames, 16-bit PCM WAV at the track's rate and channels.",
+    "audio_duration": "Length of the audio track in seconds.",
+    "motion_offset": "Seconds of audio at motion frame 0 = the first LRC timestamp t0; frame f is audio time "
+    "t0 + f / fps.",
+    "lyrics": f"Lyric lines {_LINE}. `songs`: every line of `lyrics.lrc`, sorted by start, on the audio's "
+    "clock (a line ends where the next one starts, the last after 4 s, clipped to the audio; an empty text "
+    "is a silence marker). Clips: the non-empty lines overlapping the window, clipped to it, times relative "
+    "to the clip's first frame.",
+    "words": f"Word timing {_LINE}, from enhanced LRC `<mm:ss.xx>` stamps; same clock as `lyrics`. Empty when "
+    "the LRC has only line timing (the whole JustLMD release).",
+    "start": "Audio time of the clip's first frame in seconds (t0 + start_frame / 30).",
+    "start_frame": "Index of the clip's first frame in the song's motion.",
+    "key": "The `sliced.json` key of the group (`mm:ss.xxx`, audio clock).",
+    "text": "The `sliced.json` text of the group (the release's joined lyric lines).",
+    "music": "35-d music features (T, 35) float32 at 30 fps (EDGE baseline, librosa at 15360 Hz, hop 512): "
+    "[0] onset envelope, [1:21] MFCC, [21:33] chroma CENS, [33] onset-peak one-hot, [34] beat one-hot. "
+    "Computed once per song on the full track (its first t0 mod 1/30 s dropped so that a feature frame is "
+    "centred on motion frame 0) and sliced: row f is centred on motion frame f.",
+    "line_index": "Per-frame index (T,) int32 into this row's `lyrics` of the line sung at that frame "
+    "(frame f is `start + f / 30`), -1 where no line is sung.",
+}
+
+CONFIG_DOCS = {
+    "songs": "one row per song: the whole motion, the full track and all timed lyrics",
+    "clips": "fixed-length windows of the motion with the matching audio excerpt, music features and lyrics",
+    "sliced": "the release's 6 s lyric-anchored groups of `sliced.json`, each a window starting at its key "
+    "time, clipped to the motion",
+}
+
+
+def _split_names(dataset_dict: datasets.DatasetDict) -> list[str]:
+    names = [s for s in SPLIT_ORDER if s in dataset_dict]
+    return names + sorted(s for s in dataset_dict if s not in SPLIT_ORDER)
+
+
+def _audio_columns(features: datasets.Features) -> list[str]:
+    return [k for k, v in features.items() if isinstance(v, datasets.Audio)]
+
+
+def _estimate_bytes(ds: datasets.Dataset) -> int:
+    """Arrow size plus the audio files that embedding will pull in."""
+    total = int(ds.data.nbytes)
+    for col in _audio_columns(ds.features):
+        for chunk in ds.data.column(col).chunks:
+            # Only the path of rows without bytes: never copy embedded audio into Python objects.
+            no_bytes = chunk.field("bytes").is_null()
+            for path in chunk.field("path").filter(no_bytes).to_pylist():
+                if path and os.path.isfile(path):
+                    total += os.path.getsize(path)
+    return total
+
+
+def _parse_size(size: int | str) -> int:
+    if isinstance(size, int):
+        return size
+    from datasets.utils.py_utils import convert_file_size_to_int
+
+    return int(convert_file_size_to_int(size))
+
+
+def _write_shard(shard: datasets.Dataset, path: Path, rows_per_group: int) -> int:
+    """Write one shard with embedded audio; returns the Arrow bytes written."""
+    from datasets.table import embed_table_storage
+
+    schema = shard.features.arrow_schema
+    written = 0
+    with pq.ParquetWriter(str(path), schema=schema) as writer:
+        for table in shard.with_format("arrow").iter(batch_size=rows_per_group):
+            table = embed_table_storage(table)
+            table = (
+                pa.Table.from_batches(table.to_batches(), schema=schema) if table.schema != schema else table
+            )
+            writer.write_table(table, row_group_size=rows_per_group)
+            written += table.nbytes
+    return written
+
+
+def _size_category(n: int) -> str:
+    for limit, name in (
+        (1_000, "n<1K"),
+        (10_000, "1K<n<10K"),
+        (100_000, "10K<n<100K"),
+        (1_000_000, "100K<n<1M"),
+    ):
+        if n < limit:
+            return name
+    return "n>1M"
+
+
+def dataset_card(
+    config_name: str,
+    features: datasets.Features,
+    splits: dict[str, dict[str, int]],
+    synthetic: str,
+    config_params: dict[str, Any] | None = None,
+    pretty_name: str | None = None,
+    license: str = "mit",
+    source: str | None = None,
+) -> str:
+    """The ``README.md`` text: YAML front matter (``configs``, ``dataset_info``, licence, tags) and prose.
+
+    ``splits`` maps split name -> ``{"num_examples", "num_bytes", "num_shards"}``; ``synthetic`` is
+    ``"all"``, ``"some"`` or ``"none"`` (rows with ``synthetic=True``).
+    """
+    missing = [k for k in features if k not in FIELD_DOCS]
+    if missing:
+        raise ValueError(f"no description for the column(s) {missing}: add them to FIELD_DOCS")
+    is_synth = synthetic != "none"
+    if pretty_name is None:
+        pretty_name = f"{'LMD-Synth (SYNTHETIC)' if synthetic == 'all' else 'JustLMD'} — {config_name}"
+    tags = ["dance", "motion-generation", "3d-motion", "smpl", "music", "lyrics", "justlmd"]
+    if is_synth:
+        tags.append("synthetic")
+    total = sum(s["num_examples"] for s in splits.values())
+    meta = {
+        "pretty_name": pretty_name,
+        "license": license,
+        "language": ["en"],
+        "task_categories": ["other"],
+        "tags": tags,
+        "size_categories": [_size_category(total)],
+        "configs": [
+            {
+                "config_name": config_name,
+                "default": True,
+                "data_files": [{"split": s, "path": f"data/{s}-*"} for s in splits],
+            }
+        ],
+        "dataset_info": {
+            "config_name": config_name,
+            "features": features._to_yaml_list(),
+            "splits": [
+                {"name": s, "num_bytes": int(v["num_bytes"]), "num_examples": int(v["num_examples"])}
+                for s, v in splits.items()
+            ],
+            "dataset_size": int(sum(v["num_bytes"] for v in splits.values())),
+        },
+    }
+    front = yaml.safe_dump(meta, sort_keys=False, allow_unicode=True, width=1000)
+    out: list[str] = ["---", front.rstrip(), "---", "", f"# {pretty_name}", ""]
+    if is_synth:
+        share = "EVERY ROW" if synthetic == "all" else "SOME ROWS (those with `synthetic = True`)"
+        out += [
+            "> **SYNTHETIC DATA.** "
+            f"{share} of this dataset come from **LMD-Synth**, generated by the JustLMD toolkit: the music "
+            "is rendered from generated MIDI, the lyrics are generated text and the dance is procedurally "
+            "generated SMPL motion. It is **not** motion capture of people dancing and **not** the JustLMD "
+            "release. Use it to test and benchmark (its beats and lyric gestures are known by "
+            "construction), never as evidence about real dance.",
+            "",
+        ]
+    out += [
+        f"This is the `{config_name}` configuration of the JustLMD dataset layout ({CONFIG_DOCS[config_name]}), "
+        "exported by `justlmd prepare` from the raw folder layout (`Songs_*/<song>/audio.wav, lyrics.lrc, "
+        "sliced.json, smplfull.json`). JustLMD (Yin et al.) pairs 3D dance motion, fitted with EasyMocap to "
+        "Just Dance videos, with the songs' music and hand-timed English lyrics.",
+        "",
+    ]
+    if source:
+        out += [f"Source: {source}", ""]
+    out += [
+        "```python",
+        "from datasets import load_dataset",
+        'ds = load_dataset("<this folder or repo id>")  # also streaming=True',
+        'ds = ds.with_format("torch")                   # motion -> (T, 151) float32 tensors',
+        "```",
+        "",
+        "## Splits",
+        "",
+        "| split | rows | shards |",
+        "|---|---:|---:|",
+    ]
+    out += [f"| {s} | {v['num_examples']} | {v['num_shards']} |" for s, v in splits.items()]
+    out += [
+        "",
+        "`test` holds the official held-out songs (`Songs_Test/`). `validation` is a deterministic set of "
+        "other songs: an explicit list, or the songs whose SHA-256(id) read as a fraction of 2^64 falls below "
+        "the validation fraction. A split with no songs is omitted.",
+        "",
+    ]
+    if config_params:
+        out += ["Build parameters: " + ", ".join(f"`{k}={v!r}`" for k, v in config_params.items()) + ".", ""]
+    out += [
+        "## Conventions",
+        "",
+        "- **Frame rate**: motion, music features and `line_index` are at **30 fps**.",
+        "- **Time**: seconds. Motion frame 0 is the song's first LRC timestamp t0 on the audio's clock; frame f "
+        "is audio time t0 + f / 30. `songs` rows keep every time on the audio's clock; clip rows give their "
+        "`start` on the audio's clock and their lyric times relative to their first frame.",
+        "- **Coordinates**: SMPL-native world, **y-up**, metres, right-handed, ground levelled at **y = 0** "
+        "(the release's tilted monocular camera space is rotated 180 deg about x, the ground plane fitted "
+        "through the feet is levelled and put at y = 0), x/z centred per song.",
+        "- **Skeleton**: the 24 SMPL joints (0 pelvis, 1 l_hip, 2 r_hip, 3 spine1, 4 l_knee, 5 r_knee, "
+        "6 spine2, 7 l_ankle, 8 r_ankle, 9 spine3, 10 l_foot, 11 r_foot, 12 neck, 13 l_collar, 14 r_collar, "
+        "15 head, 16 l_shoulder, 17 r_shoulder, 18 l_elbow, 19 r_elbow, 20 l_wrist, 21 r_wrist, 22 l_hand, "
+        "23 r_hand). **`trans` is the world position of the pelvis (joint 0)**; every other joint follows by "
+        "forward kinematics with the mean SMPL rest offsets (`lmd_dataset.kinematics`).",
+        "",
+        "## Fields",
+        "",
+        "| field | type | description |",
+        "|---|---|---|",
+    ]
+    for name, feat in features.items():
+        out.append(f"| `{name}` | `{_type_str(feat)}` | {FIELD_DOCS[name]} |")
+    out += [
+        "",
+        "## Licence",
+        "",
+        f"`{license}`. "
+        + (
+            "LMD-Synth is generated by the toolkit."
+            if synthetic == "all"
+            else "The JustLMD release is distributed under the MIT licence; the songs' audio remains the "
+            "property of its rights holders."
+        ),
+        "",
+        "## Citation",
+        "",
+        "```bibtex",
+        CITATION,
+        "```",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def _type_str(feat: Any) -> str:
+    if isinstance(feat, datasets.Array2D):
+        return f"Array2D({tuple(feat.shape)}, {feat.dtype})".replace("None", "T")
+    if isinstance(feat, datasets.Value):
+        return feat.dtype
+    if isinstance(feat, datasets.Audio):
+        return "Audio"
+    if isinstance(feat, datasets.List):
+        inner = feat.feature
+        if isinstance(inner, dict):
+            return "List({" + ", ".join(inner) + "})"
+        length = "" if feat.length == -1 else f", length={feat.length}"
+        return f"List({_type_str(inner)}{length})"
+    return type(feat).__name__
+
+
+def export_to_hub_layout(
+    dataset_dict: datasets.DatasetDict,
+    out_dir: str | Path,
+    config_name: str,
+    *,
+    max_shard_size: int | str = "500MB",
+    overwrite: bool = False,
+    config_params: dict[str, Any] | None = None,
+    pretty_name: str | None = None,
+    license: str = "mit",
+    source: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Write ``dataset_dict`` as Parquet shards + dataset card into ``out_dir`` (atomic).
+
+    Args:
+        dataset_dict: split name -> :class:`datasets.Dataset` (the builder's ``as_dataset()``).
+        out_dir: the folder to create; must be absent or empty unless ``overwrite``.
+        config_name: ``songs``, ``clips`` or ``sliced`` (the card's config name and docs).
+        max_shard_size: upper bound on a shard's uncompressed size, audio included (bytes or
+            ``"500MB"``); a split is cut into ``ceil(size / max_shard_size)`` shards of contiguous rows.
+        config_params: build parameters to list in the card.
+        pretty_name, license, source: card fields.
+        progress: show a tqdm bar over shards.
+
+    Returns:
+        ``out_dir``. On any failure nothing is left at ``out_dir`` (an existing folder replaced
+        with ``overwrite`` is kept as it was).
+    """
+    from tqdm.auto import tqdm
+
+    if config_name not in CONFIG_DOCS:
+        raise ValueError(f"unknown config {config_name!r}: expected one of {sorted(CONFIG_DOCS)}")
+    splits = _split_names(dataset_dict)
+    if not splits:
+        raise ValueError("nothing to export: the dataset has no split")
+    features = dataset_dict[splits[0]].features
+    for s in splits[1:]:
+        if dataset_dict[s].features != features:
+            raise ValueError(f"split '{s}' has different features from split '{splits[0]}'")
+    limit = _parse_size(max_shard_size)
+    if limit <= 0:
+        raise ValueError(f"max_shard_size must be > 0, got {max_shard_size!r}")
+    out_dir = Path(out_dir)
+    plan: list[tuple[str, int, int, int]] = []  # split, shards, rows per row group, estimated bytes
+    dataset_dict = datasets.DatasetDict(
+        # A selected/filtered dataset keeps its whole table plus an index mapping: materialise it.
+        {s: (d.flatten_indices() if d._indices is not None else d) for s, d in dataset_dict.items()}
+    )
+    for s in splits:
+        ds = dataset_dict[s]
+        est = _estimate_bytes(ds)
+        n = max(1, min(len(ds), math.ceil(est / limit))) if len(ds) else 1
+        per_row = est / max(1, len(ds))
+        plan.append((s, n, max(1, int(ROW_GROUP_BYTES // max(per_row, 1))), est))
+    flags: Sequence[bool] = [
+        bool(v)
+        for s in splits
+        if "synthetic" in features
+        for v in dataset_dict[s].data.column("synthetic").to_pylist()
+    ]
+    synthetic = "all" if flags and all(flags) else ("some" if any(flags) else "none")
+    info: dict[str, dict[str, int]] = {}
+    total_shards = sum(p[1] for p in plan)
+    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+        (tmp / "data").mkdir()
+        bar = tqdm(total=total_shards, desc=f"export {config_name}", unit="shard", disable=not progress)
+        try:
+            for s, n, rows_per_group, _est in plan:
+                ds = dataset_dict[s]
+                nbytes = 0
+                for i in range(n):
+                    shard = ds.shard(num_shards=n, index=i, contiguous=True)
+                    nbytes += _write_shard(
+                        shard, tmp / "data" / f"{s}-{i:05d}-of-{n:05d}.parquet", rows_per_group
+                    )
+                    bar.update(1)
+                info[s] = {"num_examples": len(ds), "num_bytes": nbytes, "num_shards": n}
+        finally:
+            bar.close()
+        card = dataset_card(
+            config_name,
+            features,
+            info,
+            synthetic,
+            config_params=config_params,
+            pretty_name=pretty_name,
+            license=license,
+            source=source,
+        )
+        (tmp / "README.md").write_text(card, encoding="utf-8")
+    return out_dir

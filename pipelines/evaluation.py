@@ -1,0 +1,227 @@
+"""``justlmd evaluate``: score a pipeline on a dataset split against its held-out ground truth.
+
+For every song of the split the model dances to the song's music (and lyrics) over the span of
+the ground-truth motion (capped by ``--max-seconds``); generated and real motion are cut into
+the same 5 s segments (150 frames, 30 fps), on which the set metrics of
+:mod:`lmd_dataset.metrics` are computed:
+
+* FID_k / FID_g against the real segments of the same split, Div_k / Div_g (z-scored by the real
+  set's statistics) — kinetic features use the corrected acceleration term unless ``--faithful``;
+* BAS, Bailando's direction (mean over **music** beats, sigma^2 = 9 frames^2 at 30 fps), music
+  beats from the BEAT column of the 35-d music features (librosa);
+* PFC (EDGE), mean over segments;
+* lyric-gesture accuracy over whole songs, on LMD-Synth only (``synth.json`` present).
+
+Rows: the model; the model with the lyrics dropped at inference (music only); the ground truth;
+"random" = the ground truth of another song of the split paired with this song's music/lyrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SEGMENT_FRAMES = 150
+METRIC_KEYS = ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "gesture_accuracy")
+
+
+def _segments(joints: np.ndarray, n: int = SEGMENT_FRAMES) -> list[tuple[int, np.ndarray]]:
+    return [(s, joints[s : s + n]) for s in range(0, joints.shape[0] - n + 1, n)]
+
+
+def load_songs(data_dir: str | Path, split: str, max_songs: int | None = None) -> list[dict[str, Any]]:
+    """Rows of the builder's ``songs`` config for ``split`` (motion and lyrics, audio by path)."""
+    from lmd_dataset.builder import build_dataset
+
+    ds = build_dataset(data_dir, config_name="songs")
+    if split not in ds:
+        raise ValueError(f"{data_dir}: no {split!r} split (have: {', '.join(ds)})")
+    d = ds[split].cast_column("audio", __import__("datasets").Audio(decode=False))
+    rows = []
+    for i in range(len(d) if max_songs is None else min(max_songs, len(d))):
+        r = d[i]
+        rows.append(
+            {
+                "id": r["id"],
+                "audio": r["audio"]["path"],
+                "motion_offset": float(r["motion_offset"]),
+                "poses": np.asarray(r["poses"], np.float32),
+                "trans": np.asarray(r["trans"], np.float32),
+                "lyrics": list(r["lyrics"]),
+                "synthetic": bool(r["synthetic"]),
+            }
+        )
+    return rows
+
+
+def evaluate(
+    pipe,
+    data_dir: str | Path,
+    split: str = "test",
+    max_songs: int | None = None,
+    max_seconds: float | None = 60.0,
+    num_inference_steps: int = 50,
+    guidance_scale: float = 2.0,
+    lyrics_guidance_scale: float = 1.0,
+    seed: int = 0,
+    faithful: bool = False,
+    show_progress: bool = True,
+) -> dict[str, Any]:
+    """Generate for each song of ``split`` and score the rows described in the module docstring."""
+    import torch
+    from tqdm.auto import tqdm
+
+    from lmd_dataset.lyrics import LyricLine
+    from lmd_dataset.metrics import evaluate_motion_set
+    from lmd_dataset.motion import smpl_to_joints
+    from lmd_dataset.music import BEAT, load_audio, music_features
+
+    songs = load_songs(data_dir, split, max_songs)
+    if not songs:
+        raise ValueError(f"{data_dir}: the {split!r} split has no songs")
+    synthetic = all(s["synthetic"] for s in songs)
+    pipe.set_progress_bar_config(disable=True)
+    systems = {"model": [], "model (music only)": [], "ground truth": [], "random": []}
+    beats_per_seg: list[np.ndarray] = []
+    gesture: dict[str, list[float]] = {k: [] for k in systems}
+    t_start = time.time()
+    gen_seconds = 0.0
+    gt_joints = []
+    for song in songs:
+        gt_joints.append(smpl_to_joints(song["poses"].astype(np.float64), song["trans"].astype(np.float64)))
+    for i, song in enumerate(tqdm(songs, desc=f"evaluate {split}", disable=not show_progress)):
+        fps = 30.0
+        n = gt_joints[i].shape[0]
+        if max_seconds is not None:
+            n = min(n, int(max_seconds * fps))
+        n = (n // SEGMENT_FRAMES) * SEGMENT_FRAMES or n
+        duration = n / fps
+        lines = [LyricLine(d["text"], d["start"], d["end"]) for d in song["lyrics"]]
+        y, sr = load_audio(song["audio"])
+        kw = dict(
+            sampling_rate=sr,
+            start=song["motion_offset"],
+            duration=duration,
+            num_inference_steps=num_inference_steps,
+            guidance_scale=guidance_scale,
+            output_type="joints",
+        )
+        t0 = time.time()
+        full = pipe(
+            y,
+            lines,
+            lyrics_guidance_scale=lyrics_guidance_scale,
+            generator=torch.Generator().manual_seed(seed + i),
+            **kw,
+        ).joints[0]
+        gen_seconds += time.time() - t0
+        music_only = pipe(
+            y, None, lyrics_guidance_scale=0.0, generator=torch.Generator().manual_seed(seed + i), **kw
+        ).joints[0]
+        other = gt_joints[(i + 1) % len(songs)]
+        if other.shape[0] < n:  # tile the other song's motion to this length
+            other = np.concatenate([other] * (n // other.shape[0] + 1))[:n]
+        per = {
+            "model": full[:n],
+            "model (music only)": music_only[:n],
+            "ground truth": gt_joints[i][:n],
+            "random": other[:n],
+        }
+        f0 = int(round(song["motion_offset"] * fps))
+        beat_col = music_features(y, sr)[f0 : f0 + n, BEAT.start]
+        for s, _ in _segments(per["model"]):
+            beats_per_seg.append(np.flatnonzero(beat_col[s : s + SEGMENT_FRAMES] > 0.5))
+        for name, j in per.items():
+            systems[name].extend(seg for _, seg in _segments(j))
+            if synthetic:
+                from lmd_dataset.synth.gestures import lyric_gesture_accuracy
+
+                acc = lyric_gesture_accuracy(j, lines, fps=fps, t0=song["motion_offset"])
+                if acc is not None:
+                    gesture[name].append(acc)
+    real = systems["ground truth"]
+    rows: dict[str, dict[str, Any]] = {}
+    for name, segs in systems.items():
+        m = evaluate_motion_set(segs, real, beats_per_seg, faithful=faithful)
+        m["gesture_accuracy"] = float(np.mean(gesture[name])) if gesture[name] else None
+        rows[name] = {k: m.get(k) for k in METRIC_KEYS}
+    return {
+        "split": split,
+        "data_dir": str(data_dir),
+        "songs": len(songs),
+        "segments": len(real),
+        "synthetic": synthetic,
+        "settings": {
+            "num_inference_steps": num_inference_steps,
+            "guidance_scale": guidance_scale,
+            "lyrics_guidance_scale": lyrics_guidance_scale,
+            "seed": seed,
+            "max_seconds": max_seconds,
+            "faithful": faithful,
+            "bas": "music beats (Bailando), sigma^2=9, 30 fps",
+        },
+        "generation_seconds": gen_seconds,
+        "wall_seconds": time.time() - t_start,
+        "rows": rows,
+        **rows["model"],
+    }
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, help="pipeline folder (LMDPipeline.save_pretrained)")
+    p.add_argument("--data", required=True, help="raw JustLMD / LMD-Synth folder (Songs_*/<song>/)")
+    p.add_argument("--split", default="test", help="split to score (default: %(default)s)")
+    p.add_argument("--json", dest="json_out", help="write the figures to this JSON file")
+    p.add_argument("--max-songs", type=int, default=None, help="only the first N songs")
+    p.add_argument("--max-seconds", type=float, default=60.0, help="seconds per song (default: %(default)s)")
+    p.add_argument("--steps", type=int, default=50, help="inference steps (default: %(default)s)")
+    p.add_argument("--guidance", type=float, default=2.0, help="guidance scale (default: %(default)s)")
+    p.add_argument(
+        "--lyrics-guidance", type=float, default=1.0, help="lyrics guidance scale (default: %(default)s)"
+    )
+    p.add_argument(
+        "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--faithful", action="store_true", help="AIST++'s buggy kinetic acceleration term, for comparability"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from lmd_dataset.io_utils import atomic_path
+    from lmd_dataset.metrics import format_table
+
+    from .pipeline_lmd import load_pipeline
+
+    pipe = load_pipeline(args.model)
+    if args.scheduler:
+        from models.diffusion import make_scheduler
+
+        pipe.scheduler = make_scheduler(args.scheduler)
+    result = evaluate(
+        pipe,
+        args.data,
+        args.split,
+        args.max_songs,
+        args.max_seconds,
+        args.steps,
+        args.guidance,
+        args.lyrics_guidance,
+        args.seed,
+        args.faithful,
+    )
+    print(
+        f"{result['songs']} songs, {result['segments']} segments of 5 s ({args.split} split of {args.data})"
+    )
+    print(format_table(result["rows"]))
+    if args.json_out:
+        with atomic_path(args.json_out) as tmp:
+            tmp.write_text(json.dumps(result, indent=2))
+        print(f"wrote {args.json_out}")
+    return 0

@@ -1,0 +1,615 @@
+"""``LMDPipeline`` and ``justlmd generate`` (``pipelines/``), end to end with a tiny random model.
+
+The denoiser is a ~60 k-parameter ``LMDDenoiser`` with its zero-initialised layers (FiLM, output)
+re-drawn at random, so its predictions depend on the noisy motion, the time step and the music /
+lyrics tokens. Normalisers are fitted on a little random motion and on the test song's music
+features, so the decoded dances are in a plausible range. The lyrics encoder is the packaged
+MiniLM, loaded once for the module. Audio is synthetic (clicks on a 120 BPM grid over a chord
+whose root changes every second), a few seconds long; every call uses 2-3 steps.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile
+import torch
+
+from lmd_dataset.lyrics import LyricLine, LyricsFormatError
+from lmd_dataset.motion import decode_motion, encode_motion, features_to_joints
+from lmd_dataset.music import music_features
+from lmd_dataset.normalizer import MotionNormalizer
+from lmd_dataset.text_encoder import LyricsEncoder
+from models import SCHEDULERS, LMDDenoiser, make_scheduler
+from models.denoiser import LMDDenoiserOutput
+from pipelines import LMDPipeline, LMDPipelineOutput, load_pipeline
+from pipelines.pipeline_lmd import window_starts
+
+torch.set_num_threads(1)
+
+SR = 22050
+STEPS = 3
+TINY = dict(d_model=32, num_layers=2, num_heads=2, ff_dim=64, num_cond_layers=1, dropout=0.0)
+LRC = "[ti:test song]\n[00:00.50] hello world\n[00:02.00] raise your hands up high\n[00:03.20] and spin around\n"
+LRC_LINES = [
+    LyricLine("hello world", 0.5, 2.0),
+    LyricLine("raise your hands up high", 2.0, 3.2),
+    LyricLine("and spin around", 3.2, 4.0),  # the last line ends at the end of the 4 s audio
+]
+
+
+def song(seconds: float, sr: int = SR, seed: int = 0) -> np.ndarray:
+    """(N,) float32 test music: a chord whose root moves every second plus clicks at 120 BPM."""
+    rng = np.random.RandomState(seed)
+    n = int(round(seconds * sr))
+    t = np.arange(n) / sr
+    roots = 110.0 * 2 ** (rng.randint(0, 12, size=int(np.ceil(seconds)) + 1) / 12)
+    f = roots[(t // 1.0).astype(int)]
+    y = 0.15 * (np.sin(2 * np.pi * f * t) + np.sin(2 * np.pi * 1.5 * f * t) + np.sin(2 * np.pi * 2 * f * t))
+    click = np.exp(-np.arange(int(0.03 * sr)) / (0.005 * sr)) * rng.randn(int(0.03 * sr))
+    for b in np.arange(0.0, seconds, 0.5):
+        i = int(b * sr)
+        seg = click[: n - i]
+        y[i : i + len(seg)] += 0.6 * seg
+    return (y / np.abs(y).max() * 0.8).astype(np.float32)
+
+
+def gen(seed: int = 0) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def _random_motion_features(frames: int = 240, seed: int = 0) -> np.ndarray:
+    """(T, 151) features of a smooth random SMPL motion (for fitting the normaliser)."""
+    rng = np.random.RandomState(seed)
+    poses = np.cumsum(rng.randn(frames, 72) * 0.02, axis=0) + rng.randn(1, 72) * 0.2
+    trans = np.cumsum(rng.randn(frames, 3) * 0.01, axis=0) + np.array([0.0, 0.9, 0.0])
+    return encode_motion(poses, trans)
+
+
+def _tiny_denoiser(seed: int = 0, cls=LMDDenoiser) -> LMDDenoiser:
+    torch.manual_seed(seed)
+    model = cls(**TINY)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if "film" in name or "output_proj" in name:
+                p.copy_(torch.randn(p.shape, generator=g) * 0.05)
+    return model.eval()
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module", autouse=True)
+def shared_lyrics_encoder():
+    """The packaged MiniLM, loaded once: every pipeline of this module (also the ones
+    ``from_pretrained`` builds) gets it through ``LyricsEncoder.default``."""
+    encoder = LyricsEncoder.default()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(LyricsEncoder, "default", classmethod(lambda cls, device=None: encoder))
+        yield encoder
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("pipe_inputs")
+    out = {}
+    for name, seconds in (("song4", 4.0), ("song6", 6.0)):
+        out[name] = d / f"{name}.wav"
+        # FLOAT subtype: reading the file back gives exactly the array that was written.
+        soundfile.write(out[name], song(seconds), SR, subtype="FLOAT")
+    out["lrc"] = d / "song4.lrc"
+    out["lrc"].write_text(LRC, encoding="utf-8")
+    return out
+
+
+@pytest.fixture(scope="module")
+def normalizers() -> tuple[MotionNormalizer, MotionNormalizer]:
+    motion = MotionNormalizer(151).fit(_random_motion_features())
+    music = MotionNormalizer(35).fit(music_features(song(6.0), SR))
+    return motion, music
+
+
+@pytest.fixture(scope="module")
+def denoiser() -> LMDDenoiser:
+    return _tiny_denoiser()
+
+
+@pytest.fixture
+def pipe(denoiser, normalizers) -> LMDPipeline:
+    p = LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers)
+    p.set_progress_bar_config(disable=True)
+    return p
+
+
+@pytest.fixture(scope="module")
+def saved_dir(tmp_path_factory, denoiser, normalizers) -> Path:
+    d = tmp_path_factory.mktemp("saved") / "tiny-pipe"
+    LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers).save_pretrained(d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def audio4() -> np.ndarray:
+    return song(4.0)
+
+
+def run(pipe: LMDPipeline, audio, lyrics=LRC, seed: int = 0, **kw) -> LMDPipelineOutput:
+    kw.setdefault("num_inference_steps", STEPS)
+    if not isinstance(audio, str | os.PathLike | dict):
+        kw.setdefault("sampling_rate", SR)
+    return pipe(audio, lyrics, generator=gen(seed), **kw)
+
+
+# ----------------------------------------------------------------------------- outputs
+
+
+def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
+    t = 120  # 4 s at 30 fps
+    outs = {ot: run(pipe, audio4, output_type=ot) for ot in ("smpl", "np", "pt", "joints", "features")}
+    for ot in ("smpl", "np"):
+        o = outs[ot]
+        assert isinstance(o, LMDPipelineOutput) and o.fps == 30 and o.start == 0.0
+        for name, shape in (("poses", (1, t, 72)), ("trans", (1, t, 3)), ("joints", (1, t, 24, 3)),
+                            ("features", (1, t, 151))):
+            v = getattr(o, name)
+            assert isinstance(v, np.ndarray) and v.dtype == np.float32 and v.shape == shape, (ot, name)
+            assert np.isfinite(v).all()
+    pt = outs["pt"]
+    for name in ("poses", "trans", "joints", "features"):
+        v = getattr(pt, name)
+        assert isinstance(v, torch.Tensor) and v.dtype == torch.float32
+        np.testing.assert_array_equal(v.numpy(), getattr(outs["np"], name))
+    assert outs["joints"].poses is None and outs["joints"].trans is None and outs["joints"].features is None
+    assert outs["joints"].joints.shape == (1, t, 24, 3) and outs["joints"].joints.dtype == np.float32
+    assert outs["features"].poses is None and outs["features"].joints is None
+    assert outs["features"].features.shape == (1, t, 151) and outs["features"].features.dtype == np.float32
+
+    # Every output type carries the same dance, and the SMPL fields decode the features.
+    o = outs["np"]
+    np.testing.assert_array_equal(o.features, outs["smpl"].features)
+    np.testing.assert_array_equal(o.features, outs["features"].features)
+    np.testing.assert_array_equal(o.joints, outs["joints"].joints)
+    poses, trans = decode_motion(o.features[0].astype(np.float64))
+    np.testing.assert_allclose(o.poses[0], poses, atol=1e-5)
+    np.testing.assert_allclose(o.trans[0], trans, atol=1e-6)
+    np.testing.assert_allclose(o.joints[0], features_to_joints(o.features[0].astype(np.float64)), atol=1e-5)
+    # In a plausible range thanks to the fitted normaliser: the pelvis within a few metres.
+    assert np.abs(o.trans).max() < 5.0
+    motion = o.motion(0)
+    assert motion.num_frames == t and motion.fps == 30
+    np.testing.assert_allclose(motion.joints(), o.joints[0], atol=1e-4)
+    with pytest.raises(ValueError, match="no SMPL"):
+        outs["joints"].motion(0)
+
+
+def test_return_dict_false(pipe, audio4):
+    ref = run(pipe, audio4)
+    tup = run(pipe, audio4, return_dict=False)
+    assert isinstance(tup, tuple) and len(tup) == 4
+    for a, b in zip(tup, (ref.poses, ref.trans, ref.joints, ref.features)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_num_dances_per_prompt(pipe, audio4):
+    out = run(pipe, audio4, num_dances_per_prompt=2)
+    assert out.poses.shape == (2, 120, 72) and out.joints.shape == (2, 120, 24, 3)
+    assert out.features.shape == (2, 120, 151)
+    assert not np.allclose(out.features[0], out.features[1], atol=1e-3)
+    # One generator per dance works as well.
+    out2 = pipe(audio4, LRC, sampling_rate=SR, num_inference_steps=STEPS, num_dances_per_prompt=2,
+                generator=[gen(0), gen(1)])
+    assert out2.features.shape == (2, 120, 151) and np.isfinite(out2.features).all()
+
+
+def test_seed_reproducibility(pipe, audio4):
+    a = run(pipe, audio4, seed=3)
+    b = run(pipe, audio4, seed=3)
+    c = run(pipe, audio4, seed=4)
+    np.testing.assert_array_equal(a.features, b.features)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert np.abs(a.features - c.features).max() > 1e-3
+
+
+def test_conditions_change_the_dance(pipe, audio4):
+    base = run(pipe, audio4, seed=0)
+    no_lyrics = run(pipe, audio4, lyrics=None, seed=0)
+    other_music = run(pipe, song(4.0, seed=7), seed=0)
+    assert np.abs(base.features - no_lyrics.features).max() > 1e-4
+    assert np.abs(base.features - other_music.features).max() > 1e-4
+
+
+def test_save_load_round_trip_offline(pipe, saved_dir, audio4, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    files = sorted(p.relative_to(saved_dir).as_posix() for p in saved_dir.rglob("*") if p.is_file())
+    assert "model_index.json" in files
+    for component in ("denoiser", "scheduler", "normalizer", "music_normalizer"):
+        assert any(f.startswith(component + "/") for f in files), (component, files)
+    assert not any(f.startswith(("text_encoder", "tokenizer")) for f in files), files
+    weights = [f for f in files if not f.endswith((".json", ".txt", ".md"))]
+    assert weights and all(f.endswith(".safetensors") for f in weights), files
+    assert not any(f.endswith((".bin", ".pkl", ".pickle", ".pt", ".ckpt")) for f in files)
+    # The packaged MiniLM (~90 MB) is not copied: the whole folder is the tiny model only.
+    assert sum((saved_dir / f).stat().st_size for f in files) < 2_000_000
+
+    loaded = LMDPipeline.from_pretrained(saved_dir)
+    loaded.set_progress_bar_config(disable=True)
+    assert isinstance(loaded.denoiser, LMDDenoiser) and isinstance(loaded.normalizer, MotionNormalizer)
+    assert type(loaded.scheduler) is type(pipe.scheduler)
+    assert loaded.scheduler.config.prediction_type == "sample"
+    assert loaded.text_encoder is None
+    a = run(pipe, audio4, seed=5)
+    b = run(loaded, audio4, seed=5)
+    np.testing.assert_array_equal(a.features, b.features)
+    np.testing.assert_array_equal(a.poses, b.poses)
+
+
+# ----------------------------------------------------------------------------- schedulers
+
+
+@pytest.mark.parametrize("name", ["ddpm", "ddim", "dpmsolver", "unipc", "euler"])
+def test_schedulers_run(pipe, audio4, name):
+    pipe.scheduler = make_scheduler(name)
+    out = run(pipe, audio4, output_type="features", num_inference_steps=4)
+    assert out.features.shape == (1, 120, 151) and np.isfinite(out.features).all()
+    assert np.abs(out.features).max() < 1e3
+
+    # Swapped the diffusers way, from the pipeline's current scheduler config.
+    for other in SCHEDULERS.values():
+        pipe.scheduler = other.from_config(pipe.scheduler.config)
+        assert pipe.scheduler.config.prediction_type == "sample"
+        out = run(pipe, audio4, output_type="features", num_inference_steps=2, duration=2.0)
+        assert out.features.shape == (1, 60, 151) and np.isfinite(out.features).all(), other.__name__
+
+
+# ----------------------------------------------------------------------------- audio inputs
+
+
+def test_audio_input_kinds_agree(pipe, files, audio4):
+    y, sr = soundfile.read(files["song4"], dtype="float32")
+    np.testing.assert_array_equal(y, audio4)
+    ref = run(pipe, audio4)
+    inputs = {
+        "path str": (str(files["song4"]), None),
+        "Path": (files["song4"], None),
+        "stereo (2, N)": (np.stack([y, y]), SR),
+        "stereo (N, 2)": (np.stack([y, y], axis=1), SR),
+        "torch": (torch.from_numpy(y), SR),
+        "dict": ({"array": y, "sampling_rate": SR}, None),
+    }
+    for what, (audio, rate) in inputs.items():
+        out = pipe(audio, LRC, sampling_rate=rate, num_inference_steps=STEPS, generator=gen(0))
+        assert out.features.shape == ref.features.shape, what
+        np.testing.assert_array_equal(out.features, ref.features, err_msg=what)
+
+
+def test_audio_sample_rates_and_formats_give_same_frames(pipe, tmp_path):
+    for sr in (16000, 44100):
+        out = pipe(song(4.0, sr), None, sampling_rate=sr, num_inference_steps=2, output_type="features")
+        assert out.features.shape == (1, 120, 151), sr
+    flac = tmp_path / "song.flac"
+    soundfile.write(flac, song(4.0), SR)
+    out = pipe(str(flac), None, num_inference_steps=2, output_type="features")
+    assert out.features.shape == (1, 120, 151)
+
+
+def test_start_and_duration_frames(pipe, audio4):
+    # T = floor(duration * 30): 2.59 s -> 77 frames (77.7), not round()'s 78.
+    out = run(pipe, audio4, start=1.0, duration=2.59, output_type="features")
+    assert out.features.shape[1] == 77 and out.start == 1.0
+    out = run(pipe, audio4, start=1.5, output_type="features")  # to the end: 2.5 s
+    assert out.features.shape[1] == 75
+    with pytest.warns(UserWarning, match="runs past the end"):
+        out = run(pipe, audio4, start=2.0, duration=5.0, output_type="features")
+    assert out.features.shape[1] == 60
+    # Lyrics keep the audio's clock whatever the excerpt.
+    assert [ln.start for ln in out.lyrics] == [0.5, 2.0, 3.2]
+
+
+def test_music_features_are_sliced_from_the_whole_track(pipe, audio4, normalizers):
+    cond = pipe.encode_conditions(audio4, SR, [], start=1.0, num_frames=60)
+    full = normalizers[1].normalize(torch.from_numpy(music_features(audio4, SR)))
+    assert cond.music.shape == (1, 60, 35) and cond.lyrics is None
+    torch.testing.assert_close(cond.music[0], full[30:90])
+    cond = pipe.encode_conditions(audio4, SR, LRC_LINES, start=1.0, num_frames=60)
+    # Frame f is the instant 1 + f / 30 s: "hello world" until 2.0 s (frame 30), then line 2.
+    active = cond.lyrics_active[0]
+    assert active.all()
+    assert torch.equal(cond.lyrics[0, 0], cond.lyrics[0, 29])
+    assert not torch.equal(cond.lyrics[0, 29], cond.lyrics[0, 30])
+
+
+# ----------------------------------------------------------------------------- lyrics inputs
+
+
+def test_lyrics_input_kinds(pipe, files, audio4):
+    ref = run(pipe, audio4, lyrics=LRC)
+    assert ref.lyrics == LRC_LINES
+    kinds = {
+        "LRC path": str(files["lrc"]),
+        "LRC Path": files["lrc"],
+        "tuples": [(ln.text, ln.start, ln.end) for ln in LRC_LINES],
+        "dicts": [{"text": ln.text, "start": ln.start, "end": ln.end} for ln in LRC_LINES],
+        "LyricLine": list(LRC_LINES),
+    }
+    for what, lyrics in kinds.items():
+        out = run(pipe, audio4, lyrics=lyrics)
+        assert out.lyrics == LRC_LINES, what
+        np.testing.assert_array_equal(out.features, ref.features, err_msg=what)
+
+    with pytest.warns(UserWarning, match="no timestamps"):
+        out = run(pipe, audio4, lyrics=["hello world", "raise your hands", "spin"])
+    assert [(ln.text, ln.start, ln.end) for ln in out.lyrics] == [
+        ("hello world", 0.0, 4 / 3),
+        ("raise your hands", 4 / 3, 8 / 3),
+        ("spin", 8 / 3, 4.0),
+    ]
+    with pytest.warns(UserWarning, match="no timestamps"):
+        out = run(pipe, audio4, lyrics="hello world\nraise your hands\n")
+    assert [ln.text for ln in out.lyrics] == ["hello world", "raise your hands"]
+
+    out = run(pipe, audio4, lyrics=None)
+    assert out.lyrics == []
+
+
+# ----------------------------------------------------------------------------- long form
+
+
+def _frame_jumps(joints: np.ndarray) -> np.ndarray:
+    """(T, 24, 3) -> (T - 1,): the largest joint displacement from frame f to f + 1 (metres)."""
+    return np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=-1)
+
+
+def test_long_form_60s_has_no_seams(pipe):
+    out = pipe(song(60.0), None, sampling_rate=SR, num_inference_steps=2, generator=gen(0),
+               output_type="joints")
+    joints = out.joints[0]
+    assert joints.shape == (1800, 24, 3) and np.isfinite(joints).all()
+    starts = window_starts(1800, pipe.window_frames, pipe.window_frames // 2)
+    assert len(starts) > 10
+    jumps = _frame_jumps(joints)
+    # Transitions where a window begins (s - 1 -> s) or ends (e - 1 -> e).
+    edges = sorted({s - 1 for s in starts[1:]} | {s + pipe.window_frames - 1 for s in starts[:-1]})
+    ratio = jumps[edges].max() / np.median(jumps)
+    assert ratio <= 2.0, f"seam: boundary jump {jumps[edges].max():.4f} m = {ratio:.2f} x the median"
+
+
+def test_window_batch_size_does_not_change_the_result(pipe):
+    audio = song(8.0)  # 240 frames: windows at 0, 75, 90
+    a = pipe(audio, LRC, sampling_rate=SR, num_inference_steps=2, generator=gen(0), output_type="features",
+             window_batch_size=1)
+    b = pipe(audio, LRC, sampling_rate=SR, num_inference_steps=2, generator=gen(0), output_type="features",
+             window_batch_size=16)
+    np.testing.assert_allclose(a.features, b.features, atol=1e-4)
+
+
+class _FrameIndexNormalizer(MotionNormalizer):
+    """Music "normaliser" that writes the absolute frame index into channel 0 (so a stub
+    denoiser can tell which window it is looking at); the other channels are 0."""
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        out = torch.zeros_like(x)
+        out[..., 0] = torch.arange(x.shape[-2], dtype=x.dtype, device=x.device)
+        return out
+
+
+class _WindowConstantDenoiser(LMDDenoiser):
+    """Predicts one constant x0 per window: ``+A`` for even windows, ``-A`` for odd ones."""
+
+    amplitude = 3.0
+    starts: dict[int, int] = {}
+
+    def forward(self, sample, timestep, music=None, lyrics=None, lyrics_active=None, padding_mask=None,
+                drop_music=None, drop_lyrics=None, return_dict=True):
+        first = music[:, 0, 0].round().long().tolist()  # absolute frame of each row's first frame
+        sign = torch.tensor([(-1.0) ** self.starts[f] for f in first], dtype=sample.dtype)
+        out = (self.amplitude * sign)[:, None, None].expand_as(sample).clone()
+        return LMDDenoiserOutput(sample=out) if return_dict else (out,)
+
+
+def test_long_form_blends_windows_smoothly():
+    """Mechanism test: windows that disagree completely are still stitched without a jump."""
+    seconds, frames = 12.0, 360
+    window = 150
+    hop = window // 2
+    starts = window_starts(frames, window, hop)
+    assert starts == [0, 75, 150, 210]  # regular overlaps and an irregular last window
+    stub = _tiny_denoiser(cls=_WindowConstantDenoiser)
+    stub.starts = {s: k for k, s in enumerate(starts)}
+    # "leading" DDIM ends on t = 0 -> alpha = 1, so the output is exactly the last blended x0.
+    sched = make_scheduler("ddim", timestep_spacing="leading")
+    stub_pipe = LMDPipeline(stub, sched, MotionNormalizer(151), _FrameIndexNormalizer(35))
+    stub_pipe.set_progress_bar_config(disable=True)
+    assert stub_pipe.window_frames == window
+    out = stub_pipe(song(seconds), None, sampling_rate=SR, num_inference_steps=3, generator=gen(0),
+                    output_type="features", window_batch_size=3)
+    x = out.features[0, :, 0]  # the identity normaliser: features = latents
+    a = _WindowConstantDenoiser.amplitude
+    consts = np.array([a * (-1.0) ** k for k in range(len(starts))])
+
+    # Frames that only one window covers keep that window's value: nothing is flattened.
+    np.testing.assert_allclose(x[:hop], consts[0], atol=1e-5)
+    np.testing.assert_allclose(x[starts[-2] + window :], consts[-1], atol=1e-5)
+    assert x.max() - x.min() > 1.9 * a
+    np.testing.assert_allclose(out.features[0], np.repeat(x[:, None], 151, axis=1), atol=1e-5)
+
+    naive = np.concatenate([np.full(e - s, c) for s, e, c in zip(starts, starts[1:] + [frames], consts)])
+    offset = np.abs(np.diff(consts)).max()  # 2 A
+    assert np.abs(np.diff(naive)).max() == pytest.approx(offset)
+    ramp = window - hop
+    step = np.abs(np.diff(x)).max()
+    assert step <= offset / ramp * 1.05, f"largest per-frame change {step:.4f} > offset / ramp = {offset / ramp:.4f}"
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_bad_audio(pipe, tmp_path):
+    with pytest.warns(UserWarning, match="silent"):
+        out = pipe(np.zeros(4 * SR, np.float32), LRC, sampling_rate=SR, num_inference_steps=2)
+    assert np.isfinite(out.poses).all() and out.poses.shape == (1, 120, 72)
+    with pytest.raises(ValueError, match=r"0\.50 s long; at least 1 s"):
+        pipe(song(0.5), None, sampling_rate=SR)
+    short = tmp_path / "short.wav"
+    soundfile.write(short, song(0.5), SR)
+    with pytest.raises(ValueError, match=r"short\.wav is 0\.50 s long"):
+        pipe(str(short), None)
+    with pytest.raises(ValueError, match="empty"):
+        pipe(np.zeros(0, np.float32), None, sampling_rate=SR)
+    nan = song(3.0)
+    nan[1000] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        pipe(nan, None, sampling_rate=SR)
+    with pytest.raises(ValueError, match="sampling_rate"):
+        pipe(song(3.0), None)
+    with pytest.raises(ValueError, match="sampling_rate"):
+        pipe({"array": song(3.0)}, None)
+    with pytest.raises(ValueError, match="sampling_rate must be positive"):
+        pipe(song(3.0), None, sampling_rate=0)
+    with pytest.raises(ValueError, match="shape"):
+        pipe(np.zeros((2, 2, SR * 2), np.float32), None, sampling_rate=SR)
+    with pytest.raises(FileNotFoundError, match="missing.wav"):
+        pipe(str(tmp_path / "missing.wav"), None)
+    with pytest.raises(TypeError, match="audio must be"):
+        pipe([0.0] * SR * 2, None, sampling_rate=SR)
+
+
+def test_bad_lyrics(pipe, audio4):
+    with pytest.raises(ValueError, match=r"9\.000 s.*beyond.*4\.000 s"):
+        run(pipe, audio4, lyrics=[("hello", 0.5, 1.0), ("too late", 9.0, 10.0)])
+    with pytest.raises(ValueError, match=r"line 2.*late"):
+        run(pipe, audio4, lyrics="[00:00.50] hello\n[00:09.00] late\n")
+    with pytest.raises(ValueError, match="negative"):
+        run(pipe, audio4, lyrics=[("early", -1.0, 1.0)])
+    with pytest.raises(LyricsFormatError, match="line 3") as info:
+        run(pipe, audio4, lyrics="[00:00.50] hello\n[00:01.00] fine\n[0x:02.00] broken stamp\n")
+    assert info.value.line == 3
+    with pytest.raises(LyricsFormatError, match="line 2"):
+        run(pipe, audio4, lyrics="[00:00.50] hello\nno stamp here\n")
+
+
+def test_bad_arguments(pipe, audio4):
+    with pytest.raises(ValueError, match="output_type"):
+        run(pipe, audio4, output_type="mp4")
+    with pytest.raises(ValueError, match="num_inference_steps"):
+        run(pipe, audio4, num_inference_steps=0)
+    with pytest.raises(ValueError, match="num_dances_per_prompt"):
+        run(pipe, audio4, num_dances_per_prompt=0)
+    with pytest.raises(ValueError, match=r"start=5\.0 s is outside the audio \(4\.00 s\)"):
+        run(pipe, audio4, start=5.0)
+    with pytest.raises(ValueError, match="outside the audio"):
+        run(pipe, audio4, start=-1.0)
+    with pytest.raises(ValueError, match="duration must be positive"):
+        run(pipe, audio4, duration=0.0)
+    with pytest.raises(ValueError, match="at least 1 s"):
+        run(pipe, audio4, duration=0.5)
+    with pytest.raises(ValueError, match="at least 1 s"):
+        run(pipe, audio4, start=3.5)  # only 0.5 s left
+    with pytest.raises(ValueError, match="callback tensor"):
+        run(pipe, audio4, callback_on_step_end=lambda *a: {}, callback_on_step_end_tensor_inputs=["noise"])
+
+
+# ----------------------------------------------------------------------------- callback
+
+
+def test_callback_on_step_end(pipe, audio4, normalizers):
+    calls = []
+
+    def record(p, i, t, kw):
+        assert p is pipe
+        calls.append((i, int(t), tuple(kw["latents"].shape), tuple(kw["x0"].shape)))
+        return {}
+
+    run(pipe, audio4, num_inference_steps=4, num_dances_per_prompt=2, callback_on_step_end=record,
+        callback_on_step_end_tensor_inputs=["latents", "x0"])
+    assert [c[0] for c in calls] == [0, 1, 2, 3]
+    assert [c[1] for c in calls] == [int(t) for t in pipe.scheduler.timesteps]
+    assert all(c[2] == (2, 120, 151) and c[3] == (2, 120, 151) for c in calls)
+
+    def zero_last(p, i, t, kw):
+        return {"latents": torch.zeros_like(kw["latents"])} if i == STEPS - 1 else kw
+
+    out = run(pipe, audio4, callback_on_step_end=zero_last, output_type="features")
+    expected = normalizers[0].denormalize(torch.zeros(151)).numpy()
+    np.testing.assert_allclose(out.features[0], np.broadcast_to(expected, (120, 151)), atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- dtype
+
+
+def test_bfloat16_denoiser_runs(denoiser, normalizers, audio4):
+    p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *normalizers)
+    p.set_progress_bar_config(disable=True)
+    ref = run(p, audio4, output_type="features")
+    p.denoiser.to(torch.bfloat16)
+    out = run(p, audio4, output_type="features")
+    assert out.features.dtype == np.float32 and np.isfinite(out.features).all()
+    assert np.abs(out.features - ref.features).max() < 0.5 * np.abs(ref.features).max()
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def _cli(monkeypatch, argv: list[str]) -> int:
+    from justlmd.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["justlmd", *argv])
+    return main(argv)
+
+
+def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir, capsys):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    out = tmp_path / "dance.npz"
+    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--out", str(out),
+                            "--model", str(saved_dir), "--steps", "3", "--seed", "1"])
+    assert rc == 0 and out.is_file()
+    assert '"frames": 120' in capsys.readouterr().out
+    with np.load(out, allow_pickle=False) as data:
+        poses, trans, fps = data["smpl_poses"], data["smpl_trans"], float(data["fps"])
+    api = load_pipeline(saved_dir)
+    api.set_progress_bar_config(disable=True)
+    ref = api(str(files["song4"]), str(files["lrc"]), num_inference_steps=3, generator=gen(1))
+    assert fps == 30 and poses.shape == (120, 72) and np.isfinite(poses).all()
+    np.testing.assert_array_equal(poses, ref.poses[0])
+    np.testing.assert_array_equal(trans, ref.trans[0])
+
+    # --start / --duration / --scheduler go through as well.
+    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(out), "--model", str(saved_dir),
+                            "--steps", "2", "--start", "1", "--duration", "2", "--scheduler", "unipc"])
+    assert rc == 0
+    with np.load(out, allow_pickle=False) as data:
+        assert data["smpl_poses"].shape == (60, 72)
+
+
+def test_cli_help_and_errors(monkeypatch, tmp_path, files, saved_dir, capsys):
+    with pytest.raises(SystemExit) as info:
+        _cli(monkeypatch, ["generate", "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    for flag in ("--lyrics", "--out", "--model", "--start", "--duration", "--steps", "--guidance", "--seed"):
+        assert flag in text
+    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(tmp_path / "dance.json"),
+                            "--model", str(saved_dir)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--out must end in .npz" in err and "Traceback" not in err
+    assert not (tmp_path / "dance.json").exists()
+    rc = _cli(monkeypatch, ["generate", str(tmp_path / "nope.wav"), "--out", str(tmp_path / "d.npz"),
+                            "--model", str(saved_dir), "--steps", "2"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "nope.wav" in err
+    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(tmp_path / "d.npz"),
+                            "--model", str(tmp_path / "no-model"), "--steps", "2"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no-model" in err
+    assert not (tmp_path / "d.npz").exists()
+
+
+def test_no_warnings_on_a_clean_call(pipe, audio4):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        run(pipe, audio4, output_type="features")
