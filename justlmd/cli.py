@@ -26,7 +26,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the sub-command named in ``argv`` (default ``sys.argv[1:]``) imports its module."""
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(prog="justlmd", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
@@ -34,23 +36,22 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(_module=module_name)
         # Only import the module whose arguments are needed: ``justlmd synth --help`` must not
         # import torch-heavy training code.
-        if len(sys.argv) > 1 and sys.argv[1] == name:
+        if argv and argv[0] == name:
             importlib.import_module(module_name).add_arguments(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    if argv is not None:
-        sys.argv = [sys.argv[0], *argv]
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:])
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
     module = importlib.import_module(args._module)
     try:
         return int(module.run(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError, PermissionError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
         # User errors (bad file, bad field): one clear line, not a traceback.
         print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)
         return 2

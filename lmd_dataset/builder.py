@@ -116,7 +116,10 @@ class BadSongError(ValueError):
         self.song = str(song)
         self.file = Path(file)
         self.problem = problem
-        super().__init__(f"song '{song}': {self.file}: {problem}")
+        # The loaders' messages often start with the path already ("<path>: frame 000007 ...",
+        # "<path>, line 6: ..."): name it once.
+        rest = problem[len(str(file)) :] if problem.startswith(str(file)) else f": {problem}"
+        super().__init__(f"song '{song}': {self.file}{rest}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -267,9 +270,10 @@ def find_songs(
                 )
             )
     if not songs and not problems:
+        hint = f" (pass its parent, {root.parent}, as data_dir)" if root.name.startswith(GROUP_PREFIX) else ""
         raise ValueError(
             f"{root}: no song folders found; expected {GROUP_PREFIX}<group>/<song>/ with {AUDIO_FILE}, "
-            f"{LYRICS_FILE} and {MOTION_FILE}"
+            f"{LYRICS_FILE} and {MOTION_FILE}{hint}"
         )
     return songs, problems
 
@@ -463,17 +467,12 @@ class _SongAudio:
         floor(t0 * 30)`` is centred exactly on motion frame 0 (librosa's frame f is centred at
         f / 30 s); indexing the untrimmed track's features would be off by up to half a frame.
         """
-        from .music import music_features
+        from .music import music_features_at
 
-        t0 = self.song.motion_offset
-        k = int(math.floor(t0 * self.fps + 1e-9))
-        lead = int(round((t0 - k / self.fps) * self.sr))
         try:
-            # num_frames pads the end when the audio stops up to half a frame before the motion.
-            feats = music_features(self.full[:, lead:], self.sr, num_frames=k + self.song.num_frames)
+            return music_features_at(self.full, self.sr, self.song.motion_offset, self.song.num_frames)
         except ValueError as exc:
             raise BadSongError(self.song.source.song_id, self.song.source.audio, str(exc)) from exc
-        return np.ascontiguousarray(feats[k : k + self.song.num_frames])
 
     def excerpt_wav(self, start_frame: int, num_frames: int) -> bytes:
         """16-bit PCM WAV bytes of frames [start_frame, start_frame + num_frames), native rate and channels."""
@@ -704,6 +703,21 @@ class JustLMD(datasets.GeneratorBasedBuilder):
             if isinstance(exc.__cause__, BadSongError):
                 raise exc.__cause__ from None
             raise
+
+    def as_dataset(self, split=None, **kwargs):
+        """As ``datasets``' ``as_dataset``, leaving out splits whose songs were all skipped as bad
+        (``datasets`` cannot open an empty split)."""
+        if split is None and self.info.splits:
+            nonempty = [s for s, info in self.info.splits.items() if info.num_examples > 0]
+            if not nonempty:
+                raise ValueError(
+                    f"no song could be built from {self.config.data_dir}: all were skipped as bad "
+                    f"({'; '.join(reason for _, reason in self.skipped) or 'see the warnings'})"
+                )
+            if len(nonempty) < len(self.info.splits):
+                base = super().as_dataset  # zero-argument super() does not work inside a comprehension
+                return datasets.DatasetDict({s: base(split=s, **kwargs) for s in nonempty})
+        return super().as_dataset(split=split, **kwargs)
 
     def _generate_examples(self, songs: list[SongSource], split: str) -> Iterator[tuple[str, dict[str, Any]]]:
         from datasets.utils.tqdm import tqdm

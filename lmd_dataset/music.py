@@ -282,3 +282,22 @@ def beat_frames(
     y, total = _prepare(audio, sr)
     beats = _beats(_envelope(y), start_bpm, tightness)
     return beats[beats < total]
+
+
+def music_features_at(audio: np.ndarray, sr: int, start: float, num_frames: int, **kwargs) -> np.ndarray:
+    """``(num_frames, 35)`` music features whose row ``f`` is centred at ``start + f / 30`` s.
+
+    The one place where music is aligned to motion (the dataset builder and the pipeline both
+    call it): features are computed on the whole track, after dropping its first
+    ``start mod 1/30`` s so that frame ``floor(start * 30)`` falls exactly on ``start``, then
+    sliced. The beat tracker therefore sees the whole song, not just the excerpt. Frames past the
+    end of the audio are padded as in :func:`music_features`. ``kwargs`` go to it.
+    """
+    if start < 0:
+        raise ValueError(f"start must be >= 0 s, got {start}")
+    if num_frames < 0:
+        raise ValueError(f"num_frames must be >= 0, got {num_frames}")
+    k = int(math.floor(start * FPS + 1e-9))
+    lead = int(round((start - k / FPS) * sr))
+    feats = music_features(np.asarray(audio)[..., lead:], sr, num_frames=k + int(num_frames), **kwargs)
+    return np.ascontiguousarray(feats[k : k + int(num_frames)])

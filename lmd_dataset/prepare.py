@@ -139,8 +139,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {split:<11} {rows[split]:>7} rows  from {songs[split]:>4} songs")
     if builder.skipped:
         print(f"  skipped {len(builder.skipped)} bad song(s):")
-        for song, reason in builder.skipped:
-            print(f"    {song}: {reason}")
+        for _song, reason in builder.skipped:
+            print(f"    {reason}")
     print(f"  built in {t_built - t_start:.1f} s, exported in {t_done - t_built:.1f} s")
     print(f"  load with: datasets.load_dataset({str(out)!r})")
     return 0

@@ -140,6 +140,13 @@ class _Attention(nn.Module):
         b, n, _ = x.shape
         return x.view(b, n, self.num_heads, self.head_dim).transpose(1, 2)
 
+    def project_kv(
+        self, context: torch.Tensor, k_rot: tuple[torch.Tensor, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """context ``(B, Lk, d)`` -> rotated keys and values ``(B, H, Lk, Dh)``."""
+        k, v = (self._heads(t) for t in self.to_kv(context).chunk(2, dim=-1))
+        return _apply_rotary(k, *k_rot), v
+
     def forward(
         self,
         x: torch.Tensor,
@@ -147,14 +154,14 @@ class _Attention(nn.Module):
         q_rot: tuple[torch.Tensor, torch.Tensor],
         k_rot: tuple[torch.Tensor, torch.Tensor],
         key_mask: torch.Tensor | None,
+        kv: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """x ``(B, Lq, d)``, context ``(B, Lk, d)``, rotary tables ``(cos, sin)`` of
         :func:`_rotary` for ``(Lq,)``/``(Lk,)`` positions, key_mask ``(B, Lk)`` bool (True =
-        attend; every row has at least one True) or None (attend everywhere)."""
-        q = self._heads(self.to_q(x))
-        k, v = (self._heads(t) for t in self.to_kv(context).chunk(2, dim=-1))
-        q = _apply_rotary(q, *q_rot)
-        k = _apply_rotary(k, *k_rot)
+        attend; every row has at least one True) or None (attend everywhere); ``kv``: the
+        :meth:`project_kv` of ``context`` when already computed (then ``context`` is not read)."""
+        q = _apply_rotary(self._heads(self.to_q(x)), *q_rot)
+        k, v = kv if kv is not None else self.project_kv(context, k_rot)
         out = F.scaled_dot_product_attention(
             q,
             k,
@@ -235,11 +242,12 @@ class _DecoderLayer(nn.Module):
         cond_rot: tuple[torch.Tensor, torch.Tensor],
         x_mask: torch.Tensor | None,
         cond_mask: torch.Tensor | None,
+        cross_kv: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         h = self.norm1(x)
         x = x + self.drop(self.film1(self.self_attn(h, h, x_rot, x_rot, x_mask), film_c))
         h = self.norm2(x)
-        x = x + self.drop(self.film2(self.cross_attn(h, cond, x_rot, cond_rot, cond_mask), film_c))
+        x = x + self.drop(self.film2(self.cross_attn(h, cond, x_rot, cond_rot, cond_mask, cross_kv), film_c))
         return x + self.drop(self.film3(self.ff(self.norm3(x)), film_c))
 
 
@@ -275,11 +283,6 @@ def _patch_mask(frame_mask: torch.Tensor, patch_size: int) -> torch.Tensor:
     return F.pad(frame_mask, (0, n * patch_size - t), value=False).view(b, n, patch_size).any(dim=-1)
 
 
-def _key_mask(mask: torch.Tensor) -> torch.Tensor | None:
-    """None when every key is valid, so attention skips the mask (faster and identical)."""
-    return None if bool(mask.all()) else mask
-
-
 @dataclass
 class ConditionCache:
     """Everything a forward pass computes from the conditions alone (not from x_t or t).
@@ -290,14 +293,20 @@ class ConditionCache:
 
     Attributes:
         tokens: ``(B, L, d_model)`` condition tokens after the encoder layers and their final
-            LayerNorm: the keys/values of every cross-attention. ``L = 2T`` (one music token and
-            one lyrics token per frame, ``[music; lyrics]``).
-        mask: ``(B, L)`` bool, True = the token may be attended to (its frame is valid).
-        positions: ``(L,)`` float32 frame index of each token on the 30 fps timeline.
+            LayerNorm: the keys/values of every cross-attention. ``L = 2 N``, ``N = ceil(T / p)``:
+            one music and one lyrics token per patch of ``p = patch_size`` frames,
+            ``[music; lyrics]``.
+        mask: ``(B, L)`` bool, True = the token may be attended to (its patch has a valid frame).
+        positions: ``(L,)`` float32 frame position of each token on the 30 fps timeline (patch
+            centres ``p k + (p - 1) / 2``).
         pooled: ``(B, d_model)`` ``pool_mlp`` of the masked token mean: the conditions' share of
             every FiLM modulation (added to the time embedding).
         frame_mask: ``(B, T)`` bool, True = valid motion frame (``padding_mask``; a sample with no
             valid frame counts as all valid, so attention stays finite).
+        all_valid: every frame valid (no padding): attention then runs without a mask (decided
+            once here, not with a device sync at every step).
+        cross_kv: per decoder layer, the cross-attention's rotated keys and values
+            ``(B, num_heads, L, head_dim)`` of ``tokens``, or None (each step projects them again).
     """
 
     tokens: torch.Tensor
@@ -305,6 +314,8 @@ class ConditionCache:
     positions: torch.Tensor
     pooled: torch.Tensor
     frame_mask: torch.Tensor
+    all_valid: bool
+    cross_kv: list[tuple[torch.Tensor, torch.Tensor]] | None = None
 
     @property
     def batch_size(self) -> int:
@@ -526,12 +537,21 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         drop_lyrics: torch.Tensor | bool | None = None,
         batch_size: int | None = None,
         num_frames: int | None = None,
+        *,
+        precompute_kv: bool = True,
     ) -> ConditionCache:
         """Encode the conditions of a batch once, for reuse at every diffusion step.
 
         Arguments as in :meth:`forward` (all frame-aligned, ``(B, T, ...)``). ``batch_size`` and
         ``num_frames`` give ``B`` and ``T`` when no condition tensor does (everything dropped /
         None); when given with tensors they must agree with them.
+
+        ``precompute_kv`` also stores every decoder layer's cross-attention keys/values (they
+        depend on the conditions only), which saved a further ~15 % of a cached step of the tiny
+        model (33 x 150 frames, 2 CPU threads) at ``2 * num_layers * 2 ceil(T / p) * d_model``
+        extra values per row: 0.4 MB (tiny, fp32, T = 150), 9.8 MB (reference). Turn it off
+        to hold only the tokens (``2 ceil(T / p) * d_model`` values per row) when caching very
+        many rows at once.
 
         Returns:
             a :class:`ConditionCache` for ``forward(sample (B, T, motion_dim), t,
@@ -563,15 +583,31 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         patch_valid = _patch_mask(valid, cfg.patch_size)
         mask = torch.cat([patch_valid, patch_valid], dim=1)
         tokens = self._condition_tokens(music, lyrics, lyrics_active, drop_m, drop_l, valid, dtype)
+        all_valid = bool(valid.all())
         if len(self.cond_layers):
             rot = self._rotary_tables(positions)
-            attn_mask = _key_mask(mask)
+            attn_mask = None if all_valid else mask
             for layer in self.cond_layers:
                 tokens = layer(tokens, rot, attn_mask)
         tokens = self.cond_norm(tokens)
         weights = mask.to(dtype)[..., None]
         pooled = self.pool_mlp((tokens * weights).sum(dim=1) / weights.sum(dim=1))
-        return ConditionCache(tokens=tokens, mask=mask, positions=positions, pooled=pooled, frame_mask=valid)
+        cross_kv = None
+        if precompute_kv:
+            rot = self._rotary_tables(positions)
+            cross_kv = []
+            for layer in self.layers:
+                k, v = layer.cross_attn.project_kv(tokens, rot)
+                cross_kv.append((k, v.contiguous()))  # contiguous: do not keep the key half alive
+        return ConditionCache(
+            tokens=tokens,
+            mask=mask,
+            positions=positions,
+            pooled=pooled,
+            frame_mask=valid,
+            all_valid=all_valid,
+            cross_kv=cross_kv,
+        )
 
     def _check_cache(self, cache: ConditionCache, b: int, t: int, padding_mask: torch.Tensor | None) -> None:
         if not isinstance(cache, ConditionCache):
@@ -652,6 +688,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
                 drop_lyrics,
                 batch_size=b,
                 num_frames=t,
+                precompute_kv=False,
             )
         else:
             given = [
@@ -690,19 +727,21 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         n = -(-t // p)
         x = sample.to(device=device, dtype=dtype)
         if p > 1:
-            # Padded frames share a token with valid ones: zero them so their content cannot leak.
-            x = x.masked_fill(~cache.frame_mask[..., None], 0.0)
+            if not cache.all_valid:
+                # Padded frames share a token with valid ones: zero them so their content cannot leak.
+                x = x.masked_fill(~cache.frame_mask[..., None], 0.0)
             if n * p != t:
                 x = F.pad(x, (0, 0, 0, n * p - t))
             x = x.reshape(b, n, p * cfg.motion_dim)
         valid = _patch_mask(cache.frame_mask, p)
         x_rot = self._rotary_tables(_patch_positions(n, p, device))
         cond_rot = self._rotary_tables(cache.positions)
-        x_mask, cond_mask = _key_mask(valid), _key_mask(cache.mask)
+        x_mask, cond_mask = (None, None) if cache.all_valid else (valid, cache.mask)
 
         x = self.input_proj(x)
-        for layer in self.layers:
-            args = (x, cache.tokens, film_c, x_rot, cond_rot, x_mask, cond_mask)
+        for i, layer in enumerate(self.layers):
+            kv = cache.cross_kv[i] if cache.cross_kv is not None else None
+            args = (x, cache.tokens, film_c, x_rot, cond_rot, x_mask, cond_mask, kv)
             if torch.is_grad_enabled() and self.gradient_checkpointing:
                 x = self._gradient_checkpointing_func(layer, *args)
             else:

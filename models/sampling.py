@@ -174,6 +174,7 @@ def prepare_guidance(
     *,
     batch_size: int | None = None,
     num_frames: int | None = None,
+    precompute_kv: bool = True,
 ) -> GuidedCondition:
     """Expand ``cond`` into the guidance rows ``(g, g_l)`` needs and encode them once.
 
@@ -188,6 +189,8 @@ def prepare_guidance(
         lyrics_guidance_scale: g_l.
         batch_size, num_frames: ``B`` and ``T`` when ``cond`` holds no tensor (else checked
             against it).
+        precompute_kv: also cache the cross-attention keys/values (faster steps, more memory;
+            see ``LMDDenoiser.encode_condition``).
 
     Returns:
         a :class:`GuidedCondition` for :func:`predict_x0_guided`.
@@ -221,6 +224,7 @@ def prepare_guidance(
             drop_lyrics,
             batch_size=k * b,
             num_frames=n,
+            precompute_kv=precompute_kv,
         )
     return GuidedCondition(
         batch_size=b,

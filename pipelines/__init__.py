@@ -1,9 +1,16 @@
 """``LMDPipeline`` (diffusers), training, evaluation and exporters.
 
-``from pipelines import LMDPipeline``; diffusers records the pipeline's components by module
-path (``models.denoiser``, ``lmd_dataset.normalizer``) in ``model_index.json``.
+``from pipelines import LMDPipeline``. diffusers records the pipeline's components by module
+path (``models.denoiser``, ``lmd_dataset.normalizer``) in ``model_index.json``. Names are
+imported lazily so ``pipelines.export`` does not pay for diffusers.
 """
 
-from .pipeline_lmd import LMDPipeline, LMDPipelineOutput, load_pipeline
-
 __all__ = ["LMDPipeline", "LMDPipelineOutput", "load_pipeline"]
+
+
+def __getattr__(name: str):
+    if name in __all__:
+        from . import pipeline_lmd
+
+        return getattr(pipeline_lmd, name)
+    raise AttributeError(name)

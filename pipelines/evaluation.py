@@ -79,7 +79,7 @@ def evaluate(
     from lmd_dataset.lyrics import LyricLine
     from lmd_dataset.metrics import evaluate_motion_set
     from lmd_dataset.motion import smpl_to_joints
-    from lmd_dataset.music import BEAT, load_audio, music_features
+    from lmd_dataset.music import BEAT, load_audio, music_features_at
 
     songs = load_songs(data_dir, split, max_songs)
     if not songs:
@@ -132,8 +132,7 @@ def evaluate(
             "ground truth": gt_joints[i][:n],
             "random": other[:n],
         }
-        f0 = int(round(song["motion_offset"] * fps))
-        beat_col = music_features(y, sr)[f0 : f0 + n, BEAT.start]
+        beat_col = music_features_at(y, sr, song["motion_offset"], n)[:, BEAT.start]
         for s, _ in _segments(per["model"]):
             beats_per_seg.append(np.flatnonzero(beat_col[s : s + SEGMENT_FRAMES] > 0.5))
         for name, j in per.items():

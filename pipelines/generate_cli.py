@@ -33,8 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="seconds to generate (default: to the end)")
     p.add_argument("--steps", type=int, default=50, help="inference steps (default: %(default)s)")
     p.add_argument("--guidance", type=float, default=2.0, help="guidance scale (default: %(default)s)")
-    p.add_argument("--lyrics-guidance", type=float, default=1.0, help="extra lyrics guidance (default: %(default)s)")
-    p.add_argument("--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)")
+    p.add_argument(
+        "--lyrics-guidance", type=float, default=1.0, help="extra lyrics guidance (default: %(default)s)"
+    )
+    p.add_argument(
+        "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     p.add_argument("--device", default=None, help="torch device, e.g. cuda (default: cpu)")
 
@@ -48,11 +52,24 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".npz":
         raise ValueError(f"--out must end in .npz, got {out}")
     model = Path(args.model) if args.model else default_model_path()
+    if not (model / "model_index.json").is_file():
+        # diffusers would raise an OSError (a traceback) or try the hub for a missing folder.
+        raise FileNotFoundError(
+            f"--model {model}: no model_index.json there; pass a folder written by "
+            "LMDPipeline.save_pretrained or justlmd train"
+        )
     pipe = load_pipeline(model, args.device)
     if args.scheduler:
         from models.diffusion import make_scheduler
 
-        pipe.scheduler = make_scheduler(args.scheduler)
+        # Keep the noise schedule the model was trained with; only the sampler changes.
+        cfg = pipe.scheduler.config
+        schedule = {
+            k: cfg[k]
+            for k in ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "trained_betas")
+            if k in cfg
+        }
+        pipe.scheduler = make_scheduler(args.scheduler, **schedule)
     t0 = time.time()
     result = pipe(
         args.song,

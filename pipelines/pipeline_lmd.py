@@ -25,7 +25,7 @@ from diffusers.utils.torch_utils import randn_tensor
 
 from lmd_dataset.lyrics import LyricLine, lyrics_from_any
 from lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
-from lmd_dataset.music import MUSIC_DIM, load_audio, music_features
+from lmd_dataset.music import MUSIC_DIM, load_audio, music_features_at
 from lmd_dataset.skeleton import FPS
 from models.sampling import Conditioning, predict_x0
 
@@ -161,6 +161,14 @@ class LMDPipeline(DiffusionPipeline):
         else:
             super().save_pretrained(save_directory, **kwargs)
 
+    def to(self, *args, **kwargs):
+        """``DiffusionPipeline.to``; the normalisers stay float32 (their min/max in half precision
+        would shift the de-normalised motion by up to ~1 cm)."""
+        super().to(*args, **kwargs)
+        self.normalizer.float()
+        self.music_normalizer.float()
+        return self
+
     @property
     def window_frames(self) -> int:
         return int(getattr(self.denoiser.config, "window_frames", 150) or 150)
@@ -221,15 +229,10 @@ class LMDPipeline(DiffusionPipeline):
     ) -> Conditioning:
         """Music features and frame-aligned lyric embeddings for frames ``[start, start + T/fps)``.
 
-        Music features are computed on the whole track and sliced (as the dataset builder does),
-        so a window's features do not depend on where the excerpt was cut.
+        Music features come from :func:`lmd_dataset.music.music_features_at` (whole track, then
+        sliced), exactly as the dataset builder computes them for training.
         """
-        music = music_features(audio, sr)
-        f0 = int(round(start * FPS))
-        music = music[f0 : f0 + num_frames]
-        if music.shape[0] < num_frames:  # the last partial frame of a track
-            pad = np.repeat(music[-1:], num_frames - music.shape[0], axis=0)
-            music = np.concatenate([music, pad], 0)
+        music = music_features_at(audio, sr, start, num_frames)
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
         music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
@@ -304,7 +307,7 @@ class LMDPipeline(DiffusionPipeline):
             raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
         if duration is None:
             duration = audio_seconds - start
-        if duration <= 0:
+        if not duration > 0:  # also rejects NaN
             raise ValueError(f"duration must be positive, got {duration}")
         if start + duration > audio_seconds + 1e-6:
             warnings.warn(
@@ -342,7 +345,9 @@ class LMDPipeline(DiffusionPipeline):
             tensor_inputs,
         )
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
-        out = self._format(feats, output_type, lines, start)
+        end = start + num_frames / FPS
+        used = [ln for ln in lines if ln.end > start and ln.start < end]
+        out = self._format(feats, output_type, used, start)
         self.maybe_free_model_hooks()
         if not return_dict:
             return (out.poses, out.trans, out.joints, out.features)

@@ -659,13 +659,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
     cfg = load_config(args.config, args.overrides)
     trainer = Trainer(cfg, show_progress=not args.no_progress)
     trainer.setup()
     summary = trainer.train()
-    summary["command"] = "justlmd train " + " ".join(sys.argv[2:])
+    summary["command"] = " ".join(["justlmd train --config", str(args.config), *args.overrides])
     if trainer.accelerator.is_main_process:
         summary["final_validation"] = trainer.validate()
         summary.update(trainer.sample_metrics())

@@ -521,6 +521,9 @@ def test_skip_bad_songs(one_song, tmp_path, caplog):
     make_song(one_song / "Songs_2022" / "NoLyrics", motion_seconds=2.0, seed=5)
     (one_song / "Songs_2022" / "NoLyrics" / "lyrics.lrc").unlink()
     _edit_frames(one_song / "Songs_2021" / "Bad" / "smplfull.json", lambda d: d.pop("000010"))
+    # The only test song is bad too: the test split is left out, not returned empty.
+    make_song(one_song / "Songs_Test" / "BadTest", motion_seconds=2.0, seed=6, audio_seconds=9.6)
+    (one_song / "Songs_Test" / "BadTest" / "lyrics.lrc").write_text("[00:01.000] hi\n[00:09.900] late\n")
     with caplog.at_level(logging.WARNING, logger="lmd_dataset.builder"):
         builder = JustLMD(
             config_name="songs",
@@ -530,9 +533,21 @@ def test_skip_bad_songs(one_song, tmp_path, caplog):
             validation_fraction=0.0,
         )
         builder.download_and_prepare()
-    assert list(builder.as_dataset()["train"]["id"]) == ["Good"]
-    assert sorted(s for s, _ in builder.skipped) == ["Bad", "NoLyrics"]
+    dd = builder.as_dataset()
+    assert list(dd) == ["train"] and list(dd["train"]["id"]) == ["Good"]
+    assert sorted(s for s, _ in builder.skipped) == ["Bad", "BadTest", "NoLyrics"]
     assert "skipping song 'Bad'" in caplog.text and "000010" in caplog.text and "lyrics.lrc" in caplog.text
+    assert "skipping song 'BadTest'" in caplog.text and "line 2" in caplog.text
+
+
+def test_cache_follows_raw_edits(one_song, tmp_path):
+    first = build_dataset(one_song, "songs", cache_dir=tmp_path / "c")  # cached, not forced
+    again = build_dataset(one_song, "songs", cache_dir=tmp_path / "c")
+    assert again["train"].cache_files == first["train"].cache_files  # reused
+    lrc = one_song / "Songs_2021" / "Bad" / "lyrics.lrc"
+    lrc.write_text(lrc.read_text().replace("clap clap", "stomp stomp"))
+    edited = build_dataset(one_song, "songs", cache_dir=tmp_path / "c")
+    assert "stomp stomp" in [ln["text"] for ln in edited["train"][0]["lyrics"]]
 
 
 def test_no_songs_is_a_clear_error(tmp_path):

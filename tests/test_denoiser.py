@@ -363,8 +363,9 @@ def test_bad_patch_size_raises():
 # ----------------------------------------------------------------------------- condition cache
 
 
+@pytest.mark.parametrize("precompute_kv", [True, False])
 @pytest.mark.parametrize("patch", [1, 3])
-def test_cached_condition_equals_uncached(patch):
+def test_cached_condition_equals_uncached(patch, precompute_kv):
     model = small_model(patch_size=patch)
     x, ts, music, lyrics, active = inputs(4, 37)
     pad = torch.ones(4, 37, dtype=torch.bool)
@@ -373,9 +374,16 @@ def test_cached_condition_equals_uncached(patch):
     dm = torch.tensor([False, True, False, True])
     dl = torch.tensor([False, False, True, True])
     with torch.no_grad():
-        cache = model.encode_condition(music, lyrics, active, pad, dm, dl)
+        cache = model.encode_condition(music, lyrics, active, pad, dm, dl, precompute_kv=precompute_kv)
         assert isinstance(cache, ConditionCache)
         assert (cache.batch_size, cache.num_frames) == (4, 37)
+        n_tokens = 2 * -(-37 // patch)
+        if precompute_kv:
+            heads, d = SMALL["num_heads"], SMALL["d_model"]
+            assert len(cache.cross_kv) == SMALL["num_layers"]
+            assert all(k.shape == v.shape == (4, heads, n_tokens, d // heads) for k, v in cache.cross_kv)
+        else:
+            assert cache.cross_kv is None
         for seed in (0, 1):  # the same cache serves any x_t and t
             g = torch.Generator().manual_seed(seed)
             xs, tt = torch.randn(x.shape, generator=g), torch.randint(0, 1000, (4,), generator=g)
@@ -802,17 +810,19 @@ def _time_tiny(patch: int, x, ts, music, lyrics, active, dm, dl) -> str:
     cond = dict(music=music, lyrics=lyrics, lyrics_active=active, drop_music=dm, drop_lyrics=dl)
     with torch.no_grad():
         cache = model.encode_condition(**cond)
-        torch.testing.assert_close(
-            model(x, ts, condition_cache=cache).sample, model(x, ts, **cond).sample, atol=1e-6, rtol=0
-        )
+        tokens_only = model.encode_condition(**cond, precompute_kv=False)
+        ref = model(x, ts, **cond).sample
+        for c in (cache, tokens_only):
+            torch.testing.assert_close(model(x, ts, condition_cache=c).sample, ref, atol=1e-6, rtol=0)
         uncached = _median_ms(lambda: model(x, ts, **cond))
+        cached_tokens = _median_ms(lambda: model(x, ts, condition_cache=tokens_only))
         cached = _median_ms(lambda: model(x, ts, condition_cache=cache))
         encode = _median_ms(lambda: model.encode_condition(**cond))
     return (
         f"tiny patch_size={patch} ({model.num_parameters():,} params), 33x150 frames: "
-        f"forward {uncached:.1f} ms with condition encoding, {cached:.1f} ms cached "
-        f"(encode once {encode:.1f} ms); 50 steps ~ {50 * uncached / 1e3:.2f} s vs "
-        f"{(50 * cached + encode) / 1e3:.2f} s"
+        f"forward {uncached:.1f} ms with condition encoding, {cached_tokens:.1f} ms with cached tokens, "
+        f"{cached:.1f} ms with cached tokens + cross K/V (encode once {encode:.1f} ms); "
+        f"50 steps ~ {50 * uncached / 1e3:.2f} s vs {(50 * cached + encode) / 1e3:.2f} s"
     )
 
 

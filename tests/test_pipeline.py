@@ -1,11 +1,11 @@
 """``LMDPipeline`` and ``justlmd generate`` (``pipelines/``), end to end with a tiny random model.
 
-The denoiser is a ~60 k-parameter ``LMDDenoiser`` with its zero-initialised layers (FiLM, output)
+The denoiser is an 81 k-parameter ``LMDDenoiser`` with its zero-initialised layers (FiLM, output)
 re-drawn at random, so its predictions depend on the noisy motion, the time step and the music /
 lyrics tokens. Normalisers are fitted on a little random motion and on the test song's music
 features, so the decoded dances are in a plausible range. The lyrics encoder is the packaged
-MiniLM, loaded once for the module. Audio is synthetic (clicks on a 120 BPM grid over a chord
-whose root changes every second), a few seconds long; every call uses 2-3 steps.
+MiniLM, loaded once for the module. Audio is synthetic (clicks every 0.5 s over a chord whose
+root changes every second), a few seconds long; every call uses 2-4 steps.
 """
 
 from __future__ import annotations
@@ -59,6 +59,14 @@ def song(seconds: float, sr: int = SR, seed: int = 0) -> np.ndarray:
     return (y / np.abs(y).max() * 0.8).astype(np.float32)
 
 
+def glide(seconds: float, sr: int = SR) -> np.ndarray:
+    """(N,) float32 smooth music without transients: a tone gliding over an octave every 7 s."""
+    t = np.arange(int(round(seconds * sr))) / sr
+    freq = 220.0 * 2 ** np.sin(2 * np.pi * t / 7.0)
+    phase = 2 * np.pi * np.cumsum(freq) / sr
+    return (0.5 * np.sin(phase) * (0.6 + 0.4 * np.sin(2 * np.pi * t / 3.0))).astype(np.float32)
+
+
 def gen(seed: int = 0) -> torch.Generator:
     return torch.Generator().manual_seed(seed)
 
@@ -71,9 +79,9 @@ def _random_motion_features(frames: int = 240, seed: int = 0) -> np.ndarray:
     return encode_motion(poses, trans)
 
 
-def _tiny_denoiser(seed: int = 0, cls=LMDDenoiser) -> LMDDenoiser:
+def _tiny_denoiser(seed: int = 0, cls=LMDDenoiser, **config) -> LMDDenoiser:
     torch.manual_seed(seed)
-    model = cls(**TINY)
+    model = cls(**{**TINY, **config})
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for name, p in model.named_parameters():
@@ -98,11 +106,9 @@ def shared_lyrics_encoder():
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("pipe_inputs")
-    out = {}
-    for name, seconds in (("song4", 4.0), ("song6", 6.0)):
-        out[name] = d / f"{name}.wav"
-        # FLOAT subtype: reading the file back gives exactly the array that was written.
-        soundfile.write(out[name], song(seconds), SR, subtype="FLOAT")
+    out = {"song4": d / "song4.wav"}
+    # FLOAT subtype: reading the file back gives exactly the array that was written.
+    soundfile.write(out["song4"], song(4.0), SR, subtype="FLOAT")
     out["lrc"] = d / "song4.lrc"
     out["lrc"].write_text(LRC, encoding="utf-8")
     return out
@@ -139,6 +145,13 @@ def audio4() -> np.ndarray:
     return song(4.0)
 
 
+def _assert_offline() -> None:
+    # huggingface_hub reads HF_HUB_OFFLINE once, at import (tests/conftest.py sets it first).
+    from huggingface_hub import constants
+
+    assert constants.HF_HUB_OFFLINE
+
+
 def run(pipe: LMDPipeline, audio, lyrics=LRC, seed: int = 0, **kw) -> LMDPipelineOutput:
     kw.setdefault("num_inference_steps", STEPS)
     if not isinstance(audio, str | os.PathLike | dict):
@@ -155,8 +168,12 @@ def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
     for ot in ("smpl", "np"):
         o = outs[ot]
         assert isinstance(o, LMDPipelineOutput) and o.fps == 30 and o.start == 0.0
-        for name, shape in (("poses", (1, t, 72)), ("trans", (1, t, 3)), ("joints", (1, t, 24, 3)),
-                            ("features", (1, t, 151))):
+        for name, shape in (
+            ("poses", (1, t, 72)),
+            ("trans", (1, t, 3)),
+            ("joints", (1, t, 24, 3)),
+            ("features", (1, t, 151)),
+        ):
             v = getattr(o, name)
             assert isinstance(v, np.ndarray) and v.dtype == np.float32 and v.shape == shape, (ot, name)
             assert np.isfinite(v).all()
@@ -202,8 +219,14 @@ def test_num_dances_per_prompt(pipe, audio4):
     assert out.features.shape == (2, 120, 151)
     assert not np.allclose(out.features[0], out.features[1], atol=1e-3)
     # One generator per dance works as well.
-    out2 = pipe(audio4, LRC, sampling_rate=SR, num_inference_steps=STEPS, num_dances_per_prompt=2,
-                generator=[gen(0), gen(1)])
+    out2 = pipe(
+        audio4,
+        LRC,
+        sampling_rate=SR,
+        num_inference_steps=STEPS,
+        num_dances_per_prompt=2,
+        generator=[gen(0), gen(1)],
+    )
     assert out2.features.shape == (2, 120, 151) and np.isfinite(out2.features).all()
 
 
@@ -224,8 +247,8 @@ def test_conditions_change_the_dance(pipe, audio4):
     assert np.abs(base.features - other_music.features).max() > 1e-4
 
 
-def test_save_load_round_trip_offline(pipe, saved_dir, audio4, monkeypatch):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+def test_save_load_round_trip_offline(pipe, saved_dir, audio4):
+    _assert_offline()
     files = sorted(p.relative_to(saved_dir).as_posix() for p in saved_dir.rglob("*") if p.is_file())
     assert "model_index.json" in files
     for component in ("denoiser", "scheduler", "normalizer", "music_normalizer"):
@@ -365,26 +388,83 @@ def _frame_jumps(joints: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=-1)
 
 
-def test_long_form_60s_has_no_seams(pipe):
-    out = pipe(song(60.0), None, sampling_rate=SR, num_inference_steps=2, generator=gen(0),
-               output_type="joints")
+def test_long_form_60s_has_no_seams(normalizers):
+    """60 s in one call: 1800 frames, and no jump where windows begin or end.
+
+    The random model here ignores its noisy input (``input_proj`` zeroed), so its dance is a
+    deterministic function of the music, as a trained model's mostly is, and the windows disagree
+    wherever they overlap; the jump statistics then measure the stitching. (With an untrained model
+    that follows its noise, every frame-to-frame jump is noise and the largest of the 44 boundary
+    jumps is 1.8-3.9x the median (over model and noise seeds) with or without seams, so the check could not tell.) Measured when
+    this test was written, over model seeds 0-5: boundary max / median 0.8-1.4 and largest jump
+    anywhere / median 1.8-2.4 with the pipeline's blending; with the blend weights replaced
+    (model seeds 0-2): 210-240x for a naive concatenation, 21-26x with 5-frame ramps, 129x for
+    uniform weights, 100-130x (anywhere) for a hard cut mid-overlap.
+    """
+    model = _tiny_denoiser()
+    with torch.no_grad():
+        model.input_proj.weight.zero_()
+    music_norm = MotionNormalizer(35).fit(music_features(glide(6.0), SR))
+    p = LMDPipeline(model, make_scheduler("ddim"), normalizers[0], music_norm)
+    p.set_progress_bar_config(disable=True)
+    out = p(
+        glide(60.0), None, sampling_rate=SR, num_inference_steps=2, generator=gen(0), output_type="joints"
+    )
     joints = out.joints[0]
     assert joints.shape == (1800, 24, 3) and np.isfinite(joints).all()
-    starts = window_starts(1800, pipe.window_frames, pipe.window_frames // 2)
-    assert len(starts) > 10
+    window = p.window_frames
+    starts = window_starts(1800, window, window // 2)
+    assert len(starts) == 23
     jumps = _frame_jumps(joints)
+    median = np.median(jumps)
+    assert median > 1e-4  # the dance moves
     # Transitions where a window begins (s - 1 -> s) or ends (e - 1 -> e).
-    edges = sorted({s - 1 for s in starts[1:]} | {s + pipe.window_frames - 1 for s in starts[:-1]})
-    ratio = jumps[edges].max() / np.median(jumps)
+    edges = sorted({s - 1 for s in starts[1:]} | {s + window - 1 for s in starts[:-1]})
+    ratio = jumps[edges].max() / median
     assert ratio <= 2.0, f"seam: boundary jump {jumps[edges].max():.4f} m = {ratio:.2f} x the median"
+    # Nor a seam anywhere inside the overlaps.
+    assert jumps.max() <= 3.0 * median, f"largest jump {jumps.max() / median:.2f} x the median"
+
+
+def test_patched_denoiser_any_length(normalizers):
+    """A denoiser with temporal patches (3 frames per token) on lengths that are not multiples of 3,
+    in one window and across windows (an irregular last window at frame 161 - 150 = 11)."""
+    p = LMDPipeline(_tiny_denoiser(patch_size=3), make_scheduler("ddim"), *normalizers)
+    p.set_progress_bar_config(disable=True)
+    audio = song(6.0)
+    for duration, frames in ((2.5, 75), (4.9, 147), (5.37, 161)):
+        out = p(
+            audio,
+            LRC,
+            sampling_rate=SR,
+            num_inference_steps=2,
+            generator=gen(0),
+            duration=duration,
+            output_type="features",
+        )
+        assert out.features.shape == (1, frames, 151) and np.isfinite(out.features).all(), duration
 
 
 def test_window_batch_size_does_not_change_the_result(pipe):
     audio = song(8.0)  # 240 frames: windows at 0, 75, 90
-    a = pipe(audio, LRC, sampling_rate=SR, num_inference_steps=2, generator=gen(0), output_type="features",
-             window_batch_size=1)
-    b = pipe(audio, LRC, sampling_rate=SR, num_inference_steps=2, generator=gen(0), output_type="features",
-             window_batch_size=16)
+    a = pipe(
+        audio,
+        LRC,
+        sampling_rate=SR,
+        num_inference_steps=2,
+        generator=gen(0),
+        output_type="features",
+        window_batch_size=1,
+    )
+    b = pipe(
+        audio,
+        LRC,
+        sampling_rate=SR,
+        num_inference_steps=2,
+        generator=gen(0),
+        output_type="features",
+        window_batch_size=16,
+    )
     np.testing.assert_allclose(a.features, b.features, atol=1e-4)
 
 
@@ -402,10 +482,22 @@ class _WindowConstantDenoiser(LMDDenoiser):
     """Predicts one constant x0 per window: ``+A`` for even windows, ``-A`` for odd ones."""
 
     amplitude = 3.0
+    # No condition cache: the samplers then call forward with the raw (frame-index) music.
+    encode_condition = None
     starts: dict[int, int] = {}
 
-    def forward(self, sample, timestep, music=None, lyrics=None, lyrics_active=None, padding_mask=None,
-                drop_music=None, drop_lyrics=None, return_dict=True):
+    def forward(
+        self,
+        sample,
+        timestep,
+        music=None,
+        lyrics=None,
+        lyrics_active=None,
+        padding_mask=None,
+        drop_music=None,
+        drop_lyrics=None,
+        return_dict=True,
+    ):
         first = music[:, 0, 0].round().long().tolist()  # absolute frame of each row's first frame
         sign = torch.tensor([(-1.0) ** self.starts[f] for f in first], dtype=sample.dtype)
         out = (self.amplitude * sign)[:, None, None].expand_as(sample).clone()
@@ -426,8 +518,15 @@ def test_long_form_blends_windows_smoothly():
     stub_pipe = LMDPipeline(stub, sched, MotionNormalizer(151), _FrameIndexNormalizer(35))
     stub_pipe.set_progress_bar_config(disable=True)
     assert stub_pipe.window_frames == window
-    out = stub_pipe(song(seconds), None, sampling_rate=SR, num_inference_steps=3, generator=gen(0),
-                    output_type="features", window_batch_size=3)
+    out = stub_pipe(
+        song(seconds),
+        None,
+        sampling_rate=SR,
+        num_inference_steps=3,
+        generator=gen(0),
+        output_type="features",
+        window_batch_size=3,
+    )
     x = out.features[0, :, 0]  # the identity normaliser: features = latents
     a = _WindowConstantDenoiser.amplitude
     consts = np.array([a * (-1.0) ** k for k in range(len(starts))])
@@ -443,7 +542,9 @@ def test_long_form_blends_windows_smoothly():
     assert np.abs(np.diff(naive)).max() == pytest.approx(offset)
     ramp = window - hop
     step = np.abs(np.diff(x)).max()
-    assert step <= offset / ramp * 1.05, f"largest per-frame change {step:.4f} > offset / ramp = {offset / ramp:.4f}"
+    assert step <= offset / ramp * 1.05, (
+        f"largest per-frame change {step:.4f} > offset / ramp = {offset / ramp:.4f}"
+    )
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -506,6 +607,8 @@ def test_bad_arguments(pipe, audio4):
         run(pipe, audio4, start=-1.0)
     with pytest.raises(ValueError, match="duration must be positive"):
         run(pipe, audio4, duration=0.0)
+    with pytest.raises(ValueError, match="duration must be positive"):
+        run(pipe, audio4, duration=float("nan"))
     with pytest.raises(ValueError, match="at least 1 s"):
         run(pipe, audio4, duration=0.5)
     with pytest.raises(ValueError, match="at least 1 s"):
@@ -525,8 +628,14 @@ def test_callback_on_step_end(pipe, audio4, normalizers):
         calls.append((i, int(t), tuple(kw["latents"].shape), tuple(kw["x0"].shape)))
         return {}
 
-    run(pipe, audio4, num_inference_steps=4, num_dances_per_prompt=2, callback_on_step_end=record,
-        callback_on_step_end_tensor_inputs=["latents", "x0"])
+    run(
+        pipe,
+        audio4,
+        num_inference_steps=4,
+        num_dances_per_prompt=2,
+        callback_on_step_end=record,
+        callback_on_step_end_tensor_inputs=["latents", "x0"],
+    )
     assert [c[0] for c in calls] == [0, 1, 2, 3]
     assert [c[1] for c in calls] == [int(t) for t in pipe.scheduler.timesteps]
     assert all(c[2] == (2, 120, 151) and c[3] == (2, 120, 151) for c in calls)
@@ -542,14 +651,20 @@ def test_callback_on_step_end(pipe, audio4, normalizers):
 # ----------------------------------------------------------------------------- dtype
 
 
-def test_bfloat16_denoiser_runs(denoiser, normalizers, audio4):
-    p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *normalizers)
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+def test_half_precision_pipeline(normalizers, audio4, dtype):
+    fresh = [MotionNormalizer(n.config.dim).fit(torch.stack([n.data_min, n.data_max])) for n in normalizers]
+    p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *fresh)
     p.set_progress_bar_config(disable=True)
-    ref = run(p, audio4, output_type="features")
-    p.denoiser.to(torch.bfloat16)
-    out = run(p, audio4, output_type="features")
-    assert out.features.dtype == np.float32 and np.isfinite(out.features).all()
-    assert np.abs(out.features - ref.features).max() < 0.5 * np.abs(ref.features).max()
+    ref = run(p, audio4, output_type="smpl")
+    p.to(dtype)
+    assert p.denoiser.dtype == dtype
+    out = run(p, audio4, output_type="smpl")
+    for name in ("poses", "trans", "joints", "features"):
+        v = getattr(out, name)
+        assert v.dtype == np.float32 and np.isfinite(v).all(), name
+    # Same dance up to rounding (measured: 0.1 % of the largest feature in fp16, 0.8 % in bf16).
+    assert np.abs(out.features - ref.features).max() < 0.05 * np.abs(ref.features).max()
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -563,10 +678,25 @@ def _cli(monkeypatch, argv: list[str]) -> int:
 
 
 def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir, capsys):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    _assert_offline()
     out = tmp_path / "dance.npz"
-    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--out", str(out),
-                            "--model", str(saved_dir), "--steps", "3", "--seed", "1"])
+    rc = _cli(
+        monkeypatch,
+        [
+            "generate",
+            str(files["song4"]),
+            "--lyrics",
+            str(files["lrc"]),
+            "--out",
+            str(out),
+            "--model",
+            str(saved_dir),
+            "--steps",
+            "3",
+            "--seed",
+            "1",
+        ],
+    )
     assert rc == 0 and out.is_file()
     assert '"frames": 120' in capsys.readouterr().out
     with np.load(out, allow_pickle=False) as data:
@@ -578,12 +708,58 @@ def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir
     np.testing.assert_array_equal(poses, ref.poses[0])
     np.testing.assert_array_equal(trans, ref.trans[0])
 
-    # --start / --duration / --scheduler go through as well.
-    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(out), "--model", str(saved_dir),
-                            "--steps", "2", "--start", "1", "--duration", "2", "--scheduler", "unipc"])
+
+def test_cli_options_and_scheduler_keep_the_noise_schedule(
+    monkeypatch, tmp_path, files, denoiser, normalizers
+):
+    """--start/--duration/--guidance/--scheduler reach the pipeline; a swapped sampler keeps the
+    model's noise schedule (here 500 training steps, not make_scheduler's default 1000)."""
+    _assert_offline()
+    model_dir = tmp_path / "model500"
+    LMDPipeline(denoiser, make_scheduler("ddim", num_train_timesteps=500), *normalizers).save_pretrained(
+        model_dir
+    )
+    out = tmp_path / "dance.npz"
+    rc = _cli(
+        monkeypatch,
+        [
+            "generate",
+            str(files["song4"]),
+            "--out",
+            str(out),
+            "--model",
+            str(model_dir),
+            "--steps",
+            "2",
+            "--start",
+            "1",
+            "--duration",
+            "2",
+            "--guidance",
+            "1.5",
+            "--scheduler",
+            "unipc",
+            "--seed",
+            "7",
+        ],
+    )
     assert rc == 0
     with np.load(out, allow_pickle=False) as data:
-        assert data["smpl_poses"].shape == (60, 72)
+        poses = data["smpl_poses"]
+    api = load_pipeline(model_dir)
+    api.set_progress_bar_config(disable=True)
+    api.scheduler = make_scheduler("unipc", num_train_timesteps=500)
+    ref = api(
+        str(files["song4"]),
+        None,
+        start=1.0,
+        duration=2.0,
+        num_inference_steps=2,
+        guidance_scale=1.5,
+        generator=gen(7),
+    )
+    assert poses.shape == (60, 72)
+    np.testing.assert_array_equal(poses, ref.poses[0])
 
 
 def test_cli_help_and_errors(monkeypatch, tmp_path, files, saved_dir, capsys):
@@ -593,19 +769,44 @@ def test_cli_help_and_errors(monkeypatch, tmp_path, files, saved_dir, capsys):
     text = capsys.readouterr().out
     for flag in ("--lyrics", "--out", "--model", "--start", "--duration", "--steps", "--guidance", "--seed"):
         assert flag in text
-    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(tmp_path / "dance.json"),
-                            "--model", str(saved_dir)])
+    rc = _cli(
+        monkeypatch,
+        ["generate", str(files["song4"]), "--out", str(tmp_path / "dance.json"), "--model", str(saved_dir)],
+    )
     err = capsys.readouterr().err
     assert rc == 2 and "--out must end in .npz" in err and "Traceback" not in err
     assert not (tmp_path / "dance.json").exists()
-    rc = _cli(monkeypatch, ["generate", str(tmp_path / "nope.wav"), "--out", str(tmp_path / "d.npz"),
-                            "--model", str(saved_dir), "--steps", "2"])
+    rc = _cli(
+        monkeypatch,
+        [
+            "generate",
+            str(tmp_path / "nope.wav"),
+            "--out",
+            str(tmp_path / "d.npz"),
+            "--model",
+            str(saved_dir),
+            "--steps",
+            "2",
+        ],
+    )
     err = capsys.readouterr().err
     assert rc == 2 and "nope.wav" in err
-    rc = _cli(monkeypatch, ["generate", str(files["song4"]), "--out", str(tmp_path / "d.npz"),
-                            "--model", str(tmp_path / "no-model"), "--steps", "2"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "no-model" in err
+    for model in (tmp_path / "no-model", tmp_path):  # missing, and a folder without model_index.json
+        rc = _cli(
+            monkeypatch,
+            [
+                "generate",
+                str(files["song4"]),
+                "--out",
+                str(tmp_path / "d.npz"),
+                "--model",
+                str(model),
+                "--steps",
+                "2",
+            ],
+        )
+        err = capsys.readouterr().err
+        assert rc == 2 and str(model) in err and "model_index.json" in err, err
     assert not (tmp_path / "d.npz").exists()
 
 

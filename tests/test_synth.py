@@ -21,7 +21,14 @@ FILES = ("audio.wav", "lyrics.lrc", "sliced.json", "synth.json")
 
 def _dataset(root: Path, workers: int) -> dict:
     return generate_dataset(
-        root, hours=HOURS, seed=SEED, workers=workers, min_seconds=30, max_seconds=30, test_fraction=0.5, progress=False
+        root,
+        hours=HOURS,
+        seed=SEED,
+        workers=workers,
+        min_seconds=30,
+        max_seconds=30,
+        test_fraction=0.5,
+        progress=False,
     )
 
 
@@ -50,7 +57,9 @@ def songs(synth_set: Path) -> list[dict]:
     for sj in _songs(synth_set):
         truth = json.loads(sj.read_text())
         motion = smplfit_to_motion(load_smplfull(_smpl_path(sj.parent)))
-        out.append({"dir": sj.parent, "truth": truth, "motion": motion, "joints": motion.joints().astype(np.float64)})
+        out.append(
+            {"dir": sj.parent, "truth": truth, "motion": motion, "joints": motion.joints().astype(np.float64)}
+        )
     assert len(out) == 2
     return out
 
@@ -60,8 +69,12 @@ def test_layout_and_keys(synth_set: Path, songs: list[dict]) -> None:
 
     from lmd_dataset.lyrics import parse_lrc, sliced_groups
 
-    assert (synth_set / "README.md").is_file() and "synthetic" in (synth_set / "README.md").read_text().lower()
-    assert len(list((synth_set / TRAIN_DIR).iterdir())) == 1 and len(list((synth_set / TEST_DIR).iterdir())) == 1
+    assert (synth_set / "README.md").is_file() and "synthetic" in (
+        synth_set / "README.md"
+    ).read_text().lower()
+    assert (
+        len(list((synth_set / TRAIN_DIR).iterdir())) == 1 and len(list((synth_set / TEST_DIR).iterdir())) == 1
+    )
     for s in songs:
         d, t = s["dir"], s["truth"]
         for name in FILES:
@@ -94,7 +107,9 @@ def test_layout_and_keys(synth_set: Path, songs: list[dict]) -> None:
         assert t["t0"] == lines[0]["start"] > 0.0  # a lead-in before the first lyric
         all_lrc = parse_lrc((d / "lyrics.lrc").read_text())
         assert json.loads((d / "sliced.json").read_text()) == sliced_groups(all_lrc)
-        assert s["motion"].num_frames == t["num_frames"] == round((beats[-1] + 60.0 / t["tempo"] - t["t0"]) * 30)
+        assert (
+            s["motion"].num_frames == t["num_frames"] == round((beats[-1] + 60.0 / t["tempo"] - t["t0"]) * 30)
+        )
         # Read back through the EasyMocap path: levelled (camera tilt undone) and grounded.
         feet = s["joints"][:, [7, 8, 10, 11], 1]
         assert abs(np.percentile(feet.min(axis=1), 10)) < 0.01 and feet.min() > -0.01
@@ -104,7 +119,7 @@ def test_layout_and_keys(synth_set: Path, songs: list[dict]) -> None:
 def test_readback_matches_generator(songs: list[dict]) -> None:
     """smplfull.json round trip (camera space, tilted) gives back the generated canonical motion."""
     s = songs[0]
-    song = synthesize(s["truth"]["seed"], 30.0)
+    song = synthesize(s["truth"]["seed"], s["truth"]["requested_seconds"])
     assert np.abs(song.motion.joints() - s["joints"]).max() < 2e-4
 
 
@@ -189,7 +204,7 @@ def test_feet_planted_do_not_slide(songs: list[dict]) -> None:
     from lmd_dataset.metrics import foot_sliding
 
     for s in songs:
-        song = synthesize(s["truth"]["seed"], 30.0)
+        song = synthesize(s["truth"]["seed"], s["truth"]["requested_seconds"])
         planted = song.dance.planted  # (T, 2) by construction
         assert planted.mean() > 0.3
         j = s["joints"]
@@ -240,7 +255,9 @@ def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
         assert beat_align_score(j, beats, direction="motion") > 0.7
         # Shifted by half a beat, the same motion aligns far worse.
         half = 30 * 30.0 / t["tempo"]
-        assert beat_align_score(j, beats + half, direction="motion") < beat_align_score(j, beats, direction="motion")
+        assert beat_align_score(j, beats + half, direction="motion") < beat_align_score(
+            j, beats, direction="motion"
+        )
 
 
 def test_keywords_and_vocabulary() -> None:
@@ -280,3 +297,52 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys) -> None:
     assert main(["synth", "--out", str(tmp_path / "x"), "--hours", "-1"]) == 2
     assert "hours" in capsys.readouterr().err
     assert main(["synth", "--out", str(tmp_path / "x"), "--min-seconds", "90", "--max-seconds", "40"]) == 2
+
+
+def test_loads_through_the_builder(synth_set: Path, songs: list[dict], tmp_path: Path) -> None:
+    """A fresh set loads through the JustLMD builder like a release folder, synthetic-flagged,
+    with the motion, the motion offset (first LRC stamp) and the lyrics of the ground truth."""
+    builder = pytest.importorskip("lmd_dataset.builder")
+    ds = builder.build_dataset(synth_set, config_name="songs", cache_dir=tmp_path / "cache")
+    rows = {r["id"]: r for split in ds.values() for r in split}
+    assert set(ds) == {"train", "test"}
+    for s in songs:
+        row = rows[s["dir"].name]
+        t = s["truth"]
+        assert row["synthetic"] is True
+        assert abs(row["motion_offset"] - t["t0"]) < 1e-6
+        assert row["num_frames"] == t["num_frames"]
+        assert np.allclose(np.asarray(row["trans"]), s["motion"].trans, atol=1e-5)
+        texts = [ln["text"] for ln in row["lyrics"] if ln["text"]]
+        assert texts == [ln["text"] for ln in t["lines"]]
+
+
+def test_choruses_repeat_music_with_varied_lyrics() -> None:
+    """Every chorus plays the same phrase; its lyrics repeat only in part (the paper's argument
+    that lyrics break the music's repetition)."""
+    from lmd_dataset.synth import music
+    from lmd_dataset.synth.lyrics import write_lyrics
+
+    kept = changed = 0
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        plan = music.plan_song(rng, 150.0)
+        choruses = [s for s in plan.sections if s.name == "chorus"]
+        assert len(choruses) >= 2
+        lines = write_lyrics(plan, rng)
+        for sec in plan.sections:  # lines tile the vocal sections, never spill out of them
+            inside = [ln for ln in lines if sec.start_bar <= ln.bar < sec.start_bar + sec.num_bars]
+            assert all(ln.bar + ln.num_bars <= sec.start_bar + sec.num_bars for ln in inside)
+            if sec.name in ("verse", "chorus", "bridge"):
+                assert sum(ln.num_bars for ln in inside) == sec.num_bars
+        assert all(a.end == b.start for a, b in zip(lines, lines[1:]))
+        by_sec = [
+            [ln.text for ln in lines if s.start_bar <= ln.bar < s.start_bar + s.num_bars] for s in choruses
+        ]
+        for later in by_sec[1:]:
+            first = by_sec[0][: len(later)]  # a shorter chorus repeats the first one's start
+            assert later != first
+            same = sum(a == b for a, b in zip(later, first))
+            kept += same
+            changed += len(later) - same
+    assert kept > 0 and changed > 0

@@ -4,28 +4,31 @@ How it is built (all times on the song's beat grid, see ``lmd_dataset.synth.musi
 
 * **Timing.** Every frame has a beat phase ``phi`` (beats since beat 0). The whole body moves on a
   *warped* phase ``phi_w = floor(phi) + e(frac(phi))`` where ``e`` eases in and out of each beat
-  (a per-song mix of linear and smoothstep): all joints slow down on the beat and move fastest
+  (a per-song mix of linear and smootherstep): all joints slow down on the beat and move fastest
   between beats, so the local minima of joint speed (the "motion beats") fall on the music's beats.
 * **Legs.** A repertoire of 2-bar moves (bounce, sway, step-touch, knee lifts, kicks, march,
-  grapevine-ish side steps, a stepping turn) gives, for every beat, where each foot is planted
-  (or held in the air), how the weight is shared and how deep the knees dip. Feet travel between
-  beats on an eased arc and land on the beat; a planted foot does not move at all. The pelvis
-  follows the weight and dips on every beat (knee bends whose bottoms are on the beats), and
-  analytic two-bone IK on the exact skeleton offsets solves hip and knee so each ankle sits
-  exactly on its target (the pelvis is lowered where a target would be out of reach), and the
-  ankle keeps the foot flat and pointing where it was planted. Planted feet therefore do not slide.
-* **Upper body.** Arm patterns (swings, pumps, side sways, elbow grooves, hands on hips) and
-  spine/head grooves are key poses on the half-beat grid, interpolated by Catmull-Rom splines
-  in the warped phase. During a lyric line with a gesture keyword the upper body performs that
-  gesture (``GESTURES``) for the line's whole duration, blended in and out over
-  ``BLEND_FRAMES`` frames around the line's boundaries; the legs keep dancing.
+  grapevine-ish side steps, jumping jacks, a stepping turn) gives, for every beat, where each
+  foot is planted (or held in the air), how the weight is shared and how deep the knees dip.
+  Feet travel between beats on an eased arc and land on the beat; a planted foot does not move
+  at all. The pelvis follows the weight and dips on every beat (knee bends whose bottoms are on
+  the beats). Analytic two-bone IK on the exact skeleton offsets solves hip and knee so each
+  ankle sits exactly on its target (the pelvis is lowered where a target would be out of
+  reach), and the ankle keeps the foot flat and pointing where it was planted, so planted feet
+  do not slide. Between phrases the dancer may travel to another spot of the stage (alternately
+  front and back), which also gives the floor fit of a tilted camera something to fit.
+* **Upper body.** Arm patterns (swings, pumps, side sways, elbow grooves, hands on hips,
+  shimmies) and spine/head grooves are key poses on the beats, interpolated by Catmull-Rom
+  splines in the warped phase. During a lyric line with a gesture keyword the upper body
+  performs that gesture (:func:`gesture_keys`; "down" also tips the pelvis forward) for the
+  line's whole duration, blended in and out over ``BLEND_FRAMES`` frames centred on the line's
+  boundaries; the legs keep dancing (no turns under gesture lines).
 * **Variation.** Each song draws a style: stance, step sizes, bounce depth, arm amplitude and
   elbow bend, the easing sharpness, lean, the moves and arm patterns per section (repeated
   sections repeat their choreography), gesture pose jitter, and slow "breathing" noise.
 
-Joint angles stay in human ranges (knee 0-130 deg of flexion, elbow 0-150 deg, hips within
-+-45 deg of rotation). Arms are posed by direction (upper-arm direction, elbow bend and the
-direction the forearm bends toward, in the chest's frame: x left, y up, z forward).
+Joint angles stay in human ranges (knee 0-130 deg of flexion, elbow 0-150 deg). Arms are posed
+in the chest's frame (x left, y up, z forward) by direction (:class:`Arm`) or by where the wrist
+should be (:func:`reach`).
 """
 
 from __future__ import annotations
@@ -37,14 +40,20 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..kinematics import forward_kinematics
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, quaternion_slerp, axis_angle_to_quaternion, quaternion_to_axis_angle
-from ..skeleton import FPS, NUM_JOINTS, PARENTS, REST_OFFSETS
+from ..rotations import (
+    axis_angle_to_matrix,
+    axis_angle_to_quaternion,
+    euler_to_matrix,
+    matrix_to_axis_angle,
+    quaternion_slerp,
+    quaternion_to_axis_angle,
+)
+from ..skeleton import FPS, NUM_JOINTS, REST_OFFSETS
 from .lyrics import SynthLine
-from .music import BEATS_PER_BAR, SongPlan
+from .music import SongPlan
 
 BLEND_FRAMES = 6  # gesture blend in/out, centred on the line boundary
-HIP_FLEX_DOWN = 30.0  # degrees the pelvis tips forward for "down" (the spine bends the rest)
+HIP_FLEX_DOWN = 35.0  # degrees the pelvis tips forward for "down" (the spine bends the rest)
 ANKLE_HEIGHT = 0.085  # ankle joint above the floor with the foot flat (toe joint ~2.5 cm up)
 
 # Joint indices
@@ -58,40 +67,40 @@ _OFF = REST_OFFSETS
 
 
 # ----------------------------------------------------------------------------------------------
-# Small rotation helpers (numpy, 3x3); conversions go through lmd_dataset.rotations.
+# Small rotation helpers (numpy in and out); all go through lmd_dataset.rotations.
+
+
+def _axis_batch(axis: str, a) -> np.ndarray:
+    """Rotations (..., 3, 3) by angles ``a`` (radians) about one axis ("X", "Y" or "Z")."""
+    a = torch.as_tensor(np.asarray(a, dtype=np.float64))
+    angles = torch.zeros(*a.shape, 3, dtype=torch.float64)
+    angles[..., 0] = a
+    order = axis + "".join(c for c in "XYZ" if c != axis)
+    return euler_to_matrix(angles, order).numpy()
+
+
+def _rx_batch(a) -> np.ndarray:
+    return _axis_batch("X", a)
+
+
+def _ry_batch(a) -> np.ndarray:
+    return _axis_batch("Y", a)
+
+
+def _rz_batch(a) -> np.ndarray:
+    return _axis_batch("Z", a)
 
 
 def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    return _rx_batch(a)
 
 
 def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return _ry_batch(a)
 
 
 def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def _ry_batch(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([c, z, s, z, o, z, -s, z, c], -1).reshape(*a.shape, 3, 3)
-
-
-def _rx_batch(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([o, z, z, z, c, -s, z, s, c], -1).reshape(*a.shape, 3, 3)
-
-
-def _rz_batch(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([c, -s, z, s, c, z, z, z, o], -1).reshape(*a.shape, 3, 3)
+    return _rz_batch(a)
 
 
 def _unit(v) -> np.ndarray:
@@ -128,7 +137,7 @@ class Arm:
         up: direction of the upper arm (shoulder -> elbow), need not be unit.
         bend: elbow flexion, degrees (0 = straight).
         toward: direction the forearm bends toward (projected perpendicular to ``up``).
-        twist: extra wrist flexion, degrees (hand follows the forearm when 0).
+        wrist: extra wrist flexion, degrees (the hand follows the forearm when 0).
     """
 
     up: tuple[float, float, float]
@@ -176,7 +185,7 @@ def reach(side: str, wrist: tuple[float, float, float], elbow_hint: tuple[float,
 
 def _arm_rotations(side: str, arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local rotation matrices (shoulder, elbow, wrist) for ``arm``; the collar is identity."""
-    sh, el = (L_SHOULDER, L_ELBOW) if side == "L" else (R_SHOULDER, R_ELBOW)
+    el = L_ELBOW if side == "L" else R_ELBOW
     wr = L_WRIST if side == "L" else R_WRIST
     a0 = _unit(_OFF[el])  # rest upper-arm direction (offset shoulder -> elbow)
     n0 = _unit(np.cross(a0, [0.0, 0.0, 1.0]))  # rest flexion axis: bending it swings the forearm forward
@@ -194,7 +203,6 @@ def _arm_rotations(side: str, arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndar
     r_el = _to_mat(n0 * theta)
     # Wrist flexion about the same axis family keeps the hand in the forearm's bending plane.
     r_wr = _to_mat(_unit(np.cross(_unit(_OFF[wr]), [0.0, 0.0, 1.0])) * math.radians(arm.wrist))
-    del sh
     return r_sh, r_el, r_wr
 
 
@@ -252,11 +260,13 @@ def mirror_pose(pose: UpperPose) -> UpperPose:
     """Left-right mirror image of an upper-body pose."""
     p, r, y = pose.spine
     np_, nr, ny = pose.neck
-    return UpperPose(_mirror_arm(pose.right), _mirror_arm(pose.left), (p, -r, -y), (np_, -nr, -ny), pose.collars)
+    return UpperPose(
+        _mirror_arm(pose.right), _mirror_arm(pose.left), (p, -r, -y), (np_, -nr, -ny), pose.collars
+    )
 
 
 # ----------------------------------------------------------------------------------------------
-# Repertoire: arm patterns and gestures as key poses on the half-beat grid
+# Repertoire: arm patterns and gestures as key poses on the beats
 
 
 def _scale_arm(arm: Arm, rest: Arm, k: float) -> Arm:
@@ -278,7 +288,7 @@ def arm_pattern(name: str, amp: float, elbow: float) -> tuple[list[UpperPose], i
         return Arm(tuple(up), bend + elbow, tuple(toward), wrist)
 
     if name == "swing":
-        fwd = A((0.12, -0.95, 0.45 * amp), 40)
+        fwd = A((0.12, -0.95, 0.38 * amp), 40)
         back = A((0.12, -0.97, -0.3 * amp), 15)
         k0 = UpperPose(fwd, _mirror_arm(back), spine=(2, 0, -6 * amp), neck=(6, 0, 0))
         return [k0, mirror_pose(k0)], 1
@@ -341,7 +351,7 @@ def gesture_keys(gesture: str, jitter: np.ndarray, amp: float = 1.0) -> list[Upp
         k1 = UpperPose(l_arm1, _mirror_arm(l_arm1), spine=(pitch - 4 * amp, 0, 0), neck=(-pitch * 0.55, 0, 0))
         return [k0, k1]
     if gesture == "clap":
-        y, z = -0.12 + 0.04 * j[0], 0.33 + 0.04 * j[1]
+        y, z = -0.12 + 0.04 * j[0], 0.36 + 0.03 * j[1]
         hint = (1, -1, 0)
         closed = UpperPose(reach("L", (0.025, y, z), hint), reach("R", (-0.025, y, z), (-1, -1, 0)),
                            spine=(6, 0, 0), neck=(6, 0, 0))  # fmt: skip
@@ -353,20 +363,39 @@ def gesture_keys(gesture: str, jitter: np.ndarray, amp: float = 1.0) -> list[Upp
         x, y = -0.40 - 0.04 * j[0], 0.45 + 0.04 * j[1]
         sw = 0.12 + 0.03 * amp
         hint = (-1, -0.4, 0)
-        k0 = UpperPose(down_arm_l, reach("R", (x - sw, y - 0.04, 0.08), hint), spine=(0, 6, 0), neck=(-4, 6 * j[3], 0), collars=4)
-        k1 = UpperPose(down_arm_l, reach("R", (x + sw, y, 0.08), hint), spine=(0, 5, 0), neck=(-4, 6 * j[3], 0), collars=4)
+        k0 = UpperPose(
+            down_arm_l,
+            reach("R", (x - sw, y - 0.04, 0.08), hint),
+            spine=(0, 6, 0),
+            neck=(-4, 6 * j[3], 0),
+            collars=4,
+        )
+        k1 = UpperPose(
+            down_arm_l,
+            reach("R", (x + sw, y, 0.08), hint),
+            spine=(0, 5, 0),
+            neck=(-4, 6 * j[3], 0),
+            collars=4,
+        )
         return [k0, k1]
     if gesture == "point":
         x, y = -0.12 - 0.04 * j[0], 0.02 + 0.04 * j[1]
         hint = (-1, -1, 0)
-        k0 = UpperPose(down_arm_l, reach("R", (x, y, 0.52), hint), spine=(2, 0, -8 - 3 * j[2]), neck=(0, 0, 6))
-        k1 = UpperPose(down_arm_l, reach("R", (x, y + 0.07 * amp, 0.50), hint), spine=(2, 0, -6 - 3 * j[2]), neck=(-4, 0, 6))
+        k0 = UpperPose(
+            down_arm_l, reach("R", (x, y, 0.52), hint), spine=(2, 0, -8 - 3 * j[2]), neck=(0, 0, 6)
+        )
+        k1 = UpperPose(
+            down_arm_l,
+            reach("R", (x, y + 0.07 * amp, 0.50), hint),
+            spine=(2, 0, -6 - 3 * j[2]),
+            neck=(-4, 0, 6),
+        )
         return [k0, k1]
     if gesture == "no":
         # Forearms crossed in an X in front of the chest (left in front), head shaking.
         y = -0.12 + 0.03 * j[0]
-        l_arm = reach("L", (-0.13, y, 0.29), (1, -0.6, 0))
-        r_arm = reach("R", (0.13, y + 0.04, 0.21), (-1, -0.6, 0))
+        l_arm = reach("L", (-0.17, y, 0.30), (1, -0.6, 0))
+        r_arm = reach("R", (0.17, y + 0.04, 0.22), (-1, -0.6, 0))
         k0 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, 22 + 5 * j[2]))
         k1 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, -22 - 5 * j[2]))
         return [k0, k1]
@@ -379,9 +408,16 @@ def gesture_keys(gesture: str, jitter: np.ndarray, amp: float = 1.0) -> list[Upp
                        spine=(2, 0, 0), neck=(0, 0, 0), collars=0)  # fmt: skip
         return [hi, lo]
     if gesture == "left":
-        y, z = 0.03 + 0.03 * j[0], 0.08 + 0.04 * j[1]
-        k0 = UpperPose(reach("L", (0.70, y, z), (0, -1, 0)), down_arm_r, spine=(0, -4, 8 + 3 * j[2]), neck=(0, 0, 32))
-        k1 = UpperPose(reach("L", (0.69, y + 0.06 * amp, z), (0, -1, 0)), down_arm_r, spine=(0, -4, 6 + 3 * j[2]), neck=(-4, 0, 30))
+        y, z = 0.0 + 0.03 * j[0], 0.08 + 0.04 * j[1]
+        k0 = UpperPose(
+            reach("L", (0.70, y, z), (0, -1, 0)), down_arm_r, spine=(0, -4, 8 + 3 * j[2]), neck=(0, 0, 32)
+        )
+        k1 = UpperPose(
+            reach("L", (0.69, y + 0.05 * amp, z), (0, -1, 0)),
+            down_arm_r,
+            spine=(0, -4, 6 + 3 * j[2]),
+            neck=(-4, 0, 30),
+        )
         return [k0, k1]
     raise ValueError(f"unknown gesture {gesture!r}")
 
@@ -456,7 +492,12 @@ def leg_move(name: str, st: DanceStyle) -> list[Step]:
         return out
     if name == "march":
         return [
-            Step("L" if k % 2 == 0 else "R", (w if k % 2 == 0 else -w, 0), arc=arc * 1.3, weight=0.38 if k % 2 == 0 else 0.62)
+            Step(
+                "L" if k % 2 == 0 else "R",
+                (w if k % 2 == 0 else -w, 0),
+                arc=arc * 1.3,
+                weight=0.38 if k % 2 == 0 else 0.62,
+            )
             for k in range(8)
         ]
     if name == "grapevine":
@@ -549,7 +590,9 @@ def draw_style(rng: np.random.Generator, plan: SongPlan) -> DanceStyle:
     for name in ("intro", "verse", "chorus", "bridge", "outro"):
         picks = rng.choice(len(legs_pool), size=2, replace=False)
         arms = rng.choice(len(ARM_PATTERNS), size=2, replace=False)
-        st.moves[name] = [(legs_pool[int(p)], ARM_PATTERNS[int(a)], bool(rng.random() < 0.5)) for p, a in zip(picks, arms)]
+        st.moves[name] = [
+            (legs_pool[int(p)], ARM_PATTERNS[int(a)], bool(rng.random() < 0.5)) for p, a in zip(picks, arms)
+        ]
     return st
 
 
@@ -590,7 +633,10 @@ def _catmull_rom(keys: np.ndarray, p: np.ndarray) -> np.ndarray:
     p0, p1 = keys[np.clip(j - 1, 0, k - 1)], keys[j]
     p2, p3 = keys[np.clip(j + 1, 0, k - 1)], keys[np.clip(j + 2, 0, k - 1)]
     return 0.5 * (
-        2 * p1 + (p2 - p0) * tau + (2 * p0 - 5 * p1 + 4 * p2 - p3) * tau**2 + (3 * p1 - p0 - 3 * p2 + p3) * tau**3
+        2 * p1
+        + (p2 - p0) * tau
+        + (2 * p0 - 5 * p1 + 4 * p2 - p3) * tau**2
+        + (3 * p1 - p0 - 3 * p2 + p3) * tau**3
     )
 
 
@@ -617,7 +663,7 @@ _KNEE_ANG, _KNEE_DL, _KNEE_DR = _knee_table()
 
 def solve_leg(
     side: str, pelvis_pos: np.ndarray, pelvis_rot: np.ndarray, ankle_target: np.ndarray,
-    foot_rot: np.ndarray, knee_out: float = 0.15,
+    foot_rot: np.ndarray, knee_out: float = 0.08,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Analytic two-bone IK of one leg on the exact skeleton offsets.
 
@@ -818,7 +864,11 @@ def choreograph(
         xz = p0 + (p1 - p0) * e_feet[:, None]
         h0, h1 = air[f][k0], air[f][k1]
         moving = np.linalg.norm(p1 - p0, axis=-1) > 1e-9
-        lift = h0 + (h1 - h0) * e_feet + np.where(moving & (h1 == 0) & (h0 == 0), arc[f][k1], 0.0) * np.sin(math.pi * e_feet)
+        lift = (
+            h0
+            + (h1 - h0) * e_feet
+            + np.where(moving & (h1 == 0) & (h0 == 0), arc[f][k1], 0.0) * np.sin(math.pi * e_feet)
+        )
         # Lifted feet point the toes down a little; planted feet are flat.
         y = ANKLE_HEIGHT + lift
         ankle_t[f] = np.stack([xz[:, 0], y, xz[:, 1]], -1)
@@ -826,7 +876,9 @@ def choreograph(
         pitch = np.clip(lift / 0.25, 0, 1) * math.radians(25)
         foot_rot[f] = _ry_batch(yw) @ _rx_batch(pitch)
         planted[:, i] = (~moving) & (h0 == 0) & (h1 == 0) & (np.abs(yaw[f][k1] - yaw[f][k0]) < 1e-12)
-    gest_aa, gest_w, gesture_label, hip_flex = _gesture_track(lines, plan, times, phi_w, t0, fps, rng, st.arm_amp)
+    gest_aa, gest_w, gesture_label, hip_flex = _gesture_track(
+        lines, plan, times, phi_w, t0, fps, rng, st.arm_amp
+    )
     # ---- pelvis
     w = weight[k0] + (weight[k1] - weight[k0]) * e_feet
     mid = 0.5 * (ankle_t["L"][:, [0, 2]] + ankle_t["R"][:, [0, 2]])
@@ -871,14 +923,20 @@ def choreograph(
 
     # Slow "breathing" drift on the upper body (smooth noise, a few degrees).
     drift = _smooth_noise(rng, num_frames, (len(UPPER_JOINTS), 3), st.noise, fps)
-    up_m = _to_mat(upper[:, list(UPPER_JOINTS)] ) @ _to_mat(drift)
+    up_m = _to_mat(upper[:, list(UPPER_JOINTS)]) @ _to_mat(drift)
     rots[:, list(UPPER_JOINTS)] = up_m
     # The spine counters most of the pelvis's sway so the chest faces the heading.
-    counter = _rz_batch(-pel_roll * 0.8) @ _ry_batch(-(pel_yaw - psi_f) * 0.7) @ _rx_batch(np.full(num_frames, -pel_pitch * 0.6))
+    counter = (
+        _rz_batch(-pel_roll * 0.8)
+        @ _ry_batch(-(pel_yaw - psi_f) * 0.7)
+        @ _rx_batch(np.full(num_frames, -pel_pitch * 0.6))
+    )
     rots[:, SPINE1] = counter @ rots[:, SPINE1]
 
     poses = _to_aa(rots).reshape(num_frames, NUM_JOINTS * 3)
-    return DanceResult(poses=poses, trans=pelvis, t0=t0, planted=planted, gesture=gesture_label, bar_moves=bar_moves)
+    return DanceResult(
+        poses=poses, trans=pelvis, t0=t0, planted=planted, gesture=gesture_label, bar_moves=bar_moves
+    )
 
 
 def _gesture_track(
@@ -918,7 +976,9 @@ def _gesture_track(
         g = _catmull_rom(track, pk)
         tf = times[fr]
         half = BLEND_FRAMES / (2.0 * fps)
-        wi = np.clip((tf - (ln.start - half)) / (2 * half), 0, 1) * np.clip(((ln.end + half) - tf) / (2 * half), 0, 1)
+        wi = np.clip((tf - (ln.start - half)) / (2 * half), 0, 1) * np.clip(
+            ((ln.end + half) - tf) / (2 * half), 0, 1
+        )
         wi = _smooth(wi)
         prev = gest_w[fr]
         fresh = prev <= 1e-9
@@ -959,7 +1019,9 @@ def _fill_keys(keys: list[UpperPose | None]) -> np.ndarray:
     return out
 
 
-def _smooth_noise(rng: np.random.Generator, n: int, shape: tuple[int, ...], deg: float, fps: int) -> np.ndarray:
+def _smooth_noise(
+    rng: np.random.Generator, n: int, shape: tuple[int, ...], deg: float, fps: int
+) -> np.ndarray:
     """Smooth random rotations (n, *shape) axis-angle of about ``deg`` degrees, ~1 s correlation."""
     from scipy.ndimage import gaussian_filter1d
 
@@ -969,14 +1031,8 @@ def _smooth_noise(rng: np.random.Generator, n: int, shape: tuple[int, ...], deg:
     return sm * math.radians(deg) * 0.5
 
 
-def joints_of(poses: np.ndarray, trans: np.ndarray) -> np.ndarray:
-    """FK joint positions (T, 24, 3) float64 of SMPL poses (T, 72) and pelvis trans (T, 3)."""
-    p = torch.as_tensor(np.asarray(poses, dtype=np.float64)).reshape(-1, NUM_JOINTS, 3)
-    return forward_kinematics(p, torch.as_tensor(np.asarray(trans, dtype=np.float64))).numpy()
-
-
 __all__ = [
-    "ARM_PATTERNS", "BLEND_FRAMES", "LEG_MOVES", "Arm", "DanceResult", "DanceStyle", "UpperPose",
-    "arm_pattern", "choreograph", "draw_style", "gesture_keys", "joints_of", "leg_move", "solve_leg",
-    "upper_pose_matrices", "PARENTS", "BEATS_PER_BAR",
+    "ARM_PATTERNS", "BLEND_FRAMES", "LEG_MOVES", "Arm", "DanceResult", "DanceStyle", "Step", "UpperPose",
+    "arm_pattern", "choreograph", "draw_style", "gesture_keys", "leg_move", "mirror_move", "mirror_pose",
+    "reach", "solve_leg", "upper_pose_matrices",
 ]  # fmt: skip

@@ -52,7 +52,9 @@ def song_seed(seed: int, index: int) -> int:
 
 def _dump_json(path: Path, obj, indent: int | None = None) -> None:
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=indent, ensure_ascii=False) + ("\n" if indent else ""), encoding="utf-8")
+        tmp.write_text(
+            json.dumps(obj, indent=indent, ensure_ascii=False) + ("\n" if indent else ""), encoding="utf-8"
+        )
 
 
 def _r(x: float, nd: int = 6) -> float:
@@ -76,7 +78,9 @@ class SynthSong:
     camera: tuple[float, float]
 
 
-def synthesize(seed: int, duration_s: float, keyword_rate: float = 0.6, tempo: float | None = None) -> SynthSong:
+def synthesize(
+    seed: int, duration_s: float, keyword_rate: float = 0.6, tempo: float | None = None
+) -> SynthSong:
     """Plan the music, write the lyrics and choreograph the dance of song ``seed`` (no files).
 
     The random streams of music, lyrics, dance and camera are independent children of ``seed``.
@@ -139,7 +143,9 @@ def generate_song(
         tmp.write_text(format_lrc(lrc_lines), encoding="utf-8")
     _dump_json(out / "sliced.json", sliced_groups(lrc_lines), indent=4)
 
-    music.render_song(plan, out / "audio.wav", vocals=[(ln.text, ln.start, ln.end) for ln in lines] if vocals else None)
+    music.render_song(
+        plan, out / "audio.wav", vocals=[(ln.text, ln.start, ln.end) for ln in lines] if vocals else None
+    )
 
     gestures = [ln.gesture for ln in lines]
     truth = {
@@ -149,18 +155,34 @@ def generate_song(
         "tempo": float(plan.tempo),
         "beats": [_r(t) for t in plan.beat_times()],
         "downbeats": [_r(t) for t in plan.downbeat_times()],
-        "sections": [{"name": s.name, "start": _r(s.start), "end": _r(s.end), "start_bar": s.start_bar,
-                      "num_bars": s.num_bars} for s in plan.sections],  # fmt: skip
+        "sections": [
+            {
+                "name": s.name,
+                "start": _r(s.start),
+                "end": _r(s.end),
+                "start_bar": s.start_bar,
+                "num_bars": s.num_bars,
+            }
+            for s in plan.sections
+        ],  # fmt: skip
         "lines": [{"text": ln.text, "start": ln.start, "end": ln.end, "gesture": ln.gesture} for ln in lines],
         "keywords": list(KEYWORDS),
         "t0": float(res.t0),
         "fps": 30,
         "num_frames": int(motion.num_frames),
         "duration": _r(plan.duration),
+        "requested_seconds": float(duration_s),
         "lead_in": float(plan.lead_in),
         "beats_per_bar": music.BEATS_PER_BAR,
-        "music": {"key": plan.key, "mode": plan.mode, "groove": plan.groove, "bass": plan.bass_pattern,
-                  "chords": plan.chord_style, "programs": plan.programs, "vocals": bool(vocals)},  # fmt: skip
+        "music": {
+            "key": plan.key,
+            "mode": plan.mode,
+            "groove": plan.groove,
+            "bass": plan.bass_pattern,
+            "chords": plan.chord_style,
+            "programs": plan.programs,
+            "vocals": bool(vocals),
+        },  # fmt: skip
         "camera": {"distance": _r(distance, 4), "tilt_deg": _r(tilt, 4)},
         "moves": [None if m is None else list(m) for m in res.bar_moves],
     }
@@ -169,10 +191,40 @@ def generate_song(
         "song": out.name,
         "seed": int(seed),
         "duration": plan.duration,
+        "requested_seconds": float(duration_s),
         "motion_seconds": motion.duration,
         "tempo": plan.tempo,
         "lines": len(lines),
         "keyword_lines": sum(g is not None for g in gestures),
+        **_gesture_check(song),
+    }
+
+
+def _gesture_check(song: SynthSong, permutations: int = 20) -> dict:
+    """Detector hits on the song's keyword lines (own gestures) and the mean hits with the
+    gestures permuted among its keyword lines (seeded by the song, so deterministic)."""
+    from .gestures import lyric_gesture_accuracy
+
+    joints = song.motion.joints()
+    lines = [{"text": ln.text, "start": ln.start, "end": ln.end, "gesture": ln.gesture} for ln in song.lines]
+    kw = [i for i, ln in enumerate(lines) if ln["gesture"]]
+    if not kw:
+        return {"gesture_hits": 0, "gesture_shuffled_hits": 0.0, "gesture_unchanged": 0.0}
+    own = lyric_gesture_accuracy(joints, lines, t0=song.dance.t0) or 0.0
+    rng = np.random.default_rng(np.random.SeedSequence([song.seed, 0x5F]))
+    shuffled, same = [], []
+    for _ in range(permutations):
+        perm = rng.permutation(len(kw))
+        mixed = [dict(ln) for ln in lines]
+        for i, j in zip(kw, perm):
+            mixed[i]["gesture"] = lines[kw[j]]["gesture"]
+        shuffled.append(lyric_gesture_accuracy(joints, mixed, t0=song.dance.t0) or 0.0)
+        same.append(np.mean([mixed[i]["gesture"] == lines[i]["gesture"] for i in kw]))
+    return {
+        "gesture_hits": int(round(own * len(kw))),
+        "gesture_shuffled_hits": float(np.mean(shuffled)) * len(kw),
+        # Chance level of the shuffled figure: lines whose gesture the permutation left unchanged.
+        "gesture_unchanged": float(np.mean(same)) * len(kw),
     }
 
 
@@ -191,7 +243,12 @@ def _run_job(job: _Job, root: str) -> dict:
     folder = Path(root) / (TEST_DIR if job.split == "test" else TRAIN_DIR) / job.name
     with atomic_dir(folder, overwrite=True) as tmp:
         summary = generate_song(
-            tmp, job.seed, job.duration, vocals=job.vocals, keyword_rate=job.keyword_rate, test_layout=job.split == "test"
+            tmp,
+            job.seed,
+            job.duration,
+            vocals=job.vocals,
+            keyword_rate=job.keyword_rate,
+            test_layout=job.split == "test",
         )
     summary.update(song=job.name, split=job.split, index=job.index)
     return summary
@@ -243,8 +300,18 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
     motion_h = sum(s["motion_seconds"] for s in songs) / 3600.0
     kw = sum(s["keyword_lines"] for s in songs)
     lines = sum(s["lines"] for s in songs)
+    hits = sum(s["gesture_hits"] for s in songs)
+    shuffled = sum(s["gesture_shuffled_hits"] for s in songs)
+    acc = f"{100.0 * hits / kw:.1f} %" if kw else "n/a"
+    acc_shuffled = f"{100.0 * shuffled / kw:.1f} %" if kw else "n/a"
+    unchanged = sum(s["gesture_unchanged"] for s in songs)
+    chance = f"{100.0 * unchanged / kw:.1f} %" if kw else "n/a"
     table = "\n".join(f"| `{k}` | {GESTURE_DESCRIPTIONS[k]} |" for k in KEYWORDS)
-    opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in args.items() if v not in (None, False))
+    opts = " ".join(
+        f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}")
+        for k, v in args.items()
+        if v not in (None, False)
+    )
     return f"""# LMD-Synth (synthetic data)
 
 **Everything in this folder is synthetic.** It was generated by `justlmd synth` (LMD-Synth,
@@ -256,6 +323,10 @@ or motion capture.
 - songs: {len(songs)} ({n_train} in `{TRAIN_DIR}/`, {n_test} held out in `{TEST_DIR}/`)
 - audio: {hours:.3f} h; motion: {motion_h:.3f} h at 30 fps
 - lyric lines: {lines}, of which {kw} call for a gesture
+- gesture detectors (`lmd_dataset.synth.gestures.lyric_gesture_accuracy`) on this set: the
+  called-for gesture, and no other, is found on {acc} of the keyword lines; with the gestures
+  shuffled among each song's keyword lines (20 permutations): {acc_shuffled}, where chance (the
+  permutations leaving a line's gesture unchanged) is {chance}
 - command: `justlmd synth {opts}`
 
 Layout: the JustLMD raw layout (`audio.wav`, `lyrics.lrc`, `sliced.json`, `smplfull.json`;
@@ -340,7 +411,22 @@ def generate_dataset(
         "generator": GENERATOR_VERSION,
         "seed": int(seed),
         "test_fraction": test_fraction,
-        "songs": [{k: r[k] for k in ("song", "split", "seed", "duration", "tempo", "lines", "keyword_lines")} for r in results],
+        "songs": [
+            {
+                k: r[k]
+                for k in (
+                    "song",
+                    "split",
+                    "seed",
+                    "duration",
+                    "requested_seconds",
+                    "tempo",
+                    "lines",
+                    "keyword_lines",
+                )
+            }
+            for r in results
+        ],
     }
     _dump_json(root / "manifest.json", manifest, indent=1)
     return {"songs": results, "seconds": sum(r["duration"] for r in results), "wall_seconds": wall}

@@ -14,22 +14,22 @@ Each score is a product of soft "ramps" (0 below ``lo``, 1 above ``hi``, linear 
 body-frame coordinates, ``head`` the head joint's height over the shoulders, about 0.14 m):
 
 =====  ==========================================================================================
-up     both wrists above the head: ``min(L.y, R.y) - head`` from 0.10 to 0.22 m
-down   bent forward and reaching low: the shoulders less than 0.42 .. 0.36 m above the pelvis
-       (0.48 m upright) and both wrists 0.06 .. 0.14 m below the pelvis
+up     both wrists above the head: ``min(L.y, R.y) - head`` from 0.04 to 0.16 m (the gesture
+       gives about 0.3 m; the base dance's arms stay below -0.05 m)
+down   bent forward and reaching low: the shoulders less than 0.44 .. 0.37 m above the pelvis
+       (0.48 m upright, about 0.3 m in the gesture) and both wrists 0.06 .. 0.14 m below it
 clap   the wrists meet in front of the chest: the smallest wrist distance within +-0.3 s below
-       0.22 .. 0.14 m, both wrists between 0.45 m below and 0.15 m above the shoulders, at least
-       0.15 .. 0.25 m in front, and not crossed (see no)
-wave   one wrist well above the head (``y - head`` 0.12 .. 0.22 m), the other below the
+       0.28 .. 0.18 m (about 0.05 m in the gesture), both wrists between 0.45 m below and 0.15 m above the shoulders, at least
+       0.12 .. 0.20 m in front, and not crossed (see no)
+wave   one wrist well above the head (``y - head`` 0.10 .. 0.20 m), the other below the
        shoulders (``y`` -0.10 .. -0.20 m)
-point  one wrist far forward (``z`` 0.30 .. 0.42 m) at about shoulder height (``|y| <``
-       0.20 .. 0.30 m), the other wrist low (``y`` -0.10 .. -0.20 m)
-no     forearms crossed: each wrist past the midline on the other side (``L.x``, ``-R.x``
-       below -0.02 .. -0.08 m), in front (``z`` 0.12 .. 0.22 m), near chest height
-fly    both wrists far out to their own side: ``L.x``, ``-R.x`` above 0.45 .. 0.60 m, at
-       shoulder height +- 0.3 m
-left   the left wrist far out (``L.x`` 0.45 .. 0.60 m, shoulder height +- 0.3 m) and the right
-       one not (``-R.x`` below 0.35 .. 0.25 m)
+point  one wrist far forward (``z`` 0.34 .. 0.43 m) at shoulder height (``|y - 0.05|`` below
+       0.22 .. 0.15 m), the other wrist low (``y`` -0.10 .. -0.20 m)
+no     forearms crossed: each wrist past the midline on the other side (``L.x`` and ``-R.x``
+       below 0 .. -0.07 m), in front (``z`` 0.05 .. 0.12 m), near chest height
+fly    both wrists far out to their own side: ``L.x``, ``-R.x`` above 0.48 .. 0.58 m, at
+       shoulder height +- 0.25 .. 0.35 m
+left   the left wrist far out (as for fly) and the right one not (``-R.x`` below 0.50 .. 0.40 m)
 =====  ==========================================================================================
 
 A gesture is **present** on a segment of frames when its score is above 0.5 on at least
@@ -116,33 +116,37 @@ def gesture_scores(joints, fps: float = 30.0) -> dict[str, np.ndarray]:
     f = body_frame_features(joints)
     L, R, head, pelvis = f["L"], f["R"], f["head"], f["pelvis"]
     out: dict[str, np.ndarray] = {}
-    out["up"] = _ramp(np.minimum(L[:, 1], R[:, 1]) - head, 0.10, 0.22)
+    out["up"] = _ramp(np.minimum(L[:, 1], R[:, 1]) - head, 0.04, 0.16)
     # Bent forward: the shoulders sink toward the pelvis (0.48 m above it upright) and both
     # wrists hang well below the pelvis (hanging arms of an upright dancer end near its height).
-    bent = _ramp(pelvis, -0.42, -0.36)
+    bent = _ramp(pelvis, -0.44, -0.37)
     low = _ramp(pelvis - np.maximum(L[:, 1], R[:, 1]), 0.06, 0.14)
     out["down"] = bent * low
     dist = np.linalg.norm(L - R, axis=-1)
-    near = _ramp(-_window_min(dist, max(1, int(round(0.3 * fps)))), -0.22, -0.14)
-    chest = np.minimum(_ramp(np.minimum(L[:, 1], R[:, 1]), -0.55, -0.45), _ramp(-np.maximum(L[:, 1], R[:, 1]), -0.25, -0.15))
-    front = _ramp(np.minimum(L[:, 2], R[:, 2]), 0.15, 0.25)
-    crossed = _ramp(-L[:, 0], 0.02, 0.08) * _ramp(R[:, 0], 0.02, 0.08)
+    near = _ramp(-_window_min(dist, max(1, int(round(0.3 * fps)))), -0.28, -0.18)
+    chest = np.minimum(
+        _ramp(np.minimum(L[:, 1], R[:, 1]), -0.55, -0.45), _ramp(-np.maximum(L[:, 1], R[:, 1]), -0.25, -0.15)
+    )
+    front = _ramp(np.minimum(L[:, 2], R[:, 2]), 0.12, 0.20)
+    crossed = _ramp(-L[:, 0], 0.0, 0.07) * _ramp(R[:, 0], 0.0, 0.07)
     out["clap"] = near * chest * front * (1.0 - crossed)
-    hi_l = _ramp(L[:, 1] - head, 0.12, 0.22)
-    hi_r = _ramp(R[:, 1] - head, 0.12, 0.22)
+    hi_l = _ramp(L[:, 1] - head, 0.10, 0.20)
+    hi_r = _ramp(R[:, 1] - head, 0.10, 0.20)
     low_l = _ramp(-L[:, 1], 0.10, 0.20)
     low_r = _ramp(-R[:, 1], 0.10, 0.20)
     out["wave"] = np.maximum(hi_l * low_r, hi_r * low_l)
-    fwd_l = _ramp(L[:, 2], 0.30, 0.42) * _ramp(-np.abs(L[:, 1]), -0.30, -0.20)
-    fwd_r = _ramp(R[:, 2], 0.30, 0.42) * _ramp(-np.abs(R[:, 1]), -0.30, -0.20)
+    fwd_l = _ramp(L[:, 2], 0.34, 0.43) * _ramp(-np.abs(L[:, 1] - 0.05), -0.22, -0.15)
+    fwd_r = _ramp(R[:, 2], 0.34, 0.43) * _ramp(-np.abs(R[:, 1] - 0.05), -0.22, -0.15)
     out["point"] = np.maximum(fwd_r * low_l, fwd_l * low_r)
-    in_front = _ramp(np.minimum(L[:, 2], R[:, 2]), 0.12, 0.22)
-    chest_h = _ramp(np.minimum(L[:, 1], R[:, 1]), -0.55, -0.40) * _ramp(-np.maximum(L[:, 1], R[:, 1]), -0.25, -0.10)
+    in_front = _ramp(np.minimum(L[:, 2], R[:, 2]), 0.05, 0.12)
+    chest_h = _ramp(np.minimum(L[:, 1], R[:, 1]), -0.55, -0.40) * _ramp(
+        -np.maximum(L[:, 1], R[:, 1]), -0.25, -0.10
+    )
     out["no"] = crossed * in_front * chest_h
-    out_l = _ramp(L[:, 0], 0.45, 0.60) * _ramp(-np.abs(L[:, 1]), -0.40, -0.30)
-    out_r = _ramp(-R[:, 0], 0.45, 0.60) * _ramp(-np.abs(R[:, 1]), -0.40, -0.30)
+    out_l = _ramp(L[:, 0], 0.48, 0.58) * _ramp(-np.abs(L[:, 1]), -0.35, -0.25)
+    out_r = _ramp(-R[:, 0], 0.48, 0.58) * _ramp(-np.abs(R[:, 1]), -0.35, -0.25)
     out["fly"] = out_l * out_r
-    out["left"] = out_l * _ramp(-(-R[:, 0]), -0.35, -0.25)
+    out["left"] = out_l * _ramp(R[:, 0], -0.50, -0.40)
     return {k: out[k] for k in KEYWORDS}
 
 

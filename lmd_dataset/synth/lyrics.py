@@ -3,19 +3,21 @@
 Gesture keywords (one per line at most; ``keyword_of`` finds it). The gesture the dancer
 performs for the whole line, and what the detector in ``lmd_dataset.synth.gestures`` looks for:
 
-=========  ==================================================  ===========================================
-keyword    gesture (upper body, held for the line's duration)  detector (body frame: x left, y up, z fwd)
-=========  ==================================================  ===========================================
-up         both arms raised overhead, pumping on the beat       both wrists above the head
-down       torso bent forward, both hands reaching to the knees both wrists low (well below the pelvis)
-clap       hands clap in front of the chest on every beat       wrists meet (within 0.5 s) at chest height
-wave       right arm raised, forearm waving side to side        one wrist above the head, the other low
-point      right arm extended forward at shoulder height        one wrist far forward at shoulder height
-no         forearms crossed in an X in front of the chest,      wrists crossed over the midline in front
-           head shaking                                         of the chest
-fly        both arms spread wide like wings, flapping           both wrists far out to the sides
-left       left arm extended out to the side, right arm down    left wrist far out, right wrist not
-=========  ==================================================  ===========================================
+=========  ====================================================  ==============================================
+keyword    gesture (upper body, held for the line's duration)    detector (body frame: x left, y up, z fwd)
+=========  ====================================================  ==============================================
+up         both arms raised overhead, pumping on the beat         both wrists above the head
+down       torso and hips bent forward, hands reaching to knees   shoulders sunk toward the pelvis, wrists low
+clap       hands clap in front of the chest every other beat      wrists meet (within 0.3 s) in front of chest
+wave       right arm raised, forearm waving side to side          one wrist well above the head, the other low
+point      right arm extended forward at shoulder height          one wrist far forward at shoulder height
+no         forearms crossed in an X in front of the chest,        wrists crossed over the midline in front of
+           head shaking                                           the chest
+fly        both arms spread wide like wings, flapping             both wrists far out to the sides
+left       left arm extended out to the side, right arm down      left wrist far out, right wrist not
+=========  ====================================================  ==============================================
+
+Exact thresholds: ``lmd_dataset.synth.gestures``.
 
 Lines without a keyword use filler vocabulary that shares no word form with the keywords
 (checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;
@@ -50,7 +52,7 @@ KEYWORD_FORMS: dict[str, str] = {
 GESTURE_DESCRIPTIONS: dict[str, str] = {
     "up": "both arms raised overhead, pumping on the beat",
     "down": "torso bent forward, both hands reaching down to the knees",
-    "clap": "hands clapping in front of the chest on every beat",
+    "clap": "hands clapping in front of the chest on every other beat",
     "wave": "right arm raised, forearm waving side to side",
     "point": "right arm extended forward at shoulder height",
     "no": "forearms crossed in an X in front of the chest, head shaking",
@@ -83,13 +85,26 @@ SUBJECTS = (("we", False), ("you", False), ("I", False), ("they", False), ("ever
             ("baby", True), ("the city", True), ("my heart", True), ("the crowd", True))  # fmt: skip
 # verb: (third person singular, gerund)
 VERBS = {
-    "dance": ("dances", "dancing"), "move": ("moves", "moving"), "shine": ("shines", "shining"),
-    "sing": ("sings", "singing"), "feel": ("feels", "feeling"), "burn": ("burns", "burning"),
-    "run": ("runs", "running"), "dream": ("dreams", "dreaming"), "glow": ("glows", "glowing"),
-    "ride": ("rides", "riding"), "sway": ("sways", "swaying"), "groove": ("grooves", "grooving"),
-    "bounce": ("bounces", "bouncing"), "spin": ("spins", "spinning"), "swing": ("swings", "swinging"),
-    "shake": ("shakes", "shaking"), "jump": ("jumps", "jumping"), "roll": ("rolls", "rolling"),
-    "call": ("calls", "calling"), "stay": ("stays", "staying"),
+    "dance": ("dances", "dancing"),
+    "move": ("moves", "moving"),
+    "shine": ("shines", "shining"),
+    "sing": ("sings", "singing"),
+    "feel": ("feels", "feeling"),
+    "burn": ("burns", "burning"),
+    "run": ("runs", "running"),
+    "dream": ("dreams", "dreaming"),
+    "glow": ("glows", "glowing"),
+    "ride": ("rides", "riding"),
+    "sway": ("sways", "swaying"),
+    "groove": ("grooves", "grooving"),
+    "bounce": ("bounces", "bouncing"),
+    "spin": ("spins", "spinning"),
+    "swing": ("swings", "swinging"),
+    "shake": ("shakes", "shaking"),
+    "jump": ("jumps", "jumping"),
+    "roll": ("rolls", "rolling"),
+    "call": ("calls", "calling"),
+    "stay": ("stays", "staying"),
 }
 _KEEP = {"keep": ("keeps", "keeping")}  # fmt: skip
 PLACES = ("tonight", "all night", "in the light", "on the floor", "with me", "forever", "in the city",
@@ -176,7 +191,16 @@ def filler_line(rng: np.random.Generator) -> str:
     def agree(verb: str) -> str:
         return {**VERBS, **_KEEP}[verb][0] if singular else verb
 
-    text = t.format(s=subj, k=agree("keep"), v=agree(v), v2=agree(v2), b=v, g=VERBS[v][1], p=rng.choice(PLACES), f=rng.choice(SHORT_FILL))
+    text = t.format(
+        s=subj,
+        k=agree("keep"),
+        v=agree(v),
+        v2=agree(v2),
+        b=v,
+        g=VERBS[v][1],
+        p=rng.choice(PLACES),
+        f=rng.choice(SHORT_FILL),
+    )
     return re.sub(r"\s+", " ", text).strip()
 
 
@@ -216,8 +240,12 @@ def write_lyrics(plan: SongPlan, rng: np.random.Generator, keyword_rate: float =
         if sec.name == "chorus" and first_chorus is not None:
             slots = []
             changed = False
-            for k, (text, kw, rel, nb) in enumerate(first_chorus):
-                force = not changed and k == len(first_chorus) - 1
+            # A shorter chorus repeats the start of the first one.
+            template = [
+                (t, g, r, min(n, sec.num_bars - r)) for t, g, r, n in first_chorus if r < sec.num_bars
+            ]
+            for k, (text, kw, rel, nb) in enumerate(template):
+                force = not changed and k == len(template) - 1
                 if force or rng.random() < 0.5:
                     text, kw = _line_text(rng, keyword_rate, last_kw)
                     changed = True

@@ -44,9 +44,26 @@ PROGRESSIONS = {
 
 # Drum grooves on a 16-step (sixteenth-note) bar: lists of steps per drum. Every groove has a
 # kick or a snare/clap on each of the 4 beats (steps 0, 4, 8, 12), which keeps the beat audible.
-KICK, SNARE, CLAP, HAT, OPEN_HAT, CRASH, RIDE, TOM_LO, TOM_MID, TOM_HI, SHAKER = 36, 38, 39, 42, 46, 49, 51, 45, 47, 50, 70
+KICK, SNARE, CLAP, HAT, OPEN_HAT, CRASH, RIDE, TOM_LO, TOM_MID, TOM_HI, SHAKER = (
+    36,
+    38,
+    39,
+    42,
+    46,
+    49,
+    51,
+    45,
+    47,
+    50,
+    70,
+)
 GROOVES: dict[str, dict[int, tuple[int, ...]]] = {
-    "four_on_floor": {KICK: (0, 4, 8, 12), CLAP: (4, 12), HAT: (2, 6, 10, 14), SHAKER: (1, 3, 5, 7, 9, 11, 13, 15)},
+    "four_on_floor": {
+        KICK: (0, 4, 8, 12),
+        CLAP: (4, 12),
+        HAT: (2, 6, 10, 14),
+        SHAKER: (1, 3, 5, 7, 9, 11, 13, 15),
+    },
     "rock": {KICK: (0, 8, 10), SNARE: (4, 12), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
     "funk": {KICK: (0, 3, 8, 11), SNARE: (4, 12), HAT: tuple(range(16))},
     "pop": {KICK: (0, 6, 8), SNARE: (4, 12), CLAP: (4, 12), HAT: (0, 2, 4, 6, 8, 10, 12, 14)},
@@ -202,9 +219,7 @@ def plan_song(
     sections = []
     bar = 0
     for name, n in form:
-        sections.append(
-            Section(name, bar, n, lead_in + bar * spbar, lead_in + (bar + n) * spbar)
-        )
+        sections.append(Section(name, bar, n, lead_in + bar * spbar, lead_in + (bar + n) * spbar))
         bar += n
     mode = str(rng.choice(["major", "minor"]))
     progs = PROGRESSIONS[mode]
@@ -254,15 +269,24 @@ def _chord_pitches(plan: SongPlan, degree: int, base: int) -> list[int]:
     return out
 
 
-def _melody_for(plan: SongPlan, section: str, rng: np.random.Generator) -> list[tuple[float, float, int, int]]:
+def _melody_for(
+    plan: SongPlan, section: str, rng: np.random.Generator
+) -> list[tuple[float, float, int, int]]:
     """A 4-bar melody for a section type: (start step, length steps, pitch, velocity), steps are
     sixteenths from the phrase start. Bars 1-2 state a motif, bars 3-4 repeat it with a new ending."""
     scale = _scale(plan)
     prog = plan.progressions[section]
     # Rhythm cells of one bar (lengths in sixteenths, negative = rest), summing to 16.
     cells = [
-        (4, 4, 4, 4), (2, 2, 4, 2, 2, 4), (4, 2, 2, 8), (6, 2, 4, 4), (2, 2, 2, 2, 4, -4),
-        (-2, 2, 4, 2, 6), (8, 4, 4), (4, -2, 2, 4, 4), (3, 3, 2, 4, 4),
+        (4, 4, 4, 4),
+        (2, 2, 4, 2, 2, 4),
+        (4, 2, 2, 8),
+        (6, 2, 4, 4),
+        (2, 2, 2, 2, 4, -4),
+        (-2, 2, 4, 2, 6),
+        (8, 4, 4),
+        (4, -2, 2, 4, 4),
+        (3, 3, 2, 4, 4),
     ]
     motif_cells = [cells[i] for i in rng.choice(len(cells), size=2)]
     ending_cell = cells[int(rng.integers(len(cells)))]
@@ -341,7 +365,9 @@ def build_midi(plan: SongPlan):
                 for s in steps:
                     if last_bar_of_section and s >= 12 and drum in (HAT, OPEN_HAT, SHAKER):
                         continue
-                    base_vel = {KICK: 112, SNARE: 104, CLAP: 100, HAT: 70, OPEN_HAT: 72, SHAKER: 50}.get(drum, 90)
+                    base_vel = {KICK: 112, SNARE: 104, CLAP: 100, HAT: 70, OPEN_HAT: 72, SHAKER: 50}.get(
+                        drum, 90
+                    )
                     accent = 10 if s % 4 == 0 else 0
                     add(drums, drum, bar, s, 1, int(energy * (base_vel + accent) + rng.integers(-5, 6)))
             if b == 0 and sec.name in ("chorus", "verse", "bridge", "outro"):
@@ -416,7 +442,9 @@ def _fluidsynth_exe() -> str:
     return exe
 
 
-def render_midi(midi, sample_rate: int = SAMPLE_RATE, soundfont: str | os.PathLike | None = None) -> np.ndarray:
+def render_midi(
+    midi, sample_rate: int = SAMPLE_RATE, soundfont: str | os.PathLike | None = None
+) -> np.ndarray:
     """Render a ``PrettyMIDI`` through the fluidsynth CLI: float32 (N, 2) stereo at ``sample_rate``."""
     import soundfile as sf
 
