@@ -1,10 +1,10 @@
 # The bundled default model: the tiny denoiser trained on LMD-Synth (synthetic) on 2 CPU cores.
 # justlmd synth --out data/lmd-synth --hours 1 --seed 0
-# justlmd train --config configs/lmd_synth_tiny.yaml
+# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth_tiny.yaml   (about 55 min on one core of a 2-core machine)
 output_dir: runs/lmd-synth-tiny
 seed: 0
-max_steps: 20000
-time_limit_minutes: 55
+max_steps: 3600
+time_limit_minutes: 56
 batch_size: 32
 learning_rate: 4.0e-4
 weight_decay: 0.02
@@ -23,4 +23,6 @@ data:
   stride_frames: 15
   validation_fraction: 0.1
 model:
-  preset: tiny
+  preset: tiny          # 2.2 M parameters, temporal patches of 3 frames
+  overrides:
+    dropout: 0.0        # a short CPU run underfits; dropout's random masks cost ~25 % of a step

@@ -25,15 +25,17 @@ Attention therefore sees only frame offsets: the model works for any length ``T`
 alignment between dance and music/lyrics is a relative-position pattern that is easy to learn.
 
 Why the condition tokens are patched too (and not kept one per frame): with ``p = 3`` and per-frame
-condition tokens, every cross-attention still reads ``2T`` keys/values for ``T / 3`` queries and
-their key/value projection dominates a cached sampling step; patching them as well made the tiny
-model's cached step (33 rows x 150 frames, 2 CPU threads) about 2x faster, see the measurements in
-``tests/test_denoiser.py::test_forward_speed_report``. Music keeps its frame resolution inside a
-token (frames are concatenated, not averaged); only lyric-line changes are blurred by < p frames.
+condition tokens, every cross-attention still reads ``2T`` keys/values for ``T / 3`` queries. Measured
+on the tiny preset (33 rows x 150 frames, 2 CPU threads, cached conditions), a step took 41.5 ms
+with patched condition tokens vs 59.1 ms with per-frame ones (49.0 vs 83.0 ms without cached
+cross-attention keys/values); ``tests/test_denoiser.py::test_forward_speed_report`` prints these
+times for the shipped variant. Music keeps its frame resolution inside a token (frames are
+concatenated, not averaged); only lyric-line changes are blurred by < p frames.
 
 The conditions do not depend on x_t or t: :meth:`LMDDenoiser.encode_condition` runs the condition
-branch once into a :class:`ConditionCache` that ``forward(..., condition_cache=...)`` reuses at
-every diffusion step (``models.sampling.prepare_guidance`` does this for guided sampling).
+branch once (encoder, pooled FiLM vector and, optionally, every cross-attention's keys/values) into a
+:class:`ConditionCache` that ``forward(..., condition_cache=...)`` reuses at every diffusion step
+(``models.sampling.prepare_guidance`` does this for guided sampling).
 
 Classifier-free guidance uses two separate learned null conditions: ``drop_music`` replaces a
 sample's music tokens by a learned vector broadcast over time, ``drop_lyrics`` likewise for the
@@ -64,8 +66,9 @@ __all__ = ["ConditionCache", "LMDDenoiser", "LMDDenoiserOutput", "PRESETS"]
 # ``LMDDenoiser.from_preset``.
 PRESETS: dict[str, dict[str, Any]] = {
     # CPU-trainable (2.20 M parameters): the bundled LMD-Synth model. Patches of 3 frames (0.1 s) make
-    # the decoder and condition encoder run on 3x fewer tokens, which is what lets it sample faster
-    # than 10x real time on 2 CPU cores (50 guided DDIM steps).
+    # the decoder and condition encoder run on 3x fewer tokens: with cached conditions, 50 guided
+    # DDIM steps over a 30 s song (11 windows x 3 rows) measured 2.9 s on 2 shared CPU cores
+    # (patch 1, conditions encoded every step: 29.5 s).
     "tiny": dict(
         d_model=128, num_layers=4, num_heads=4, ff_dim=512, num_cond_layers=2, dropout=0.1, patch_size=3
     ),

@@ -143,7 +143,8 @@ class GuidedCondition:
             whose conditions coincide share a block).
         cache: :class:`~models.denoiser.ConditionCache` of the ``k * B`` rows, or None for a
             denoiser without ``encode_condition`` (it then gets ``expanded`` and the drop flags).
-        expanded: the ``k * B``-row :class:`Conditioning`.
+        expanded: the ``k * B``-row :class:`Conditioning` when ``cache`` is None; else None (the
+            cache holds all a step needs, so the expanded inputs are not kept alive).
         drop_music: ``(k * B,)`` bool.
         drop_lyrics: ``(k * B,)`` bool.
     """
@@ -155,7 +156,7 @@ class GuidedCondition:
     flags: list[tuple[bool, bool]]
     rows: dict[str, int]
     cache: ConditionCache | None
-    expanded: Conditioning
+    expanded: Conditioning | None
     drop_music: torch.Tensor
     drop_lyrics: torch.Tensor
 
@@ -234,7 +235,7 @@ def prepare_guidance(
         flags=flags,
         rows={name: flags.index(f) for name, f in rows.items()},
         cache=cache,
-        expanded=expanded,
+        expanded=expanded if cache is None else None,
         drop_music=drop_music,
         drop_lyrics=drop_lyrics,
     )

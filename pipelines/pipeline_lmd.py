@@ -9,6 +9,7 @@ evaluated in chunks of ``window_batch_size``, so memory is bounded whatever the 
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import warnings
@@ -27,7 +28,7 @@ from lmd_dataset.lyrics import LyricLine, lyrics_from_any
 from lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
 from lmd_dataset.music import MUSIC_DIM, load_audio, music_features_at
 from lmd_dataset.skeleton import FPS
-from models.sampling import Conditioning, predict_x0
+from models.sampling import Conditioning, predict_x0_guided, prepare_guidance
 
 OUTPUT_TYPES = ("smpl", "np", "pt", "joints", "features")
 MIN_AUDIO_SECONDS = 1.0
@@ -377,8 +378,6 @@ class LMDPipeline(DiffusionPipeline):
         )
         latents = latents * self.scheduler.init_noise_sigma
         step_kwargs = {}
-        import inspect
-
         params = inspect.signature(self.scheduler.step).parameters
         if "eta" in params:
             step_kwargs["eta"] = eta
@@ -386,17 +385,29 @@ class LMDPipeline(DiffusionPipeline):
             step_kwargs["generator"] = generator
         timesteps = self.scheduler.timesteps
         chunk = max(1, window_batch_size // n)
+        groups = [starts[c : c + chunk] for c in range(0, len(starts), chunk)]
+        # The conditions of each chunk of windows are encoded once, not at every step.
+        # Cross-attention K/V are cached too unless that would hold many rows (memory bound).
+        kv = len(starts) * n * 3 <= 256
+        guided = [
+            prepare_guidance(
+                self.denoiser,
+                _cat_conditions([cond.slice_frames(s, s + wlen) for s in group]),
+                g,
+                g_l,
+                precompute_kv=kv,
+            )
+            for group in groups
+        ]
         with self.progress_bar(total=len(timesteps)) as bar:
             for i, t in enumerate(timesteps):
                 model_in = self.scheduler.scale_model_input(latents, t)
                 x0 = torch.zeros_like(latents)
-                for c in range(0, len(starts), chunk):
-                    group = starts[c : c + chunk]
+                for c, (group, gc) in enumerate(zip(groups, guided)):
                     xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
-                    cw = _cat_conditions([cond.slice_frames(s, s + wlen) for s in group])
-                    pred = predict_x0(self.denoiser, xw, t, cw, g, g_l)
+                    pred = predict_x0_guided(self.denoiser, xw, t, gc)
                     for k, s in enumerate(group):
-                        w = weights[c + k][None, :, None]
+                        w = weights[c * chunk + k][None, :, None]
                         x0[:, s : s + wlen] += pred[k * n : (k + 1) * n] * w
                 x0 = x0 / total_w[None, :, None]
                 latents = self.scheduler.step(x0, t, latents, **step_kwargs).prev_sample.float()

@@ -330,8 +330,8 @@ def test_start_and_duration_frames(pipe, audio4):
     with pytest.warns(UserWarning, match="runs past the end"):
         out = run(pipe, audio4, start=2.0, duration=5.0, output_type="features")
     assert out.features.shape[1] == 60
-    # Lyrics keep the audio's clock whatever the excerpt.
-    assert [ln.start for ln in out.lyrics] == [0.5, 2.0, 3.2]
+    # Lyrics keep the audio's clock whatever the excerpt; only lines sung during it are returned.
+    assert [ln.start for ln in out.lyrics] == [2.0, 3.2]
 
 
 def test_music_features_are_sliced_from_the_whole_track(pipe, audio4, normalizers):

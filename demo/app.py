@@ -1,0 +1,828 @@
+"""JustLMD Gradio demo (a Hugging Face Space entry): a song and its lyrics in, a 3D dance out.
+
+Run it with ``justlmd demo`` (or ``python demo/app.py``); tests build it with
+:func:`build_demo`. One request at a time goes through the model (``queue`` concurrency 1,
+bounded waiting line); every request writes into its own temporary folder:
+
+* ``dance.mp4``: the dance (H.264) with the song excerpt and lyric captions (``render_video``);
+* ``dance.glb``: the animated figure for the 3D view (``write_glb``);
+* ``dance.bvh`` / ``dance.npz``: downloads (``write_bvh``, SMPL ``Motion.save_npz``);
+* ``timeline.png``: music beats, lyric lines and the dancer's speed over the excerpt.
+
+Nothing is fetched from the network: analytics are off before gradio is imported, the model is
+a local folder (``--model``, ``$JUSTLMD_MODEL`` or the bundled ``pipelines/pretrained/lmd-synth-tiny``)
+and the theme's fonts are gradio's bundled ones. The model is loaded once per process.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Before gradio is imported: with analytics on it calls home (version check, telemetry).
+os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
+
+import json  # noqa: E402
+import logging  # noqa: E402
+import math  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import TYPE_CHECKING, Any  # noqa: E402
+
+# ``python demo/app.py`` from a checkout (or a Space holding the packages next to demo/): make the
+# project's packages importable without an install.
+for _root in (Path(__file__).resolve().parents[1], Path(__file__).resolve().parent):
+    if (_root / "lmd_dataset").is_dir() and str(_root) not in sys.path:
+        sys.path.insert(0, str(_root))
+
+import gradio as gr  # noqa: E402
+import numpy as np  # noqa: E402
+
+if TYPE_CHECKING:
+    from lmd_dataset.lyrics import LyricLine
+    from pipelines.pipeline_lmd import LMDPipeline
+
+log = logging.getLogger("justlmd.demo")
+
+HERE = Path(__file__).resolve().parent
+EXAMPLES_DIR = HERE / "examples"
+MAX_SECONDS_CPU = 60.0  # per request: ~1 min of compute on a 2-core CPU at the default settings
+MAX_SECONDS_GPU = 180.0
+MIN_SECONDS = 1.0  # the pipeline needs at least a second of music
+DEFAULT_SECONDS = 20.0
+DEFAULT_STEPS = 50
+MAX_STEPS = 200
+DEFAULT_QUEUE_SIZE = 16
+VIDEO_SIZE = (640, 480)
+AUDIO_TYPES = (".wav", ".mp3", ".ogg", ".flac")
+LYRICS_TYPES = (".lrc", ".srt", ".txt", ".json")
+BODIES = {"mannequin": "mannequin", "stick figure": "stick"}
+DEFAULT_SCHEDULER = "model default"
+KEEP_OUTPUTS_SECONDS = 3600.0  # request folders older than this are removed by later requests
+OUTPUT_ROOT = Path(tempfile.gettempdir()) / "justlmd-demo"
+
+THEME = gr.themes.Soft(primary_hue="violet", secondary_hue="sky", neutral_hue="slate")
+CSS = """
+.gradio-container {max-width: 1280px !important; margin: auto;}
+#jl-header h1 {margin-bottom: 0.1em;}
+#jl-header p {margin: 0.2em 0;}
+#jl-note {border-left: 4px solid var(--color-accent); padding: 0.4em 0.9em; border-radius: 6px;
+          background: var(--block-background-fill);}
+#jl-status {min-height: 2.5em;}
+#jl-generate {font-size: 1.1em;}
+"""
+# theme/css/js moved from Blocks() to launch() in gradio 6; max_file_size bounds uploads.
+LAUNCH_KWARGS: dict[str, Any] = {"theme": THEME, "css": CSS, "max_file_size": "60mb"}
+
+
+# --------------------------------------------------------------------------------------------
+# the model, once per process
+
+_PIPELINES: dict[str, LMDPipeline] = {}
+_PIPELINES_LOCK = threading.Lock()
+
+
+def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
+    """The pipeline folder: ``model``, else ``$JUSTLMD_MODEL``, else the bundled model.
+
+    Raises:
+        FileNotFoundError: the folder has no ``model_index.json`` (the message says what to pass).
+    """
+    if model:
+        path, where = Path(model), "--model"
+    elif os.environ.get("JUSTLMD_MODEL"):
+        path, where = Path(os.environ["JUSTLMD_MODEL"]), "$JUSTLMD_MODEL"
+    else:
+        from pipelines.generate_cli import default_model_path
+
+        path, where = default_model_path(), "the bundled model"
+    if not (path / "model_index.json").is_file():
+        raise FileNotFoundError(
+            f"{where} {path}: no model_index.json there; pass a folder written by "
+            "LMDPipeline.save_pretrained or justlmd train (justlmd demo --model DIR, or set JUSTLMD_MODEL)"
+        )
+    return path.resolve()
+
+
+def default_device() -> str:
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def get_pipeline(model: str | os.PathLike | None = None, device: str | None = None) -> LMDPipeline:
+    """The pipeline for ``model`` (see :func:`resolve_model_path`), loaded once per process and
+    device; later calls return the same object."""
+    path = resolve_model_path(model)
+    device = device or default_device()
+    key = f"{path}|{device}"
+    with _PIPELINES_LOCK:
+        if key not in _PIPELINES:
+            # diffusers only instantiates components from modules that are already imported.
+            import lmd_dataset.normalizer  # noqa: F401
+            import models.denoiser  # noqa: F401
+            from pipelines.pipeline_lmd import load_pipeline
+
+            t0 = time.perf_counter()
+            pipe = load_pipeline(path, device)
+            pipe.set_progress_bar_config(disable=True)
+            pipe.lyrics_encoder  # noqa: B018  (loads the text model now, not in the first request)
+            _PIPELINES[key] = pipe
+            log.info("loaded %s on %s in %.1f s", path, device, time.perf_counter() - t0)
+        return _PIPELINES[key]
+
+
+# --------------------------------------------------------------------------------------------
+# examples
+
+
+def load_examples(folder: Path = EXAMPLES_DIR) -> list[dict]:
+    """The example songs listed in ``folder/examples.json`` (see ``demo/make_examples.py``), each
+    with absolute ``audio`` / ``lyrics`` paths and the LRC text as ``lrc``. ``[]`` if none."""
+    manifest = folder / "examples.json"
+    if not manifest.is_file():
+        return []
+    out = []
+    for e in json.loads(manifest.read_text(encoding="utf-8"))["examples"]:
+        audio, lyrics = folder / e["audio"], folder / e["lyrics"]
+        if audio.is_file() and lyrics.is_file():
+            out.append({**e, "audio": str(audio), "lyrics": str(lyrics), "lrc": lyrics.read_text("utf-8")})
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# one request
+
+
+@dataclass
+class DemoResult:
+    """What one generation produced (paths inside the request's folder)."""
+
+    video: Path
+    glb: Path
+    bvh: Path
+    npz: Path
+    plot: Path
+    status: str
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def outputs(self) -> tuple[str, str, list[str], str, str]:
+        """The values of the UI's outputs: video, 3D model, downloads, timeline, status."""
+        return (
+            str(self.video),
+            str(self.glb),
+            [str(self.bvh), str(self.npz), str(self.glb)],
+            str(self.plot),
+            self.status,
+        )
+
+
+def _user_error(message: str, title: str = "Error") -> gr.Error:
+    """A ``gr.Error`` for a person's mistake: shown in the UI, no traceback in the server log."""
+    return gr.Error(message, title=title, print_exception=False)
+
+
+def _display_name(path: str | os.PathLike) -> str:
+    return Path(path).name
+
+
+def _clean(msg: str, path: str | os.PathLike | None) -> str:
+    """A library message with the upload's temporary path shortened to its file name."""
+    if path:
+        msg = msg.replace(str(path), _display_name(path))
+    return msg
+
+
+def _safe_stem(path: str | os.PathLike) -> str:
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(path).stem).strip("_")
+    return stem[:40] or "song"
+
+
+def _prune_outputs(root: Path, keep_seconds: float) -> None:
+    if not root.is_dir():
+        return
+    now = time.time()
+    for d in root.iterdir():
+        try:
+            if d.is_dir() and now - d.stat().st_mtime > keep_seconds:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
+
+
+def _fmt_s(x: float) -> str:
+    return f"{x:.1f} s" if x >= 0.95 else f"{x * 1000:.0f} ms"
+
+
+class DanceDemo:
+    """The demo's logic without the UI: validate inputs, run the pipeline, export, plot.
+
+    Args:
+        pipe: a loaded :class:`pipelines.pipeline_lmd.LMDPipeline`.
+        max_seconds: longest excerpt per request (seconds of dance).
+        output_root: where the per-request folders go.
+        model_name: shown in the status line.
+    """
+
+    def __init__(
+        self,
+        pipe: LMDPipeline,
+        max_seconds: float = MAX_SECONDS_CPU,
+        output_root: Path = OUTPUT_ROOT,
+        model_name: str = "",
+        video_size: tuple[int, int] = VIDEO_SIZE,
+    ):
+        self.pipe = pipe
+        self.max_seconds = float(max_seconds)
+        self.output_root = Path(output_root)
+        self.model_name = model_name
+        self.video_size = video_size
+        self._lock = threading.Lock()  # the pipeline (and its scheduler) serves one request at a time
+        self._model_scheduler = pipe.scheduler
+        self._schedulers: dict[str, Any] = {}
+
+    # ---------------------------------------------------------------------------- inputs
+
+    def _read_song(self, song: str | None) -> tuple[np.ndarray, int]:
+        from lmd_dataset.music import load_audio
+
+        if song is None or (isinstance(song, str) and not song.strip()):
+            raise _user_error(
+                "No song: upload an audio file (wav, mp3, ogg or flac) or record one, or click an example.",
+                title="No audio",
+            )
+        path = Path(song)
+        if not path.is_file():
+            raise _user_error(f"The song file {path.name} was not found (upload it again).", title="No audio")
+        try:
+            y, sr = load_audio(path)
+        except Exception as exc:  # any decoder failure is the same thing to a user
+            raise _user_error(
+                f"Could not read the song {path.name}: {_clean(str(exc), path)}. "
+                f"Use a wav, mp3, ogg or flac file.",
+                title="Unreadable audio",
+            ) from exc
+        return y, sr
+
+    def _read_lyrics(
+        self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
+        notes: list[str],
+    ) -> list[LyricLine]:  # fmt: skip
+        from lmd_dataset.lyrics import LyricsFormatError, lyrics_from_any, shift_lines
+
+        source: Any
+        if file:
+            source, where = Path(file), f"Lyrics file {_display_name(file)}"
+            if text and text.strip():
+                notes.append(f"lyrics taken from {_display_name(file)} (the text box was ignored)")
+        elif text and text.strip():
+            source, where = text, "Lyrics"
+        else:
+            notes.append("no lyrics given: the dance follows the music only")
+            return []
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                lines = lyrics_from_any(source, duration=audio_seconds)
+            untimed = any("no timestamps" in str(w.message) for w in caught)
+            if untimed:
+                # Untimed lines are spread over the excerpt being danced, not the whole song.
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    lines = shift_lines(lyrics_from_any(source, duration=duration), start)
+                notes.append(f"lyrics have no time stamps: {len(lines)} lines spread evenly over the excerpt")
+        except LyricsFormatError as exc:
+            line = f", line {exc.line}" if exc.line is not None else ""
+            shown = f": {exc.text!r}" if exc.text is not None else ""
+            raise _user_error(
+                f"{where}{line}: {exc.problem}{shown}. (LRC lines look like '[00:12.50] words'; "
+                "plain lines without time stamps are spread evenly.)",
+                title="Malformed lyrics",
+            ) from exc
+        except (ValueError, FileNotFoundError) as exc:
+            raise _user_error(f"{where}: {_clean(str(exc), file)}", title="Malformed lyrics") from exc
+        lines = [ln for ln in lines if ln.text.strip()]
+        for i, ln in enumerate(lines, 1):
+            if ln.start >= audio_seconds:
+                raise _user_error(
+                    f"{where}: line {i} ({ln.text!r}) starts at {ln.start:.2f} s, after the end of the song "
+                    f"({audio_seconds:.2f} s).",
+                    title="Malformed lyrics",
+                )
+        return lines
+
+    def _excerpt(self, audio_seconds: float, start: float | None, duration: float | None, notes: list[str]):
+        start = 0.0 if start is None else float(start)
+        duration = DEFAULT_SECONDS if duration is None else float(duration)
+        if not math.isfinite(start) or start < 0:
+            raise _user_error(f"Start must be 0 s or later, got {start:g} s.", title="Bad start time")
+        if not math.isfinite(duration) or duration < MIN_SECONDS:
+            raise _user_error(
+                f"Duration must be at least {MIN_SECONDS:g} s, got {duration:g} s.", title="Bad duration"
+            )
+        if duration > self.max_seconds + 1e-6:
+            raise _user_error(
+                f"Duration {duration:g} s is too long: this demo generates at most {self.max_seconds:g} s "
+                f"of dance per request{' on CPU' if self.max_seconds <= MAX_SECONDS_CPU else ''}. "
+                "Pick a shorter duration, and a start time to choose the part of the song.",
+                title="Too long",
+            )
+        if start > audio_seconds - MIN_SECONDS:
+            raise _user_error(
+                f"Start {start:g} s is at or after the end of the song ({audio_seconds:.1f} s long): "
+                f"start at most {max(0.0, audio_seconds - MIN_SECONDS):.1f} s.",
+                title="Bad start time",
+            )
+        if start + duration > audio_seconds:
+            duration = audio_seconds - start
+            notes.append(f"the song ends at {audio_seconds:.1f} s: generating {duration:.1f} s")
+        return start, duration
+
+    def _scheduler(self, name: str | None):
+        if not name or name == DEFAULT_SCHEDULER:
+            return self._model_scheduler
+        if name not in self._schedulers:
+            from models.diffusion import SCHEDULERS, make_scheduler
+
+            if name not in SCHEDULERS:
+                raise _user_error(f"Unknown scheduler {name!r}: choose one of {', '.join(SCHEDULERS)}.")
+            cfg = self._model_scheduler.config
+            # Keep the noise schedule the model was trained with; only the sampler changes.
+            schedule = {
+                k: cfg[k]
+                for k in ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "trained_betas")
+                if k in cfg
+            }
+            self._schedulers[name] = make_scheduler(name, **schedule)
+        return self._schedulers[name]
+
+    # ---------------------------------------------------------------------------- generation
+
+    def generate(
+        self,
+        song: str | None,
+        lyrics: str | None = None,
+        lyrics_file: str | None = None,
+        start: float | None = 0.0,
+        duration: float | None = DEFAULT_SECONDS,
+        steps: int = DEFAULT_STEPS,
+        guidance: float = 2.0,
+        lyrics_guidance: float = 1.0,
+        seed: int = 0,
+        scheduler: str | None = DEFAULT_SCHEDULER,
+        body: str = "mannequin",
+        progress: gr.Progress | None = None,
+    ) -> DemoResult:
+        """Generate a dance for ``song`` and write video, GLB, BVH, NPZ and timeline plot.
+
+        Args:
+            song: audio file path (wav/mp3/ogg/flac).
+            lyrics: LRC/SRT text or plain lines (spread evenly over the excerpt).
+            lyrics_file: an uploaded .lrc/.srt/.txt/.json file (takes precedence over ``lyrics``).
+            start, duration: the excerpt, seconds of song time (``duration`` <= ``max_seconds``).
+            steps, guidance, lyrics_guidance, seed, scheduler: sampling settings.
+            body: "mannequin" or "stick figure" (video and 3D view).
+            progress: a ``gr.Progress`` (None: no progress reports).
+
+        Raises:
+            gr.Error: with a message for a person (no audio, unreadable file, too long, a
+                malformed lyric line with its number, ...).
+        """
+        import torch
+
+        from lmd_dataset.music import beat_frames
+        from lmd_dataset.skeleton import FPS
+        from pipelines.export.bvh import write_bvh
+        from pipelines.export.gltf import write_glb
+        from pipelines.export.video import render_video
+
+        def report(frac: float, desc: str) -> None:
+            if progress is not None:
+                progress(frac, desc=desc)
+
+        t_all = time.perf_counter()
+        timings: dict[str, float] = {}
+        notes: list[str] = []
+        report(0.0, "Reading the song")
+        t = time.perf_counter()
+        y, sr = self._read_song(song)
+        audio_seconds = y.shape[-1] / sr
+        start, duration = self._excerpt(audio_seconds, start, duration, notes)
+        lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
+        steps = int(steps)
+        if not 1 <= steps <= MAX_STEPS:
+            raise _user_error(f"Steps must be between 1 and {MAX_STEPS}, got {steps}.", title="Bad setting")
+        for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
+            if value is None or not math.isfinite(float(value)):
+                raise _user_error(f"{name} must be a number, got {value!r}.", title="Bad setting")
+        body_style = BODIES.get(body, body)
+        if body_style not in BODIES.values():
+            raise _user_error(
+                f"Figure must be one of {', '.join(BODIES)}, got {body!r}.", title="Bad setting"
+            )
+        timings["read"] = time.perf_counter() - t
+
+        with self._lock:
+            self.pipe.scheduler = self._scheduler(scheduler)
+            t = time.perf_counter()
+            first_step: list[float] = []
+
+            def on_step(pipe, i, timestep, kwargs):
+                if not first_step:
+                    first_step.append(time.perf_counter())
+                report(0.05 + 0.6 * (i + 1) / steps, f"Dancing: diffusion step {i + 1}/{steps}")
+                return kwargs
+
+            report(0.03, "Analysing music and lyrics")
+            try:
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    out = self.pipe(
+                        y,
+                        lines or None,
+                        sampling_rate=sr,
+                        start=start,
+                        duration=duration,
+                        num_inference_steps=steps,
+                        guidance_scale=float(guidance),
+                        lyrics_guidance_scale=float(lyrics_guidance),
+                        generator=torch.Generator().manual_seed(int(seed)),
+                        callback_on_step_end=on_step,
+                    )
+            except ValueError as exc:
+                raise _user_error(_clean(str(exc), song), title="Cannot generate") from exc
+            finally:
+                self.pipe.scheduler = self._model_scheduler
+            if any("silent" in str(w.message) for w in caught):
+                notes.append("the song is silent: the dance follows the lyrics only")
+            t_end = time.perf_counter()
+            timings["conditioning"] = (first_step[0] if first_step else t_end) - t
+            timings["denoising"] = t_end - (first_step[0] if first_step else t_end)
+
+        motion = out.motion(0)
+        used = out.lyrics
+        self.output_root.mkdir(parents=True, exist_ok=True)
+        _prune_outputs(self.output_root, KEEP_OUTPUTS_SECONDS)
+        folder = Path(tempfile.mkdtemp(prefix=time.strftime("%Y%m%d-%H%M%S-"), dir=self.output_root))
+        stem = f"dance_{_safe_stem(song)}_{start:.0f}s"
+
+        report(0.67, f"Rendering the video ({motion.num_frames} frames with music and captions)")
+        t = time.perf_counter()
+        video = render_video(
+            folder / f"{stem}.mp4", motion, audio=(y, sr), lyrics=used, audio_offset=start,
+            width=self.video_size[0], height=self.video_size[1], style=body_style,
+        )  # fmt: skip
+        timings["video"] = time.perf_counter() - t
+
+        report(0.92, "Writing the 3D view and the downloads (GLB, BVH, NPZ)")
+        t = time.perf_counter()
+        glb = write_glb(folder / f"{stem}.glb", motion, body=body_style)
+        bvh = write_bvh(folder / f"{stem}.bvh", motion)
+        npz = folder / f"{stem}.npz"
+        motion.save_npz(npz)
+        timings["exports"] = time.perf_counter() - t
+
+        report(0.97, "Drawing the timeline")
+        t = time.perf_counter()
+        beats = beat_frames(y, sr).astype(np.float64) / FPS
+        plot = timeline_plot(
+            folder / "timeline.png", y, sr, start, motion.num_frames / FPS, beats, used, motion.joints()
+        )
+        timings["plot"] = time.perf_counter() - t
+        timings["total"] = time.perf_counter() - t_all
+        report(1.0, "Done")
+
+        n_lines = sum(1 for ln in used if ln.text.strip())
+        parts = [
+            f"**{motion.duration:.1f} s of dance** ({motion.num_frames} frames, song {start:.1f}-"
+            f"{start + motion.duration:.1f} s), {n_lines} lyric line{'s' * (n_lines != 1)}, "
+            f"{steps} steps, seed {int(seed)}",
+            f"took **{_fmt_s(timings['total'])}**: music + lyrics {_fmt_s(timings['read'] + timings['conditioning'])}"
+            f" · diffusion {_fmt_s(timings['denoising'])} · video {_fmt_s(timings['video'])}"
+            f" · 3D + downloads {_fmt_s(timings['exports'])} · plot {_fmt_s(timings['plot'])}",
+        ]
+        if notes:
+            parts.append("note: " + "; ".join(notes))
+        status = "  \n".join(parts)
+        log.info("generated %s in %.1f s (%s)", folder, timings["total"], timings)
+        return DemoResult(video, glb, bvh, npz, plot, status, timings, notes)
+
+
+# --------------------------------------------------------------------------------------------
+# timeline plot
+
+
+def timeline_plot(
+    path: str | os.PathLike,
+    audio: np.ndarray,
+    sr: int,
+    start: float,
+    duration: float,
+    beats: np.ndarray,
+    lines: list[LyricLine],
+    joints: np.ndarray | None = None,
+    fps: float = 30.0,
+) -> Path:
+    """A PNG of the excerpt ``[start, start + duration)`` (song time, seconds): lyric lines as
+    labelled bars on top; below, the music's loudness, its beats (``beats``, seconds) and the
+    dancer's mean joint speed (``joints`` (T, 24, 3) metres at ``fps``), each scaled to [0, 1]."""
+    from matplotlib.figure import Figure  # no pyplot: thread-safe, no GUI backend
+
+    end = start + duration
+    fig = Figure(figsize=(8.0, 2.7), dpi=110)
+    fig.patch.set_facecolor("white")
+    ax_l, ax_m = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [1, 1.6], "hspace": 0.08})
+    palette = ["#7c3aed", "#0284c7", "#db2777", "#059669", "#d97706"]
+    for i, ln in enumerate(ln for ln in lines if ln.text.strip()):
+        a, b = max(ln.start, start), min(ln.end, end)
+        if b <= a:
+            continue
+        ax_l.barh(0, b - a, left=a, height=0.8, color=palette[i % len(palette)], alpha=0.85)
+        # Fit the label in its bar: ~5 px per character at 7.5 pt over an ~800 px wide axis.
+        fits = int((b - a - 0.1) / duration * 800 / 5.0)
+        label = ln.text if len(ln.text) <= fits else (ln.text[: max(0, fits - 1)] + "…" if fits > 2 else "")
+        ax_l.text(a + 0.08, 0, label, va="center", ha="left", fontsize=7.5, color="white", clip_on=True)
+    ax_l.set_yticks([])
+    ax_l.set_ylim(-0.5, 0.5)
+    ax_l.set_ylabel("lyrics", fontsize=8, rotation=0, ha="right", va="center")
+
+    # Loudness: RMS in 1/fps windows, normalised.
+    mono = audio if audio.ndim == 1 else audio.mean(axis=0)
+    hop = max(1, int(round(sr / fps)))
+    a0, a1 = int(start * sr), int(end * sr)
+    seg = mono[a0:a1]
+    n = len(seg) // hop
+    if n > 0:
+        rms = np.sqrt((seg[: n * hop].reshape(n, hop).astype(np.float64) ** 2).mean(axis=1))
+        rms = rms / (rms.max() or 1.0)
+        t = start + (np.arange(n) + 0.5) / fps
+        ax_m.fill_between(t, 0, rms, color="#94a3b8", alpha=0.45, linewidth=0, label="loudness")
+    in_view = beats[(beats >= start) & (beats < end)]
+    ax_m.vlines(in_view, 0, 1.05, color="#f97316", linewidth=0.9, alpha=0.9, label="beats")
+    if joints is not None and len(joints) > 2:
+        speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).mean(axis=1) * fps
+        k = np.ones(5) / 5  # a few frames of smoothing: frame-to-frame jitter hides the rhythm
+        speed = np.convolve(speed, k, mode="same")
+        speed = speed / (speed.max() or 1.0)
+        ts = start + (np.arange(len(speed)) + 1.0) / fps
+        ax_m.plot(ts, speed, color="#7c3aed", linewidth=1.2, label="dancer speed")
+    ax_m.set_ylim(0, 1.12)
+    ax_m.set_yticks([])
+    ax_m.set_xlim(start, end)
+    ax_m.set_xlabel("song time (s)", fontsize=8)
+    ax_m.tick_params(labelsize=7.5)
+    ax_m.set_ylabel("music", fontsize=8, rotation=0, ha="right", va="center")
+    fig.legend(loc="lower right", fontsize=7, ncol=3, frameon=False, bbox_to_anchor=(0.99, 0.0))
+    for ax in (ax_l, ax_m):
+        for side in ("top", "right", "left"):
+            ax.spines[side].set_visible(False)
+    fig.subplots_adjust(left=0.075, right=0.99, top=0.97, bottom=0.2)
+    from lmd_dataset.io_utils import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# the UI
+
+INTRO = """
+# JustLMD: dance to music and lyrics
+Give it a song and its timed lyrics: a diffusion model generates a 3D dance that moves to the beat
+and acts out the words. Watch the video, orbit the dancer in 3D, and download the motion (BVH, SMPL npz, glTF).
+"""
+
+NOTE = """
+**Synthetic training data.** The bundled model is small and was trained only on **LMD-Synth**, a synthetic set
+of procedurally generated songs, lyrics and dances made by this project; it has never seen human dancers, so
+expect LMD-Synth's moves (steps, sways, arm gestures for words like *wave*, *clap*, *point*), not real choreography.
+It runs on {device}: at most **{cap:g} s** of dance per request (choose the part with *Start*).
+"""
+
+HOW_TO = """
+**Try it:** click one of the example songs below, or upload your own song and its lyrics, then press
+**Generate dance** (about half a minute for 20 s of dance on CPU).
+"""
+
+
+def build_demo(
+    pipe_or_path: LMDPipeline | str | os.PathLike | None = None,
+    *,
+    device: str | None = None,
+    max_seconds: float | None = None,
+    queue_size: int = DEFAULT_QUEUE_SIZE,
+    output_root: Path = OUTPUT_ROOT,
+    examples_dir: Path = EXAMPLES_DIR,
+    video_size: tuple[int, int] = VIDEO_SIZE,
+) -> gr.Blocks:
+    """The demo as a ``gr.Blocks`` (queue set up; call ``.launch(**LAUNCH_KWARGS)``).
+
+    Args:
+        pipe_or_path: a loaded pipeline, a pipeline folder, or None (``$JUSTLMD_MODEL`` or the
+            bundled model). Folders are loaded once per process (:func:`get_pipeline`).
+        device: torch device for a folder (default: cuda if available, else cpu).
+        max_seconds: longest excerpt per request (default 60 s on CPU, 180 s on a GPU).
+        queue_size: requests allowed to wait; more get a "queue is full" error.
+        output_root: parent of the per-request output folders.
+        examples_dir: folder with ``examples.json`` (see ``demo/make_examples.py``).
+        video_size: (width, height) of the rendered video in pixels (even numbers).
+
+    The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
+    (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
+    scheduler, body) and outputs (video, glb, [bvh, npz, glb], timeline png, status markdown).
+    """
+    from pipelines.pipeline_lmd import LMDPipeline
+
+    if isinstance(pipe_or_path, LMDPipeline):
+        pipe, model_name = pipe_or_path, getattr(pipe_or_path, "name_or_path", "") or "in-memory pipeline"
+    else:
+        path = resolve_model_path(pipe_or_path)
+        pipe, model_name = get_pipeline(path, device), path.name
+    on_gpu = pipe.device.type == "cuda"
+    cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
+    runner = DanceDemo(
+        pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size
+    )
+    examples = load_examples(examples_dir)
+    from models.diffusion import SCHEDULERS
+
+    with gr.Blocks(title="JustLMD: dance to music and lyrics", analytics_enabled=False) as demo:
+        with gr.Column(elem_id="jl-header"):
+            gr.Markdown(INTRO)
+            gr.Markdown(NOTE.format(device="a GPU" if on_gpu else "CPU", cap=cap), elem_id="jl-note")
+        with gr.Row(equal_height=False):
+            with gr.Column(scale=5, min_width=340):
+                gr.Markdown(HOW_TO, elem_id="jl-howto")
+                song = gr.Audio(
+                    sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
+                    elem_id="jl-song",
+                )  # fmt: skip
+                with gr.Tabs():
+                    with gr.Tab("Lyrics"):
+                        lyrics = gr.Textbox(
+                            show_label=False,
+                            lines=6,
+                            max_lines=14,
+                            placeholder="[00:02.25] wave your hand now\n[00:06.12] move it left yeah\n...",
+                            info="One line per row as [mm:ss.xx] words (LRC). Lines without times are "
+                            "spread evenly over the excerpt. Leave empty to dance to the music only.",
+                            elem_id="jl-lyrics",
+                        )
+                    with gr.Tab("Lyrics file"):
+                        lyrics_file = gr.File(
+                            label="An .lrc, .srt or .txt file (used instead of the text box)",
+                            file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
+                        )  # fmt: skip
+                with gr.Row():
+                    start = gr.Number(
+                        value=0.0, minimum=0.0, label="Start (s)", info="where in the song", precision=1,
+                        min_width=110, scale=1,
+                    )  # fmt: skip
+                    duration = gr.Slider(
+                        minimum=MIN_SECONDS, maximum=cap, value=min(DEFAULT_SECONDS, cap), step=1.0,
+                        label="Duration (s)", info=f"at most {cap:g} s on {'GPU' if on_gpu else 'CPU'}",
+                        elem_id="jl-duration", scale=3,
+                    )  # fmt: skip
+                with gr.Accordion("Advanced", open=False):
+                    steps = gr.Slider(
+                        1, MAX_STEPS, value=DEFAULT_STEPS, step=1, label="Diffusion steps",
+                        info="fewer = faster, rougher", elem_id="jl-steps",
+                    )  # fmt: skip
+                    with gr.Row():
+                        guidance = gr.Slider(
+                            0.0, 6.0, value=2.0, step=0.1, label="Guidance", info="music + lyrics"
+                        )
+                        lyrics_guidance = gr.Slider(
+                            0.0,
+                            4.0,
+                            value=1.0,
+                            step=0.1,
+                            label="Lyrics guidance",
+                            info="extra push to the words",
+                        )
+                    with gr.Row():
+                        seed = gr.Number(value=0, precision=0, label="Seed")
+                        scheduler = gr.Dropdown(
+                            [DEFAULT_SCHEDULER, *SCHEDULERS], value=DEFAULT_SCHEDULER, label="Scheduler"
+                        )
+                    body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
+                button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
+                if examples:
+                    gr.Examples(
+                        examples=[
+                            [e["audio"], e["lrc"], None, 0.0, min(DEFAULT_SECONDS, cap)] for e in examples
+                        ],
+                        inputs=[song, lyrics, lyrics_file, start, duration],
+                        example_labels=[e["label"] for e in examples],
+                        label="Examples: synthetic (LMD-Synth) songs with their lyrics",
+                        cache_examples=False,
+                        elem_id="jl-examples",
+                    )
+            with gr.Column(scale=7, min_width=420):
+                status = gr.Markdown(
+                    "Pick an example or upload a song, then press **Generate dance**.", elem_id="jl-status"
+                )
+                video = gr.Video(label="Dance video (with music and lyric captions)", autoplay=True,
+                                 height=400, elem_id="jl-video", interactive=False)  # fmt: skip
+                with gr.Row():
+                    model3d = gr.Model3D(
+                        label="3D view (drag to orbit)", clear_color=(0.12, 0.13, 0.17, 1.0),
+                        camera_position=(90, 78, 4.2), height=330, elem_id="jl-model3d", interactive=False,
+                    )  # fmt: skip
+                    files = gr.File(label="Downloads: BVH, SMPL npz, glTF", file_count="multiple",
+                                    interactive=False, elem_id="jl-files")  # fmt: skip
+                plot = gr.Image(label="Timeline: lyric lines, beats, loudness and the dancer's speed",
+                                type="filepath", interactive=False, elem_id="jl-timeline")  # fmt: skip
+        gr.Markdown(
+            f"Model: `{model_name}` · JustLMD toolkit · outputs are kept for about an hour, then deleted.",
+            elem_id="jl-footer",
+        )
+
+        def generate(
+            song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            progress=gr.Progress(),  # noqa: B008 (gradio's way to receive a progress tracker)
+        ):  # fmt: skip
+            try:
+                result = runner.generate(
+                    song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
+                    scheduler, body, progress=progress,
+                )  # fmt: skip
+            except gr.Error:
+                raise
+            except Exception as exc:  # a bug, not the user's input: say so and keep the traceback in the log
+                log.exception("generation failed")
+                raise gr.Error(f"Something went wrong while generating: {type(exc).__name__}: {exc}") from exc
+            return result.outputs()  # fmt: skip
+
+        button.click(
+            generate,
+            inputs=[
+                song,
+                lyrics,
+                lyrics_file,
+                start,
+                duration,
+                steps,
+                guidance,
+                lyrics_guidance,
+                seed,
+                scheduler,
+                body,
+            ],
+            outputs=[video, model3d, files, plot, status],
+            api_name="generate",
+            concurrency_limit=1,
+            show_progress_on=[video],
+        )
+    demo.queue(default_concurrency_limit=1, max_size=queue_size)
+    demo.runner = runner  # the logic behind the UI, for tests and scripts
+    return demo
+
+
+def launch_demo(
+    model: str | os.PathLike | None = None,
+    host: str | None = None,
+    port: int | None = None,
+    share: bool = False,
+    device: str | None = None,
+    queue_size: int = DEFAULT_QUEUE_SIZE,
+    max_seconds: float | None = None,
+) -> None:
+    """Load the model, build the demo and serve it until interrupted (``justlmd demo``).
+
+    ``host`` None: ``$GRADIO_SERVER_NAME`` or 127.0.0.1 (gradio's rule; a Space sets 0.0.0.0).
+    ``share`` asks gradio for a public link, the one thing here that uses the network.
+    """
+    path = resolve_model_path(model)
+    print(f"JustLMD demo: loading {path} ...", flush=True)
+    demo = build_demo(path, device=device, queue_size=queue_size, max_seconds=max_seconds)
+    demo.launch(server_name=host, server_port=port, share=share, **LAUNCH_KWARGS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python demo/app.py [--host --port --share --model]`` (a Space runs this file)."""
+    import argparse
+
+    try:
+        from demo.cli import add_arguments, run
+    except ImportError:  # a Space holding demo/'s files at its root
+        from cli import add_arguments, run  # type: ignore[no-redef]
+
+    parser = argparse.ArgumentParser(description="JustLMD Gradio demo")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

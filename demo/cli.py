@@ -1,0 +1,71 @@
+"""``justlmd demo [--host 127.0.0.1] [--port 7860] [--share] [--model DIR]``: serve the web demo.
+
+The model is ``--model DIR``, else ``$JUSTLMD_MODEL``, else the bundled LMD-Synth model
+(``pipelines/pretrained/lmd-synth-tiny``). The server listens on 127.0.0.1 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--host",
+        default=os.environ.get("GRADIO_SERVER_NAME", "127.0.0.1"),
+        help="address to listen on (default: %(default)s; 0.0.0.0 for every interface)",
+    )
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=int(os.environ.get("GRADIO_SERVER_PORT", "7860")),
+        help="port (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--share",
+        action="store_true",
+        help="also open a temporary public gradio.live link (uses the network)",
+    )
+    parser.add_argument(
+        "--model",
+        default=None,
+        help="pipeline folder (default: $JUSTLMD_MODEL, else the bundled LMD-Synth model)",
+    )
+    parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
+    parser.add_argument(
+        "--queue-size",
+        type=int,
+        default=16,
+        help="requests that may wait; more are refused (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--max-seconds",
+        type=float,
+        default=None,
+        help="longest excerpt per request in seconds (default: 60 on CPU, 180 on a GPU)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.port <= 65535:
+        raise ValueError(f"--port must be within 1..65535, got {args.port}")
+    if args.queue_size < 1:
+        raise ValueError(f"--queue-size must be >= 1, got {args.queue_size}")
+    if args.max_seconds is not None and not args.max_seconds >= 1:
+        raise ValueError(f"--max-seconds must be >= 1, got {args.max_seconds}")
+    try:
+        from demo.app import launch_demo
+    except ImportError:  # a Space holding demo/'s files at its root
+        from app import launch_demo  # type: ignore[no-redef]
+
+    launch_demo(
+        model=args.model,
+        host=args.host,
+        port=args.port,
+        share=args.share,
+        device=args.device,
+        queue_size=args.queue_size,
+        max_seconds=args.max_seconds,
+    )
+    return 0

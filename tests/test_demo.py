@@ -1,0 +1,390 @@
+"""The Gradio demo (``demo/``): its functions called directly, the launched app driven through
+``gradio_client``, and a short load test (8 concurrent requests against a queue of 4).
+
+The model is the bundled one when ``pipelines/pretrained/lmd-synth-tiny`` exists, otherwise a
+tiny random stand-in pipeline saved to a temporary folder (an ``LMDDenoiser`` of a few thousand
+parameters, normalisers fitted on an LMD-Synth dance and on an example song). Every generation
+uses 2-3 steps and 2-5 s of dance at 320x240, so the file runs in well under two minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+gr = pytest.importorskip("gradio")
+gradio_client = pytest.importorskip("gradio_client")
+import torch  # noqa: E402
+
+from demo import app  # noqa: E402
+
+torch.set_num_threads(1)
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
+TINY = dict(d_model=32, num_layers=2, num_heads=2, ff_dim=64, num_cond_layers=1, dropout=0.0, patch_size=3)
+SMALL_VIDEO = (320, 240)
+FAST = dict(
+    steps=3, guidance=2.0, lyrics_guidance=1.0, seed=0, scheduler="model default", body="stick figure"
+)
+BAD_LRC = "[00:01.00] wave your hand now\nclap along without a stamp\n[00:04.00] point at the stars\n"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ffprobe_streams(path: Path) -> dict[str, dict]:
+    out = subprocess.run(
+        ["ffprobe", "-v", "error", "-show_entries", "stream=codec_type,codec_name,duration", "-of", "json", str(path)],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    return {s["codec_type"]: s for s in json.loads(out)["streams"]}
+
+
+def model_dir_or_stand_in(tmp_dir: Path) -> Path:
+    """The bundled model, or a tiny random stand-in pipeline saved under ``tmp_dir``."""
+    if (BUNDLED / "model_index.json").is_file():
+        return BUNDLED
+    from lmd_dataset.music import load_audio, music_features
+    from lmd_dataset.normalizer import MotionNormalizer
+    from lmd_dataset.synth.generate import synthesize
+    from models import LMDDenoiser, make_scheduler
+    from pipelines.pipeline_lmd import LMDPipeline
+
+    torch.manual_seed(0)
+    denoiser = LMDDenoiser(**TINY).eval()
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # the zero-initialised FiLM/output layers at random: the output varies
+        for name, p in denoiser.named_parameters():
+            if "film" in name or "output_proj" in name:
+                p.copy_(torch.randn(p.shape, generator=g) * 0.05)
+    motion = synthesize(seed=1, duration_s=12.0).motion
+    y, sr = load_audio(app.load_examples()[0]["audio"])
+    pipe = LMDPipeline(
+        denoiser,
+        make_scheduler("ddim"),
+        MotionNormalizer(151).fit(motion.features()),
+        MotionNormalizer(35).fit(music_features(y[: 10 * sr], sr)),
+    )
+    d = tmp_dir / "pipeline"
+    pipe.save_pretrained(d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory) -> Path:
+    return model_dir_or_stand_in(tmp_path_factory.mktemp("demo_model"))
+
+
+@pytest.fixture(scope="module")
+def examples() -> list[dict]:
+    ex = app.load_examples()
+    assert len(ex) >= 2, "demo/examples/examples.json lists the example songs (python demo/make_examples.py)"
+    return ex
+
+
+@pytest.fixture(scope="module")
+def demo(model_dir, tmp_path_factory) -> gr.Blocks:
+    return app.build_demo(
+        model_dir, output_root=tmp_path_factory.mktemp("demo_out"), video_size=SMALL_VIDEO, queue_size=4
+    )
+
+
+@pytest.fixture(scope="module")
+def runner(demo) -> app.DanceDemo:
+    return demo.runner
+
+
+# ------------------------------------------------------------------------------ the functions
+
+
+def test_examples_are_small_synthetic_and_labelled(examples):
+    total = 0
+    for e in examples:
+        assert e["synthetic"] is True and e["label"].startswith("synthetic")
+        assert e["audio"].endswith(".flac") and "[00:" in e["lrc"]
+        total += Path(e["audio"]).stat().st_size + Path(e["lyrics"]).stat().st_size
+        from lmd_dataset.music import load_audio
+
+        y, sr = load_audio(e["audio"])
+        assert 20.0 <= len(y) / sr <= 32.0
+    assert total < 3_000_000
+
+
+def test_model_loaded_once_per_process(model_dir, demo, tmp_path):
+    before = dict(app._PIPELINES)
+    again = app.build_demo(model_dir, output_root=tmp_path)
+    assert again.runner.pipe is demo.runner.pipe is app.get_pipeline(model_dir)
+    assert app._PIPELINES == before
+    monkey_env = os.environ.get("JUSTLMD_MODEL")
+    try:
+        os.environ["JUSTLMD_MODEL"] = str(model_dir)
+        assert app.resolve_model_path() == Path(model_dir).resolve()
+        os.environ["JUSTLMD_MODEL"] = str(tmp_path / "nowhere")
+        with pytest.raises(FileNotFoundError, match="JUSTLMD_MODEL.*model_index.json"):
+            app.resolve_model_path()
+    finally:
+        if monkey_env is None:
+            os.environ.pop("JUSTLMD_MODEL", None)
+        else:
+            os.environ["JUSTLMD_MODEL"] = monkey_env
+
+
+class _Recorder:
+    """Stands in for ``gr.Progress``: records (fraction, description) calls."""
+
+    def __init__(self):
+        self.calls: list[tuple[float, str]] = []
+
+    def __call__(self, frac, desc=None, **kw):
+        self.calls.append((float(frac), desc or ""))
+
+
+def test_generate_example_writes_every_output(runner, examples):
+    from PIL import Image
+    from pygltflib import GLTF2
+
+    from lmd_dataset.motion import Motion
+    from pipelines.export.bvh import read_bvh
+
+    e = examples[0]
+    rec = _Recorder()
+    res = runner.generate(e["audio"], e["lrc"], None, 1.0, 4.0, progress=rec, **FAST)
+    frames = 120
+    # video: H.264 + AAC, as long as the dance
+    streams = _ffprobe_streams(res.video)
+    assert streams["video"]["codec_name"] == "h264" and streams["audio"]["codec_name"] == "aac"
+    assert abs(float(streams["video"]["duration"]) - frames / 30) < 0.1
+    # 3D view: an animated glTF binary with one key per frame
+    gltf = GLTF2().load(str(res.glb))
+    assert gltf.animations and res.glb.read_bytes()[:4] == b"glTF"
+    times = gltf.accessors[gltf.animations[0].samplers[0].input]
+    assert times.count == frames
+    # downloads
+    assert read_bvh(res.bvh).num_frames == frames
+    motion = Motion.load(res.npz)
+    assert motion.num_frames == frames and np.isfinite(motion.poses).all()
+    assert [Path(p).suffix for p in res.outputs()[2]] == [".bvh", ".npz", ".glb"]
+    # timeline plot
+    with Image.open(res.plot) as im:
+        assert im.format == "PNG" and im.size[0] >= 600
+    # per-request folder, status with the stage timings
+    assert res.video.parent == res.glb.parent == res.plot.parent
+    assert "4.0 s of dance" in res.status and "diffusion" in res.status and "video" in res.status
+    assert {"denoising", "video", "exports", "total"} <= res.timings.keys()
+    # progress followed the steps, then rendering, and ends at 1
+    descs = [d for _, d in rec.calls]
+    assert [d for d in descs if "diffusion step" in d] == [
+        f"Dancing: diffusion step {i}/3" for i in (1, 2, 3)
+    ]
+    assert any("Rendering" in d for d in descs) and rec.calls[-1][0] == 1.0
+    fracs = [f for f, _ in rec.calls]
+    assert fracs == sorted(fracs)
+
+
+def test_same_seed_same_dance_and_requests_get_their_own_folder(runner, examples):
+    from lmd_dataset.motion import Motion
+
+    e = examples[1]
+    kw = {**FAST, "steps": 2}
+    a = runner.generate(e["audio"], e["lrc"], None, 0.0, 2.0, **kw)
+    b = runner.generate(e["audio"], e["lrc"], None, 0.0, 2.0, **kw)
+    c = runner.generate(e["audio"], e["lrc"], None, 0.0, 2.0, **{**kw, "seed": 1, "scheduler": "dpmsolver"})
+    assert a.video.parent != b.video.parent
+    pa, pb, pc = (Motion.load(r.npz).poses for r in (a, b, c))
+    np.testing.assert_array_equal(pa, pb)
+    assert not np.allclose(pa, pc)
+    assert runner.pipe.scheduler is runner._model_scheduler  # the model's sampler is put back
+
+
+def test_errors_are_messages_for_people(runner, examples, tmp_path):
+    e = examples[0]
+    with pytest.raises(gr.Error, match="No song"):
+        runner.generate(None, e["lrc"], None, 0.0, 5.0, **FAST)
+    bad = tmp_path / "holiday.mp3"
+    bad.write_bytes(b"this is not an mp3 at all" * 40)
+    with pytest.raises(gr.Error, match=r"Could not read the song holiday\.mp3") as err:
+        runner.generate(str(bad), None, None, 0.0, 5.0, **FAST)
+    assert str(tmp_path) not in err.value.message  # the upload's temporary path is not shown
+    with pytest.raises(gr.Error, match=r"too long.*at most 60 s.*on CPU"):
+        runner.generate(e["audio"], e["lrc"], None, 0.0, 61.0, **FAST)
+    with pytest.raises(gr.Error, match=r"Lyrics, line 2: .*'clap along without a stamp'"):
+        runner.generate(e["audio"], BAD_LRC, None, 0.0, 5.0, **FAST)
+    lrc = tmp_path / "my song.lrc"
+    lrc.write_text(BAD_LRC, encoding="utf-8")
+    with pytest.raises(gr.Error, match=r"Lyrics file my song\.lrc, line 2"):
+        runner.generate(e["audio"], None, str(lrc), 0.0, 5.0, **FAST)
+    with pytest.raises(gr.Error, match=r"Start 40 s is at or after the end of the song"):
+        runner.generate(e["audio"], None, None, 40.0, 5.0, **FAST)
+    late = "[00:10.00] fine\n[00:45.00] after the end\n"
+    with pytest.raises(gr.Error, match=r"Lyrics, line 2: start 45\.000 s is at or beyond"):
+        runner.generate(e["audio"], late, None, 0.0, 5.0, **FAST)
+    with pytest.raises(gr.Error, match="Steps must be between 1 and"):
+        runner.generate(e["audio"], None, None, 0.0, 5.0, **{**FAST, "steps": 0})
+
+
+def test_lyrics_inputs(runner, examples, tmp_path):
+    notes: list[str] = []
+    # plain lines are spread over the excerpt being danced, not over the whole song
+    lines = runner._read_lyrics(
+        "wave your hand\n\nclap along\npoint at the stars\n", None, 30.0, 10.0, 6.0, notes
+    )
+    assert [(ln.text, ln.start, ln.end) for ln in lines] == [
+        ("wave your hand", 10.0, 12.0),
+        ("clap along", 12.0, 14.0),
+        ("point at the stars", 14.0, 16.0),
+    ]
+    assert "no time stamps" in notes[-1]
+    # an uploaded file wins over the text box (and says so); LRC end markers are dropped
+    f = tmp_path / "song.lrc"
+    f.write_text(examples[0]["lrc"], encoding="utf-8")
+    notes.clear()
+    lines = runner._read_lyrics("[00:01.00] ignored", str(f), 31.0, 0.0, 20.0, notes)
+    assert lines[0].text == "tell them no tonight" and all(ln.text for ln in lines)
+    assert "text box was ignored" in notes[0]
+    srt = tmp_path / "song.srt"
+    srt.write_text("1\n00:00:01,000 --> 00:00:03,000\nhello there\n", encoding="utf-8")
+    assert [
+        (ln.text, ln.start, ln.end) for ln in runner._read_lyrics(None, str(srt), 31.0, 0.0, 5.0, [])
+    ] == [("hello there", 1.0, 3.0)]
+    notes.clear()
+    assert runner._read_lyrics("  ", None, 31.0, 0.0, 5.0, notes) == [] and "music only" in notes[0]
+
+
+def test_duration_past_the_end_is_shortened(runner, examples):
+    e = examples[0]
+    res = runner.generate(e["audio"], None, None, 28.0, 5.0, **{**FAST, "steps": 2})
+    seconds = float(_ffprobe_streams(res.video)["video"]["duration"])
+    assert 2.5 < seconds < 3.2 and any("song ends" in n for n in res.notes)
+    assert "music only" in res.status
+
+
+def test_timeline_plot_marks_beats_and_lines(tmp_path):
+    from PIL import Image
+
+    from lmd_dataset.lyrics import LyricLine
+
+    sr = 8000
+    y = np.zeros(sr * 6, dtype=np.float32)
+    y[:: sr // 2] = 1.0
+    joints = np.cumsum(np.random.default_rng(0).normal(0, 0.01, (90, 24, 3)), axis=0)
+    p = app.timeline_plot(
+        tmp_path / "t.png", y, sr, 1.0, 3.0, np.arange(0, 6, 0.5), [LyricLine("hello", 1.5, 2.5)], joints
+    )
+    with Image.open(p) as im:
+        rgb = np.asarray(im.convert("RGB")).astype(int)
+    # beat lines (orange) and a lyric bar (violet) are drawn
+    orange = (abs(rgb[..., 0] - 249) < 20) & (abs(rgb[..., 1] - 115) < 30) & (rgb[..., 2] < 60)
+    violet = (abs(rgb[..., 0] - 124) < 25) & (rgb[..., 1] < 90) & (rgb[..., 2] > 200)
+    assert orange.sum() > 100 and violet.sum() > 500
+
+
+# ------------------------------------------------------------------------------ the served app
+
+
+@pytest.fixture(scope="module")
+def served(demo):
+    port = _free_port()
+    demo.launch(
+        server_name="127.0.0.1", server_port=port, prevent_thread_lock=True, quiet=True, **app.LAUNCH_KWARGS
+    )
+    try:
+        yield f"http://127.0.0.1:{port}/"
+    finally:
+        demo.close()
+
+
+def test_page_and_api_through_gradio_client(served, examples):
+    import urllib.request
+
+    from gradio_client import Client, handle_file
+    from gradio_client.exceptions import AppError
+
+    html = urllib.request.urlopen(served, timeout=30).read().decode("utf-8")
+    assert "JustLMD" in html
+    client = Client(served, verbose=False)
+    e = examples[0]
+    args = dict(FAST, steps=2)
+    video, glb, files, plot, status = client.predict(
+        handle_file(e["audio"]), e["lrc"], None, 0.0, 3.0, *args.values(), api_name="/generate"
+    )
+    vpath = Path(video["video"] if isinstance(video, dict) else video)
+    streams = _ffprobe_streams(vpath)
+    assert {"video", "audio"} <= streams.keys()
+    assert Path(glb).suffix == ".glb" and Path(glb).stat().st_size > 1000
+    assert sorted(Path(f["path"] if isinstance(f, dict) else f).suffix for f in files) == [
+        ".bvh",
+        ".glb",
+        ".npz",
+    ]
+    assert Path(plot).read_bytes()[:4] == b"\x89PNG"
+    assert "3.0 s of dance" in status
+    with pytest.raises(AppError, match="No song"):
+        client.predict(None, e["lrc"], None, 0.0, 3.0, *args.values(), api_name="/generate")
+    with pytest.raises(AppError, match="line 2"):
+        client.predict(handle_file(e["audio"]), BAD_LRC, None, 0.0, 3.0, *args.values(), api_name="/generate")
+    with pytest.raises(AppError, match="60"):  # the slider's cap
+        client.predict(
+            handle_file(e["audio"]), e["lrc"], None, 0.0, 90.0, *args.values(), api_name="/generate"
+        )
+
+
+def test_load_eight_concurrent_requests_against_a_queue_of_four(served, examples):
+    import psutil
+    from gradio_client import Client, handle_file
+    from gradio_client.utils import QueueError
+
+    proc = psutil.Process()
+    e = examples[1]
+    args = (handle_file(e["audio"]), e["lrc"], None, 0.0, 2.0, *dict(FAST, steps=2).values())
+    rss_before = proc.memory_info().rss
+    peak = [rss_before]
+    stop = threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            peak[0] = max(peak[0], proc.memory_info().rss)
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    client = Client(served, verbose=False)
+    # All 8 join within a fraction of a second; one generation takes longer than that.
+    jobs = [client.submit(*args, api_name="/generate") for _ in range(8)]
+    results: list[str] = []
+    for job in jobs:
+        try:
+            out = job.result(timeout=240)
+            results.append("ok" if "2.0 s of dance" in out[-1] else f"bad output {out[-1]!r}")
+        except QueueError as exc:
+            results.append("queue full" if "Queue is full" in str(exc) else f"queue error {exc}")
+        except Exception as exc:  # anything else fails the test, with its message
+            results.append(f"{type(exc).__name__}: {exc}")
+    stop.set()
+    sampler.join()
+    assert set(results) <= {"ok", "queue full"}, results
+    n_ok = results.count("ok")
+    # one running + 4 waiting are accepted; the rest are refused cleanly
+    assert n_ok >= 5 and results.count("queue full") >= 1, results
+    # the server is still up and serves a final request
+    final = Client(served, verbose=False).predict(*args, api_name="/generate")
+    assert "2.0 s of dance" in final[-1]
+    rss_after = proc.memory_info().rss
+    grow_mb = (rss_after - rss_before) / 2**20
+    print(
+        f"\nload: {n_ok} ok / {8 - n_ok} queue-full; RSS before {rss_before / 2**20:.0f} MB, "
+        f"peak {peak[0] / 2**20:.0f} MB, after {rss_after / 2**20:.0f} MB"
+    )
+    assert grow_mb < 400, f"RSS grew by {grow_mb:.0f} MB over 9 requests"

@@ -1,0 +1,199 @@
+"""Training (accelerate), checkpoint/resume, two-process CPU runs, export, and evaluation."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipelines.training import Trainer, load_config
+
+TINY_MODEL = {"d_model": 32, "num_layers": 2, "num_heads": 2, "ff_dim": 64, "num_cond_layers": 1, "patch_size": 3}
+
+
+@pytest.fixture(scope="module")
+def synth_dir(tmp_path_factory) -> Path:
+    """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
+    from lmd_dataset.synth.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
+    generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
+    return out
+
+
+def _cfg(out: Path, data: Path, cache: Path, **over):
+    overrides = [
+        f"output_dir={out}",
+        f"data.data_dir={data}",
+        f"data.cache_dir={cache}",
+        "data.stride_frames=30",
+        "data.validation_fraction=0.0",
+        "batch_size=4",
+        "max_steps=6",
+        "warmup_steps=2",
+        "log_every=1",
+        "val_every=0",
+        "val_batches=1",
+        "checkpoint_every=3",
+        "sample_windows=2",
+        "sample_steps=2",
+        "time_limit_minutes=null",
+        f"model.overrides={json.dumps(TINY_MODEL)}",
+    ] + [f"{k}={v}" for k, v in over.items()]
+    return load_config(None, overrides)
+
+
+def _losses(out: Path) -> list[float]:
+    import csv
+
+    with open(out / "log.csv") as fh:
+        return [float(r["train_total"]) for r in csv.DictReader(fh)]
+
+
+def test_config_overrides_and_errors(tmp_path):
+    cfg = load_config("configs/lmd_synth_tiny.yaml", ["max_steps=7", "data.stride_frames=30", "model.preset=tiny"])
+    assert cfg.max_steps == 7 and cfg.data.stride_frames == 30 and cfg.model.preset == "tiny"
+    with pytest.raises(ValueError, match="unknown config key"):
+        load_config(None, ["no_such_key=1"])
+    with pytest.raises(ValueError, match="key=value"):
+        load_config(None, ["max_steps"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("max_stepz: 3\n")
+    with pytest.raises(ValueError, match="max_stepz"):
+        load_config(bad)
+
+
+def test_resume_reaches_the_same_loss_as_an_uninterrupted_run(tmp_path, synth_dir):
+    cache = tmp_path / "cache"
+    full = Trainer(_cfg(tmp_path / "full", synth_dir, cache), show_progress=False)
+    full.setup()
+    full.train()
+    # Stop after 3 steps (the checkpoint), then resume to 6 in a fresh trainer.
+    part = Trainer(_cfg(tmp_path / "part", synth_dir, cache, max_steps=6), show_progress=False)
+    part.setup()
+    part.cfg.max_steps = 3
+    part.train()
+    assert (tmp_path / "part" / "checkpoints" / "step-0000003").is_dir()
+    resumed = Trainer(_cfg(tmp_path / "part", synth_dir, cache, resume="latest"), show_progress=False)
+    resumed.setup()
+    assert resumed.step == 3
+    resumed.train()
+    a, b = _losses(tmp_path / "full"), _losses(tmp_path / "part")
+    assert len(a) == 6 and len(b) == 6
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+    # EMA weights agree too.
+    import torch
+
+    ema_a = [p.detach().clone() for p in full.ema_model().parameters()]
+    ema_b = [p.detach().clone() for p in resumed.ema_model().parameters()]
+    assert all(torch.allclose(x, y, atol=1e-6) for x, y in zip(ema_a, ema_b))
+
+
+def test_training_exports_a_loadable_pipeline_with_a_model_card(tmp_path, synth_dir):
+    import torch
+
+    from pipelines import LMDPipeline
+
+    trainer = Trainer(_cfg(tmp_path / "run", synth_dir, tmp_path / "cache"), show_progress=False)
+    trainer.setup()
+    summary = trainer.train()
+    assert summary["steps"] == 6
+    losses = _losses(tmp_path / "run")
+    assert all(np.isfinite(losses))
+    metrics = trainer.sample_metrics()
+    assert metrics["sample_gesture_accuracy"] is None or 0.0 <= metrics["sample_gesture_accuracy"] <= 1.0
+    path = trainer.export(summary={**summary, "command": "justlmd train (test)"})
+    card = (path / "README.md").read_text()
+    assert "SYNTHETIC" in card and "Seed 0" in card and "steps 6" in card
+    assert list((tmp_path / "run" / "tensorboard").glob("events.*"))
+    pipe = LMDPipeline.from_pretrained(str(path))
+    pipe.denoiser.eval()
+    song = next((synth_dir / "Songs_Synth").iterdir())
+    out = pipe(str(song / "audio.wav"), str(song / "lyrics.lrc"), duration=3.0, num_inference_steps=2,
+               generator=torch.Generator().manual_seed(0))
+    assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
+
+
+def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
+    from justlmd.cli import main
+
+    trainer = Trainer(_cfg(tmp_path / "run", synth_dir, tmp_path / "cache", max_steps=2), show_progress=False)
+    trainer.setup()
+    trainer.train()
+    model = trainer.export()
+    out = tmp_path / "eval.json"
+    rc = main(["evaluate", "--model", str(model), "--data", str(synth_dir), "--split", "test", "--steps", "2",
+               "--max-seconds", "10", "--json", str(out)])
+    assert rc == 0
+    result = json.loads(out.read_text())
+    for key in ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "gesture_accuracy"):
+        assert key in result
+    assert set(result["rows"]) == {"model", "model (music only)", "ground truth", "random"}
+    gt = result["rows"]["ground truth"]
+    # The ground truth against itself: FID ~ 0; LMD-Synth's own dance performs its gestures.
+    assert gt["fid_k"] is None or gt["fid_k"] < 1e-6
+    assert gt["gesture_accuracy"] is None or gt["gesture_accuracy"] >= 0.95
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
+    out = tmp_path / "ddp"
+    overrides = [
+        f"output_dir={out}", f"data.data_dir={synth_dir}", f"data.cache_dir={tmp_path / 'cache'}",
+        "data.stride_frames=30", "data.validation_fraction=0.0", "batch_size=4", "max_steps=3",
+        "warmup_steps=1", "log_every=1", "val_every=0", "checkpoint_every=0", "sample_windows=2",
+        "sample_steps=2", "time_limit_minutes=null", f"model.overrides={json.dumps(TINY_MODEL)}",
+    ]  # fmt: skip
+    env = {**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(_free_port()), "-m", "pipelines.training", "--config", "configs/lmd_synth_tiny.yaml",
+           "--no-progress", *overrides]  # fmt: skip
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 3
+    assert (out / "pipeline" / "model_index.json").is_file()
+    assert len(_losses(out)) == 3
+
+
+def test_trains_a_few_steps_on_the_real_motion_sample(tmp_path, sample_motion_songs):
+    """Real JustLMD motion and lyrics with a STAND-IN audio track (the real audio is not
+    redistributable): a generated click track long enough for the motion."""
+    import soundfile
+
+    from lmd_dataset.lyrics import read_lyrics
+
+    raw = tmp_path / "raw" / "Songs_2020"
+    for song in sample_motion_songs[:1]:
+        dst = raw / song.name
+        dst.mkdir(parents=True)
+        for name in ("lyrics.lrc", "sliced.json"):
+            shutil.copy(song / name, dst / name)
+        data = json.loads((song / "smplfull.json").read_text())
+        keep = sorted(data)[:600]  # 20 s keeps the test quick
+        (dst / "smplfull.json").write_text(json.dumps({k: data[k] for k in keep}))
+        lines = read_lyrics(dst / "lyrics.lrc")
+        sr = 18000
+        n = int((max(lines[0].start + 21.0, lines[-1].start + 5.0)) * sr)
+        click = np.zeros(n, np.float32)
+        click[:: sr // 2] = 0.8  # stand-in audio: a 120 BPM click
+        soundfile.write(dst / "audio.wav", np.stack([click, click], 1), sr)
+    cfg = _cfg(tmp_path / "run", tmp_path / "raw", tmp_path / "cache", max_steps=3)
+    trainer = Trainer(cfg, show_progress=False)
+    trainer.setup()
+    assert not trainer.train_set.synthetic
+    trainer.train()
+    assert all(np.isfinite(_losses(tmp_path / "run")))
