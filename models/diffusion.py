@@ -121,7 +121,9 @@ def add_noise(
         raise ValueError(f"timesteps must be (B,) = ({x0.shape[0]},), got {tuple(timesteps.shape)}")
     n = scheduler.config.num_train_timesteps
     if bool((timesteps < 0).any()) or bool((timesteps >= n).any()):
-        raise ValueError(f"timesteps must lie in [0, {n}), got min {int(timesteps.min())} max {int(timesteps.max())}")
+        raise ValueError(
+            f"timesteps must lie in [0, {n}), got min {int(timesteps.min())} max {int(timesteps.max())}"
+        )
     abar = scheduler.alphas_cumprod.to(device=x0.device, dtype=torch.float32)[timesteps]
     shape = (-1,) + (1,) * (x0.ndim - 1)
     a = abar.sqrt().view(shape)

@@ -146,4 +146,3 @@ def diffusion_losses(
 
     total = w.simple * simple + w.velocity * velocity + w.fk * fk + w.foot_skate * foot_skate
     return {"simple": simple, "velocity": velocity, "fk": fk, "foot_skate": foot_skate, "total": total}
-

@@ -39,7 +39,9 @@ def _random_axis_angles(n: int, seed: int = 0) -> torch.Tensor:
     axis = axis / axis.norm(dim=-1, keepdim=True)
     angle = torch.rand(n, 1, generator=g, dtype=torch.float64) * math.pi
     # Include angles right at 0 and pi, and just around them.
-    special = torch.tensor([0.0, 1e-9, 1e-6, 1e-3, math.pi - 1e-3, math.pi - 1e-6, math.pi], dtype=torch.float64)
+    special = torch.tensor(
+        [0.0, 1e-9, 1e-6, 1e-3, math.pi - 1e-3, math.pi - 1e-6, math.pi], dtype=torch.float64
+    )
     angle[: len(special), 0] = special
     return axis * angle
 
@@ -123,7 +125,9 @@ def _dance_like(T: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     poses = np.zeros((T, 72))
     for j in range(24):
         for k in range(3):
-            poses[:, 3 * j + k] = 0.4 * rng.standard_normal() * np.sin(2 * np.pi * rng.uniform(0.2, 2) * t + rng.uniform(0, 6))
+            poses[:, 3 * j + k] = (
+                0.4 * rng.standard_normal() * np.sin(2 * np.pi * rng.uniform(0.2, 2) * t + rng.uniform(0, 6))
+            )
     poses[:, :3] += np.array([0.0, 1.0, 0.0]) * t[:, None]  # turning
     trans = np.stack([0.3 * np.sin(t), 0.9 + 0.05 * np.sin(4 * t), 0.2 * t], 1)
     return poses, trans

@@ -15,7 +15,14 @@ import pytest
 
 from pipelines.training import Trainer, load_config
 
-TINY_MODEL = {"d_model": 32, "num_layers": 2, "num_heads": 2, "ff_dim": 64, "num_cond_layers": 1, "patch_size": 3}
+TINY_MODEL = {
+    "d_model": 32,
+    "num_layers": 2,
+    "num_heads": 2,
+    "ff_dim": 64,
+    "num_cond_layers": 1,
+    "patch_size": 3,
+}
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +65,9 @@ def _losses(out: Path) -> list[float]:
 
 
 def test_config_overrides_and_errors(tmp_path):
-    cfg = load_config("configs/lmd_synth_tiny.yaml", ["max_steps=7", "data.stride_frames=30", "model.preset=tiny"])
+    cfg = load_config(
+        "configs/lmd_synth_tiny.yaml", ["max_steps=7", "data.stride_frames=30", "model.preset=tiny"]
+    )
     assert cfg.max_steps == 7 and cfg.data.stride_frames == 30 and cfg.model.preset == "tiny"
     with pytest.raises(ValueError, match="unknown config key"):
         load_config(None, ["no_such_key=1"])
@@ -116,8 +125,13 @@ def test_training_exports_a_loadable_pipeline_with_a_model_card(tmp_path, synth_
     pipe = LMDPipeline.from_pretrained(str(path))
     pipe.denoiser.eval()
     song = next((synth_dir / "Songs_Synth").iterdir())
-    out = pipe(str(song / "audio.wav"), str(song / "lyrics.lrc"), duration=3.0, num_inference_steps=2,
-               generator=torch.Generator().manual_seed(0))
+    out = pipe(
+        str(song / "audio.wav"),
+        str(song / "lyrics.lrc"),
+        duration=3.0,
+        num_inference_steps=2,
+        generator=torch.Generator().manual_seed(0),
+    )
     assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
 
 
@@ -129,8 +143,23 @@ def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
     trainer.train()
     model = trainer.export()
     out = tmp_path / "eval.json"
-    rc = main(["evaluate", "--model", str(model), "--data", str(synth_dir), "--split", "test", "--steps", "2",
-               "--max-seconds", "10", "--json", str(out)])
+    rc = main(
+        [
+            "evaluate",
+            "--model",
+            str(model),
+            "--data",
+            str(synth_dir),
+            "--split",
+            "test",
+            "--steps",
+            "2",
+            "--max-seconds",
+            "10",
+            "--json",
+            str(out),
+        ]
+    )
     assert rc == 0
     result = json.loads(out.read_text())
     for key in ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "gesture_accuracy"):
@@ -161,7 +190,9 @@ def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
            "--master_port", str(_free_port()), "-m", "pipelines.training", "--config", "configs/lmd_synth_tiny.yaml",
            "--no-progress", *overrides]  # fmt: skip
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1])
+    proc = subprocess.run(
+        cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1]
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 3
