@@ -5,8 +5,9 @@ Starts the real server (``justlmd demo --port P --queue-size Q``) in its own pro
 dance, ``--steps`` steps, the app's default figure and video size), and a final single request.
 Every request must either complete or be refused with gradio's "Queue is full" error, and the
 server must still answer at the end. The server's resident memory (psutil; the Python process,
-and its ffmpeg children separately) is sampled every 0.1 s: before the first request, the peak
-during each burst, after each burst and at the end. Prints a table and writes
+and its ffmpeg children separately) is sampled every 0.1 s: idle, after one warm-up
+request (the first request imports and allocates what later ones reuse), the peak during each
+burst, after each burst and at the end. Prints a table and writes
 ``benchmarks/results/demo_load.json``.
 
     python benchmarks/bench_demo_load.py                       # the bundled model
@@ -110,21 +111,28 @@ def _wait_until_up(url: str, server: subprocess.Popen, timeout: float) -> float:
 
 
 def _burst(client, args: tuple, n: int) -> list[dict]:
+    """Submit ``n`` requests at once; each one's outcome and seconds from the burst's start to its end."""
     from gradio_client.utils import QueueError
 
     t0 = time.perf_counter()
     jobs = [client.submit(*args, api_name="/generate") for _ in range(n)]
-    out = []
-    for job in jobs:
+    out: list[dict] = [{} for _ in jobs]
+
+    def wait(i: int) -> None:
         try:
-            res = job.result(timeout=900)
-            ok = "of dance" in res[-1]
-            out.append({"outcome": "ok" if ok else "bad output", "seconds": time.perf_counter() - t0})
+            res = jobs[i].result(timeout=900)
+            outcome = "ok" if "of dance" in res[-1] else "bad output"
         except QueueError as exc:
             outcome = "queue full" if "Queue is full" in str(exc) else f"queue error: {exc}"
-            out.append({"outcome": outcome, "seconds": time.perf_counter() - t0})
-        except Exception as exc:  # recorded, and fails the run below
-            out.append({"outcome": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0})
+        except Exception as exc:  # recorded, and fails the run
+            outcome = f"{type(exc).__name__}: {exc}"
+        out[i] = {"outcome": outcome, "seconds": time.perf_counter() - t0}
+
+    waiters = [threading.Thread(target=wait, args=(i,)) for i in range(n)]
+    for w in waiters:
+        w.start()
+    for w in waiters:
+        w.join()
     return out
 
 
@@ -135,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--requests", type=int, default=8, help="concurrent requests per burst (default 8)")
     p.add_argument("--queue-size", type=int, default=4, help="the server's queue size (default 4)")
-    p.add_argument("--rounds", type=int, default=2, help="bursts (default 2)")
+    p.add_argument("--rounds", type=int, default=3, help="bursts (default 3)")
     p.add_argument("--seconds", type=float, default=5.0, help="seconds of dance per request (default 5)")
     p.add_argument("--steps", type=int, default=10, help="diffusion steps per request (default 10)")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "demo_load.json")
@@ -166,8 +174,13 @@ def main(argv: list[str] | None = None) -> int:
         req = (handle_file(example["audio"]), example["lrc"], None, 0.0, args.seconds, args.steps,
                2.0, 1.0, 0, "model default", "mannequin")  # fmt: skip
         with MemorySampler(server.pid) as mem:
+            idle = mem.rss()
+            rows.append({"phase": "idle, model loaded", "rss_mb": idle / MB})
+            t = time.perf_counter()
+            client.predict(*req, api_name="/generate")
             before = mem.rss()
-            rows.append({"phase": "before (idle, model loaded)", "rss_mb": before / MB})
+            rows.append({"phase": "after one warm-up request", "ok": 1, "last_ok_s": time.perf_counter() - t,
+                         "peak_rss_mb": mem.peak / MB, "rss_mb": before / MB})  # fmt: skip
             bursts = []
             for r in range(args.rounds):
                 mem.reset_peak()
@@ -223,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     growth = (end - before) / MB
     print(
-        f"RSS growth over the run: {growth:+.0f} MB; every request ok or queue-full: {clean}; server alive: {alive}"
+        f"RSS: idle {idle / MB:.0f} MB, after warm-up {before / MB:.0f} MB, at the end {end / MB:.0f} MB "
+        f"({growth:+.0f} MB after warm-up); every request ok or queue-full: {clean}; server alive: {alive}"
     )
 
     report = {
@@ -249,7 +263,10 @@ def main(argv: list[str] | None = None) -> int:
         "server_startup_seconds": round(startup, 2),
         "rows": [{k: (round(v, 2) if isinstance(v, float) else v) for k, v in r.items()} for r in rows],
         "bursts": [[{**x, "seconds": round(x["seconds"], 2)} for x in b] for b in bursts],
-        "rss_growth_mb": round(growth, 1),
+        "rss_idle_mb": round(idle / MB, 1),
+        "rss_after_warmup_mb": round(before / MB, 1),
+        "rss_end_mb": round(end / MB, 1),
+        "rss_growth_after_warmup_mb": round(growth, 1),
         "all_ok_or_queue_full": clean,
         "server_alive_at_end": alive,
         "final_request_ok": "of dance" in final[-1],

@@ -606,7 +606,7 @@ and acts out the words. Watch the video, orbit the dancer in 3D, and download th
 NOTE = """
 **Synthetic training data.** The bundled model is small and was trained only on **LMD-Synth**, a synthetic set
 of procedurally generated songs, lyrics and dances made by this project; it has never seen human dancers, so
-expect LMD-Synth's moves (steps, sways, arm gestures for words like *wave*, *clap*, *point*), not real choreography.
+expect LMD-Synth's moves (steps, sways, and arm gestures for the words {keywords}), not real choreography.
 It runs on {device}: at most **{cap:g} s** of dance per request (choose the part with *Start*).
 """
 
@@ -655,12 +655,18 @@ def build_demo(
         pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size
     )
     examples = load_examples(examples_dir)
+    from lmd_dataset.synth.lyrics import KEYWORDS
+
+    keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
     from models.diffusion import SCHEDULERS
 
     with gr.Blocks(title="JustLMD: dance to music and lyrics", analytics_enabled=False) as demo:
         with gr.Column(elem_id="jl-header"):
             gr.Markdown(INTRO)
-            gr.Markdown(NOTE.format(device="a GPU" if on_gpu else "CPU", cap=cap), elem_id="jl-note")
+            gr.Markdown(
+                NOTE.format(device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords),
+                elem_id="jl-note",
+            )
         with gr.Row(equal_height=False):
             with gr.Column(scale=5, min_width=340):
                 gr.Markdown(HOW_TO, elem_id="jl-howto")

@@ -294,8 +294,45 @@ def test_timeline_plot_marks_beats_and_lines(tmp_path):
 # ------------------------------------------------------------------------------ the served app
 
 
+class NetworkGuard:
+    """Refuses (and records) socket connections to anything but the loopback interface."""
+
+    def __init__(self):
+        self.attempts: list[str] = []
+        self._orig = {}
+
+    def _check(self, sock, address) -> None:
+        if sock.family in (socket.AF_INET, socket.AF_INET6):
+            host = address[0]
+            if not (host.startswith("127.") or host in ("::1", "localhost")):
+                self.attempts.append(f"{host}:{address[1]}")
+                raise ConnectionRefusedError(f"test_demo: no network allowed (tried {host}:{address[1]})")
+
+    def __enter__(self) -> NetworkGuard:
+        guard = self
+        for name in ("connect", "connect_ex"):
+            orig = self._orig[name] = getattr(socket.socket, name)
+
+            def wrapped(sock, address, _orig=orig):
+                guard._check(sock, address)
+                return _orig(sock, address)
+
+            setattr(socket.socket, name, wrapped)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for name, orig in self._orig.items():
+            setattr(socket.socket, name, orig)
+
+
 @pytest.fixture(scope="module")
-def served(demo):
+def network_guard():
+    with NetworkGuard() as guard:
+        yield guard
+
+
+@pytest.fixture(scope="module")
+def served(demo, network_guard):
     port = _free_port()
     demo.launch(
         server_name="127.0.0.1", server_port=port, prevent_thread_lock=True, quiet=True, **app.LAUNCH_KWARGS
@@ -306,7 +343,7 @@ def served(demo):
         demo.close()
 
 
-def test_page_and_api_through_gradio_client(served, examples):
+def test_page_and_api_through_gradio_client(served, examples, network_guard):
     import urllib.request
 
     from gradio_client import Client, handle_file
@@ -339,6 +376,7 @@ def test_page_and_api_through_gradio_client(served, examples):
         client.predict(
             handle_file(e["audio"]), e["lrc"], None, 0.0, 90.0, *args.values(), api_name="/generate"
         )
+    assert network_guard.attempts == []  # launch, page, uploads and API stayed on 127.0.0.1
 
 
 def test_load_eight_concurrent_requests_against_a_queue_of_four(served, examples):
@@ -388,3 +426,22 @@ def test_load_eight_concurrent_requests_against_a_queue_of_four(served, examples
         f"peak {peak[0] / 2**20:.0f} MB, after {rss_after / 2**20:.0f} MB"
     )
     assert grow_mb < 400, f"RSS grew by {grow_mb:.0f} MB over 9 requests"
+
+
+def test_cli_contract_and_clean_errors(tmp_path, capsys):
+    import argparse
+
+    from demo import cli
+    from justlmd.cli import main
+
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    args = p.parse_args([])
+    assert (args.host, args.port, args.share, args.model) == ("127.0.0.1", 7860, False, None)
+    args = p.parse_args(["--host", "0.0.0.0", "--port", "7999", "--share", "--model", "M"])
+    assert (args.host, args.port, args.share, args.model) == ("0.0.0.0", 7999, True, "M")
+    assert main(["demo", "--model", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("justlmd demo: error: --model") and "model_index.json" in err
+    assert main(["demo", "--port", "0", "--model", str(tmp_path)]) == 2
+    assert "--port must be within" in capsys.readouterr().err

@@ -116,15 +116,17 @@ def test_example_generate_and_screenshot(url, driver):
     assert "synthetic" in body.lower() and "LMD-Synth" in body
 
     example = wait.until(
-        EC.element_to_be_clickable(
-            (By.XPATH, "//*[@id='jl-examples']//button[contains(., 'synthetic')]")
-        )
+        EC.element_to_be_clickable((By.XPATH, "//*[@id='jl-examples']//button[contains(., 'synthetic')]"))
     )
     driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", example)
     example.click()
     # the example fills the lyrics box and loads the song into the audio player
-    wait.until(lambda d: "[00:" in d.find_element(By.CSS_SELECTOR, "#jl-lyrics textarea").get_attribute("value"))
-    wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#jl-song audio[src], #jl-song [data-testid*=waveform]"))
+    wait.until(
+        lambda d: "[00:" in d.find_element(By.CSS_SELECTOR, "#jl-lyrics textarea").get_attribute("value")
+    )
+    wait.until(
+        lambda d: d.find_elements(By.CSS_SELECTOR, "#jl-song audio[src], #jl-song [data-testid*=waveform]")
+    )
 
     # a short, few-step run, as a user in a hurry would set it
     _set_number(driver, "#jl-duration", "3")
@@ -137,15 +139,19 @@ def test_example_generate_and_screenshot(url, driver):
     driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", generate)
     generate.click()
     WebDriverWait(driver, 240).until(
-        lambda d: (d.find_elements(By.CSS_SELECTOR, "#jl-video video") or [None])[0] is not None
-        and d.find_element(By.CSS_SELECTOR, "#jl-video video").get_attribute("src")
+        lambda d: (
+            (d.find_elements(By.CSS_SELECTOR, "#jl-video video") or [None])[0] is not None
+            and d.find_element(By.CSS_SELECTOR, "#jl-video video").get_attribute("src")
+        )
     )
     WebDriverWait(driver, 60).until(lambda d: "of dance" in d.find_element(By.ID, "jl-status").text)
     status = driver.find_element(By.ID, "jl-status").text
     assert "3.0 s of dance" in status, status
     WebDriverWait(driver, 60).until(
-        lambda d: d.find_elements(By.CSS_SELECTOR, "#jl-timeline img[src]")
-        and d.find_elements(By.CSS_SELECTOR, "#jl-files a, #jl-files [download]")
+        lambda d: (
+            d.find_elements(By.CSS_SELECTOR, "#jl-timeline img[src]")
+            and d.find_elements(By.CSS_SELECTOR, "#jl-files a, #jl-files [download]")
+        )
     )
     time.sleep(2.0)  # the 3D view loads its GLB and the video shows a frame
     driver.execute_script("window.scrollTo(0, 0);")
@@ -153,7 +159,7 @@ def test_example_generate_and_screenshot(url, driver):
     ARTIFACTS.mkdir(exist_ok=True)
     shot = ARTIFACTS / "demo.png"
     full = driver.execute_script("return document.documentElement.scrollHeight")
-    driver.set_window_size(1400, max(1200, min(int(full) + 40, 4000)))
+    driver.set_window_size(1400, max(1200, min(int(full) + 200, 4000)))
     time.sleep(0.5)
     assert driver.save_screenshot(str(shot))
     assert shot.stat().st_size > 50_000
