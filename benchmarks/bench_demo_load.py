@@ -66,10 +66,13 @@ class MemorySampler:
         return self.proc.memory_info().rss
 
     def children_rss(self) -> int:
+        """RSS of the ffmpeg encoders. Only exec'ed ffmpeg processes count: between fork and exec
+        a child shares the parent's pages and would report the server's whole RSS again."""
         total = 0
         for c in self.proc.children(recursive=True):
             try:
-                total += c.memory_info().rss
+                if c.name() == "ffmpeg":
+                    total += c.memory_info().rss
             except psutil.Error:  # a child that just exited
                 pass
         return total

@@ -62,7 +62,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="\n".join(__doc__.splitlines()[1:]),
     )
-    p.add_argument("--model", type=Path, default=BUNDLED, help="pipeline folder whose denoiser config is 'bundled'")
+    p.add_argument(
+        "--model", type=Path, default=BUNDLED, help="pipeline folder whose denoiser config is 'bundled'"
+    )
     p.add_argument("--sizes", default="bundled,reference", help="comma list of bundled, reference")
     p.add_argument("--batches", default="1,8", help="batch sizes B (default 1,8)")
     p.add_argument("--dtypes", default="fp32,bf16", help="fp32, bf16 (default both)")
@@ -113,10 +115,12 @@ def size_config(size: str, model_dir: Path) -> tuple[dict, str]:
 def build(config: dict, batch: int, frames: int, dtype_name: str, seed: int = 0):
     """(model, x (B,T,151), conditions) in ``dtype``; random weights and inputs."""
     import torch
+    from diffusers.utils import logging as diffusers_logging
 
     from models.denoiser import LMDDenoiser
     from models.sampling import Conditioning
 
+    diffusers_logging.set_verbosity_error()  # the ".to(bfloat16) casts directly" notice, once per config
     torch.manual_seed(seed)
     model = LMDDenoiser(**config).eval()
     # The zero-initialised output/FiLM layers would make every prediction 0 and hide mismatches
@@ -198,6 +202,22 @@ def make_steps(model, x, cond):
     }
 
 
+def matmul_gflops(dtype_name: str, n: int = 1024, reps: int = 10) -> float:
+    """Achieved GFLOP/s of a plain (n x n) @ (n x n) matmul: this machine's practical ceiling."""
+    import torch
+
+    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype_name]
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    for _ in range(2):
+        a @ b
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - t)
+    return 2 * n**3 / statistics.median(times) / 1e9
+
+
 def flops_of(fn) -> int:
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -277,7 +297,10 @@ def time_config(model, x, cond, args) -> dict:
     out = {}
     with torch.no_grad():
         ref = steps[("batched", True)]().float()
-        diffs = {f"{m}_{'cache' if c else 'nocache'}": float((fn().float() - ref).abs().max()) for (m, c), fn in steps.items()}
+        diffs = {
+            f"{m}_{'cache' if c else 'nocache'}": float((fn().float() - ref).abs().max())
+            for (m, c), fn in steps.items()
+        }
     for cache in (True, False):
         pair = {m: steps[(m, cache)] for m in ("batched", "separate")}
         for fn in pair.values():  # warm-up (oneDNN primitives, allocator pools)
@@ -286,7 +309,9 @@ def time_config(model, x, cond, args) -> dict:
         pair["batched"]()
         pair["separate"]()
         est = time.perf_counter() - t
-        reps = int(min(args.max_repeats, max(args.min_repeats, round(args.seconds_per_mode / max(est / 2, 1e-6)))))
+        reps = int(
+            min(args.max_repeats, max(args.min_repeats, round(args.seconds_per_mode / max(est / 2, 1e-6))))
+        )
         times: dict[str, list[float]] = {m: [] for m in pair}
         for r in range(reps):
             order = ("batched", "separate") if r % 2 == 0 else ("separate", "batched")
@@ -316,7 +341,7 @@ def time_config(model, x, cond, args) -> dict:
 
 def markdown_table(result: dict) -> str:
     def mb(m):
-        return "-" if not m or m.get("step_mb") is None else f"{m['step_mb']:.0f} / {m['peak_rss_mb']:.0f}"
+        return "-" if not m or m.get("step_mb") is None else f"{m['step_mb']:.1f} / {m['peak_rss_mb']:.0f}"
 
     out = [
         "| size | B | dtype | cache | batched ms (3B rows, 1 pass) | separate ms (3 x B rows) | ratio | "
@@ -352,6 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     dtypes = [d.strip() for d in args.dtypes.split(",") if d.strip()]
     configs = []
     size_info = {}
+    ceiling = {dt: matmul_gflops(dt) for dt in dtypes}
     for size in sizes:
         cfg, src = size_config(size, args.model)
         if args.quick and size == "reference":
@@ -382,7 +408,11 @@ def main(argv: list[str] | None = None) -> int:
         todo = configs[:1] if args.quick else configs
         for c in todo:
             c["memory"] = {}
-            modes = [("batched", True)] if args.quick else [(m, k) for m in ("batched", "separate") for k in (True, False)]
+            modes = (
+                [("batched", True)]
+                if args.quick
+                else [(m, k) for m in ("batched", "separate") for k in (True, False)]
+            )
             for mode, cache in modes:
                 job = {
                     "config": size_info[c["size"]]["config"],
@@ -397,7 +427,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  memory {c['size']} B={c['batch']} {c['dtype']}: done", flush=True)
 
     ref = [c for c in configs if c["size"] == "reference"]
-    ratios = {f"B={c['batch']} {c['dtype']} {k}": c[k]["ratio_batched_over_separate"] for c in ref for k in ("cache", "nocache")}
+    ratios = {
+        f"B={c['batch']} {c['dtype']} {k}": c[k]["ratio_batched_over_separate"]
+        for c in ref
+        for k in ("cache", "nocache")
+    }
     target = {
         "description": "reference size: batched guidance step <= 0.6x the time of the separate passes",
         "threshold_ratio": TARGET_RATIO,
@@ -429,6 +463,7 @@ def main(argv: list[str] | None = None) -> int:
             "bf16": "model.to(torch.bfloat16), inputs bf16, guidance combined in fp32",
             "memory": "fresh subprocess per config; VmHWM reset after setup; step_mb = peak - RSS before steps",
         },
+        "matmul_gflops_1024": ceiling,
         "sizes": size_info,
         "configs": configs,
         "target": target,
@@ -439,6 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     with atomic_path(args.out) as tmp:
         tmp.write_text(json.dumps(result, indent=2) + "\n")
     print(f"\nDenoiser step benchmark ({args.frames} frames, {torch.get_num_threads()} threads)\n")
+    print("plain 1024^3 matmul: " + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in ceiling.items()))
     for s, info in size_info.items():
         print(f"{s}: {info['parameters'] / 1e6:.2f} M parameters ({info['source']})")
     print()

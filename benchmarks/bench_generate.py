@@ -101,7 +101,9 @@ def parse_samplers(spec: str) -> list[tuple[str, int]]:
     for item in spec.split(","):
         name, _, steps = item.strip().partition(":")
         if name.lower() not in SAMPLER_NAMES or not steps.isdigit() or int(steps) < 1:
-            raise SystemExit(f"--samplers: bad item {item!r}; expected name:steps with name in {list(SAMPLER_NAMES)}")
+            raise SystemExit(
+                f"--samplers: bad item {item!r}; expected name:steps with name in {list(SAMPLER_NAMES)}"
+            )
         rows.append((name.lower(), int(steps)))
     return rows
 
@@ -245,12 +247,12 @@ def markdown_table(result: dict) -> str:
     for r in result["rows"]:
         out.append(
             f"| {r['song_seconds']:.0f} s | {r['sampler']} | {r['steps']} | {r['runs']} | {r['median_s']:.2f} "
-            f"| {r['realtime_x']:.2f} | {f(r['bas'], 3)} | {f(r['pfc'], 3)} | {f(r['gesture_acc'], 3)} |"
+            f"| {r['realtime_x']:.2f} | {f(r['bas'], 3)} | {f(r['pfc'], 4)} | {f(r['gesture_acc'], 3)} |"
         )
     for g in result.get("ground_truth", []):
         out.append(
             f"| {g['song_seconds']:.0f} s | ground truth (synth) | - | - | - | - | {f(g['bas'], 3)} "
-            f"| {f(g['pfc'], 3)} | {f(g['gesture_acc'], 3)} |"
+            f"| {f(g['pfc'], 4)} | {f(g['gesture_acc'], 3)} |"
         )
     return "\n".join(out)
 
@@ -314,10 +316,16 @@ def main(argv: list[str] | None = None) -> int:
         plan = []
         for s in songs:
             for name, steps in samplers:
-                if name == "ddpm" and args.ddpm_max_seconds is not None and s["audio_seconds"] > args.ddpm_max_seconds:
+                if (
+                    name == "ddpm"
+                    and args.ddpm_max_seconds is not None
+                    and s["audio_seconds"] > args.ddpm_max_seconds
+                ):
                     continue
                 runs = args.ddpm_repeats if name == "ddpm" else args.repeats
-                plan.append({"song": s, "name": name, "steps": steps, "runs": runs, "times": [], "cpu": [], "q": []})
+                plan.append(
+                    {"song": s, "name": name, "steps": steps, "runs": runs, "times": [], "cpu": [], "q": []}
+                )
         for r in range(max(p["runs"] for p in plan)):
             for row in plan:
                 if r >= row["runs"]:
@@ -374,7 +382,11 @@ def main(argv: list[str] | None = None) -> int:
             y, sr = load_audio(s["audio"])
             beat_col = music_features_at(y, sr, t0, j.shape[0])[:, BEAT.start]
             ground_truth.append(
-                {"song": s["name"], "song_seconds": s["audio_seconds"], **song_quality(j, beat_col, s["truth"]["lines"], t0)}
+                {
+                    "song": s["name"],
+                    "song_seconds": s["audio_seconds"],
+                    **song_quality(j, beat_col, s["truth"]["lines"], t0),
+                }
             )
         song_facts = [
             {

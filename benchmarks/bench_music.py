@@ -67,7 +67,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seconds", type=float, default=180.0, help="synth song length (default 180)")
     p.add_argument("--seed", type=int, default=90212, help="synth seed (default 90212)")
     p.add_argument("--cold-repeats", type=int, default=2, help="fresh processes per cold figure (median)")
-    p.add_argument("--repeats", type=int, default=5, help="warm calls per process (median)")
+    p.add_argument("--repeats", type=int, default=3, help="warm calls per process (median of all)")
     p.add_argument("--threads", type=int, default=2, help="OMP/BLAS threads of the worker (default 2)")
     p.add_argument("--quick", action="store_true", help="20 s song, one cold run, 2 warm calls")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "music.json")

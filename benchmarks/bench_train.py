@@ -64,14 +64,23 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rounds", type=int, default=2, help="round-robin rounds over the variants (median)")
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma list of the variants to run")
     p.add_argument("--model-overrides", default=None, help="JSON model.overrides (default: the config's)")
-    p.add_argument("--quick", action="store_true", help="tiny data, batch 8, 6 steps, one round, a small model")
+    p.add_argument(
+        "--quick", action="store_true", help="tiny data, batch 8, 6 steps, one round, a small model"
+    )
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "train.json")
     args = p.parse_args(argv)
     if args.quick:
         args.steps, args.skip, args.rounds = 6, 2, 1
         args.batch_size = args.batch_size or 8
         args.model_overrides = args.model_overrides or json.dumps(
-            {"d_model": 32, "num_layers": 2, "num_heads": 2, "ff_dim": 64, "num_cond_layers": 1, "dropout": 0.0}
+            {
+                "d_model": 32,
+                "num_layers": 2,
+                "num_heads": 2,
+                "ff_dim": 64,
+                "num_cond_layers": 1,
+                "dropout": 0.0,
+            }
         )
     if args.skip >= args.steps - 1:
         p.error("--skip must leave at least two timed steps")
@@ -180,7 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from pipelines.training import DataConfig, load_config
 
-    cfg = load_config(args.config, [f"model.overrides={args.model_overrides}"] if args.model_overrides else [])
+    cfg = load_config(
+        args.config, [f"model.overrides={args.model_overrides}"] if args.model_overrides else []
+    )
     batch = args.batch_size or cfg.batch_size
     if batch % 2:
         raise SystemExit(f"the global batch must be even to split over two processes, got {batch}")

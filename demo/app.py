@@ -4,9 +4,10 @@ Run it with ``justlmd demo`` (or ``python demo/app.py``); tests build it with
 :func:`build_demo`. One request at a time goes through the model (``queue`` concurrency 1,
 bounded waiting line); every request writes into its own temporary folder:
 
-* ``dance.mp4``: the dance (H.264) with the song excerpt and lyric captions (``render_video``);
-* ``dance.glb``: the animated figure for the 3D view (``write_glb``);
-* ``dance.bvh`` / ``dance.npz``: downloads (``write_bvh``, SMPL ``Motion.save_npz``);
+* ``dance_<song>_<start>s.mp4``: the dance (H.264) with the song excerpt and lyric captions
+  (``pipelines.export.video.render_video``);
+* ``dance_<song>_<start>s.glb``: the animated figure for the 3D view (``write_glb``);
+* ``dance_<song>_<start>s.bvh`` / ``.npz``: downloads (``write_bvh``, SMPL ``Motion.save_npz``);
 * ``timeline.png``: music beats, lyric lines and the dancer's speed over the excerpt.
 
 Nothing is fetched from the network: analytics are off before gradio is imported, the model is
@@ -54,7 +55,7 @@ log = logging.getLogger("justlmd.demo")
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES_DIR = HERE / "examples"
-MAX_SECONDS_CPU = 60.0  # per request: ~1 min of compute on a 2-core CPU at the default settings
+MAX_SECONDS_CPU = 60.0  # per request; 20 s of dance took ~30 s on 2 CPU cores at the defaults
 MAX_SECONDS_GPU = 180.0
 MIN_SECONDS = 1.0  # the pipeline needs at least a second of music
 DEFAULT_SECONDS = 20.0
@@ -62,7 +63,6 @@ DEFAULT_STEPS = 50
 MAX_STEPS = 200
 DEFAULT_QUEUE_SIZE = 16
 VIDEO_SIZE = (640, 480)
-AUDIO_TYPES = (".wav", ".mp3", ".ogg", ".flac")
 LYRICS_TYPES = (".lrc", ".srt", ".txt", ".json")
 BODIES = {"mannequin": "mannequin", "stick figure": "stick"}
 DEFAULT_SCHEDULER = "model default"
@@ -88,6 +88,12 @@ LAUNCH_KWARGS: dict[str, Any] = {"theme": THEME, "css": CSS, "max_file_size": "6
 
 _PIPELINES: dict[str, LMDPipeline] = {}
 _PIPELINES_LOCK = threading.Lock()
+_RUN_LOCKS: dict[int, threading.Lock] = {}  # id(pipeline) -> lock: one request at a time per pipeline
+
+
+def _run_lock(pipe: LMDPipeline) -> threading.Lock:
+    with _PIPELINES_LOCK:
+        return _RUN_LOCKS.setdefault(id(pipe), threading.Lock())
 
 
 def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
@@ -110,6 +116,24 @@ def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
             "LMDPipeline.save_pretrained or justlmd train (justlmd demo --model DIR, or set JUSTLMD_MODEL)"
         )
     return path.resolve()
+
+
+def _warm_up(pipe: LMDPipeline) -> None:
+    """One tiny generation, so the first visitor does not wait for one-off start-up costs
+    (librosa's numba kernels, torch's first kernels): 1 s of quiet noise, one step."""
+    import torch
+
+    sr = 22050
+    noise = np.random.default_rng(0).normal(0.0, 0.05, 2 * sr).astype(np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe(
+            noise,
+            sampling_rate=sr,
+            duration=1.0,
+            num_inference_steps=1,
+            generator=torch.Generator().manual_seed(0),
+        )
 
 
 def default_device() -> str:
@@ -135,6 +159,7 @@ def get_pipeline(model: str | os.PathLike | None = None, device: str | None = No
             pipe = load_pipeline(path, device)
             pipe.set_progress_bar_config(disable=True)
             pipe.lyrics_encoder  # noqa: B018  (loads the text model now, not in the first request)
+            _warm_up(pipe)
             _PIPELINES[key] = pipe
             log.info("loaded %s on %s in %.1f s", path, device, time.perf_counter() - t0)
         return _PIPELINES[key]
@@ -230,7 +255,8 @@ class DanceDemo:
         pipe: a loaded :class:`pipelines.pipeline_lmd.LMDPipeline`.
         max_seconds: longest excerpt per request (seconds of dance).
         output_root: where the per-request folders go.
-        model_name: shown in the status line.
+        model_name: shown in the page's footer.
+        video_size: (width, height) of the video in pixels.
     """
 
     def __init__(
@@ -246,7 +272,7 @@ class DanceDemo:
         self.output_root = Path(output_root)
         self.model_name = model_name
         self.video_size = video_size
-        self._lock = threading.Lock()  # the pipeline (and its scheduler) serves one request at a time
+        self._lock = _run_lock(pipe)  # the pipeline (and its scheduler) serves one request at a time
         self._model_scheduler = pipe.scheduler
         self._schedulers: dict[str, Any] = {}
 
@@ -285,7 +311,9 @@ class DanceDemo:
             if text and text.strip():
                 notes.append(f"lyrics taken from {_display_name(file)} (the text box was ignored)")
         elif text and text.strip():
-            source, where = text, "Lyrics"
+            # A trailing newline makes lyrics_from_any read the box as content, never as a file
+            # name (a visitor typing "/etc/hostname" must not get a server file as lyrics).
+            source, where = text.rstrip("\n") + "\n", "Lyrics"
         else:
             notes.append("no lyrics given: the dance follows the music only")
             return []
@@ -419,6 +447,7 @@ class DanceDemo:
         start, duration = self._excerpt(audio_seconds, start, duration, notes)
         lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
         steps = int(steps)
+        seed = 0 if seed is None else int(seed)
         if not 1 <= steps <= MAX_STEPS:
             raise _user_error(f"Steps must be between 1 and {MAX_STEPS}, got {steps}.", title="Bad setting")
         for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
@@ -434,11 +463,10 @@ class DanceDemo:
         with self._lock:
             self.pipe.scheduler = self._scheduler(scheduler)
             t = time.perf_counter()
-            first_step: list[float] = []
+            step_ends: list[float] = []
 
             def on_step(pipe, i, timestep, kwargs):
-                if not first_step:
-                    first_step.append(time.perf_counter())
+                step_ends.append(time.perf_counter())
                 report(0.05 + 0.6 * (i + 1) / steps, f"Dancing: diffusion step {i + 1}/{steps}")
                 return kwargs
 
@@ -455,7 +483,7 @@ class DanceDemo:
                         num_inference_steps=steps,
                         guidance_scale=float(guidance),
                         lyrics_guidance_scale=float(lyrics_guidance),
-                        generator=torch.Generator().manual_seed(int(seed)),
+                        generator=torch.Generator().manual_seed(seed),
                         callback_on_step_end=on_step,
                     )
             except ValueError as exc:
@@ -465,8 +493,10 @@ class DanceDemo:
             if any("silent" in str(w.message) for w in caught):
                 notes.append("the song is silent: the dance follows the lyrics only")
             t_end = time.perf_counter()
-            timings["conditioning"] = (first_step[0] if first_step else t_end) - t
-            timings["denoising"] = t_end - (first_step[0] if first_step else t_end)
+            # Steps cost the same, so step 1 (before the first callback) takes the mean of the others.
+            step = (step_ends[-1] - step_ends[0]) / (len(step_ends) - 1) if len(step_ends) > 1 else 0.0
+            timings["conditioning"] = max(0.0, step_ends[0] - step - t) if step_ends else 0.0
+            timings["denoising"] = t_end - t - timings["conditioning"]
 
         motion = out.motion(0)
         used = out.lyrics
@@ -505,7 +535,7 @@ class DanceDemo:
         parts = [
             f"**{motion.duration:.1f} s of dance** ({motion.num_frames} frames, song {start:.1f}-"
             f"{start + motion.duration:.1f} s), {n_lines} lyric line{'s' * (n_lines != 1)}, "
-            f"{steps} steps, seed {int(seed)}",
+            f"{steps} steps, seed {seed}",
             f"took **{_fmt_s(timings['total'])}**: music + lyrics {_fmt_s(timings['read'] + timings['conditioning'])}"
             f" · diffusion {_fmt_s(timings['denoising'])} · video {_fmt_s(timings['video'])}"
             f" · 3D + downloads {_fmt_s(timings['exports'])} · plot {_fmt_s(timings['plot'])}",
@@ -547,8 +577,8 @@ def timeline_plot(
         if b <= a:
             continue
         ax_l.barh(0, b - a, left=a, height=0.8, color=palette[i % len(palette)], alpha=0.85)
-        # Fit the label in its bar: ~5 px per character at 7.5 pt over an ~800 px wide axis.
-        fits = int((b - a - 0.1) / duration * 800 / 5.0)
+        # Fit the label in its bar: ~6.5 px per character at 7.5 pt over an ~800 px wide axis.
+        fits = int((b - a - 0.1) / duration * 800 / 6.5)
         label = ln.text if len(ln.text) <= fits else (ln.text[: max(0, fits - 1)] + "…" if fits > 2 else "")
         ax_l.text(a + 0.08, 0, label, va="center", ha="left", fontsize=7.5, color="white", clip_on=True)
     ax_l.set_yticks([])
@@ -604,11 +634,32 @@ and acts out the words. Watch the video, orbit the dancer in 3D, and download th
 """
 
 NOTE = """
-**Synthetic training data.** The bundled model is small and was trained only on **LMD-Synth**, a synthetic set
+**Synthetic training data.** This model is small and was trained only on **LMD-Synth**, a synthetic set
 of procedurally generated songs, lyrics and dances made by this project; it has never seen human dancers, so
 expect LMD-Synth's moves (steps, sways, and arm gestures for the words {keywords}), not real choreography.
 It runs on {device}: at most **{cap:g} s** of dance per request (choose the part with *Start*).
 """
+
+NOTE_OTHER = """
+**Model:** `{name}` (see its README for its training data). It runs on {device}: at most **{cap:g} s** of dance
+per request (choose the part with *Start*).
+"""
+
+
+def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
+    """Whether a pipeline folder is (or says it is) trained on LMD-Synth: the bundled model, or a
+    folder whose README.md names LMD-Synth (``justlmd train`` writes one). Unknown: True, since
+    the project's models are."""
+    from pipelines.generate_cli import DEFAULT_MODEL
+
+    if not model or not Path(model).is_dir():
+        return True
+    path = Path(model).resolve()
+    readme = path / "README.md"
+    if path == DEFAULT_MODEL.resolve():
+        return True
+    return readme.is_file() and "LMD-Synth" in readme.read_text(encoding="utf-8", errors="replace")
+
 
 HOW_TO = """
 **Try it:** click one of the example songs below, or upload your own song and its lyrics, then press
@@ -642,29 +693,31 @@ def build_demo(
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
     scheduler, body) and outputs (video, glb, [bvh, npz, glb], timeline png, status markdown).
     """
+    from lmd_dataset.synth.lyrics import KEYWORDS
+    from models.diffusion import SCHEDULERS
     from pipelines.pipeline_lmd import LMDPipeline
 
     if isinstance(pipe_or_path, LMDPipeline):
-        pipe, model_name = pipe_or_path, getattr(pipe_or_path, "name_or_path", "") or "in-memory pipeline"
+        model_path = getattr(pipe_or_path, "name_or_path", None)
+        pipe, model_name = pipe_or_path, model_path or "in-memory pipeline"
     else:
         path = resolve_model_path(pipe_or_path)
-        pipe, model_name = get_pipeline(path, device), path.name
+        pipe, model_name, model_path = get_pipeline(path, device), path.name, path
     on_gpu = pipe.device.type == "cuda"
     cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
     runner = DanceDemo(
         pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size
     )
     examples = load_examples(examples_dir)
-    from lmd_dataset.synth.lyrics import KEYWORDS
-
     keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
-    from models.diffusion import SCHEDULERS
 
     with gr.Blocks(title="JustLMD: dance to music and lyrics", analytics_enabled=False) as demo:
         with gr.Column(elem_id="jl-header"):
             gr.Markdown(INTRO)
             gr.Markdown(
-                NOTE.format(device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords),
+                (NOTE if _trained_on_lmd_synth(model_path) else NOTE_OTHER).format(
+                    device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords, name=model_name
+                ),
                 elem_id="jl-note",
             )
         with gr.Row(equal_height=False):

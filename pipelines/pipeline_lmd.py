@@ -24,6 +24,10 @@ from diffusers import DiffusionPipeline
 from diffusers.utils import BaseOutput
 from diffusers.utils.torch_utils import randn_tensor
 
+# diffusers resolves a saved component's module ("lmd_dataset.normalizer", "models.denoiser" in
+# model_index.json) only among modules already imported: import them with the pipeline.
+import lmd_dataset.normalizer  # noqa: F401
+import models.denoiser  # noqa: F401
 from lmd_dataset.lyrics import LyricLine, lyrics_from_any
 from lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
 from lmd_dataset.music import MUSIC_DIM, load_audio, music_features_at

@@ -261,6 +261,11 @@ def test_lyrics_inputs(runner, examples, tmp_path):
     ] == [("hello there", 1.0, 3.0)]
     notes.clear()
     assert runner._read_lyrics("  ", None, 31.0, 0.0, 5.0, notes) == [] and "music only" in notes[0]
+    # the text box is content, never a path on the server
+    secret = tmp_path / "secret.txt"
+    secret.write_text("server secret\n", encoding="utf-8")
+    lines = runner._read_lyrics(str(secret), None, 31.0, 0.0, 5.0, [])
+    assert [ln.text for ln in lines] == [str(secret)]
 
 
 def test_duration_past_the_end_is_shortened(runner, examples):
@@ -349,6 +354,9 @@ def test_page_and_api_through_gradio_client(served, examples, network_guard):
     from gradio_client import Client, handle_file
     from gradio_client.exceptions import AppError
 
+    with pytest.raises(ConnectionRefusedError, match="no network allowed"):  # the guard is active
+        socket.create_connection(("192.0.2.1", 80), timeout=1)
+    network_guard.attempts.clear()
     html = urllib.request.urlopen(served, timeout=30).read().decode("utf-8")
     assert "JustLMD" in html
     client = Client(served, verbose=False)
