@@ -1,0 +1,42 @@
+output_dir: runs/lmd-synth-tiny
+seed: 0
+max_steps: 3600
+batch_size: 32
+gradient_accumulation_steps: 1
+learning_rate: 0.0004
+weight_decay: 0.02
+warmup_steps: 300
+max_grad_norm: 1.0
+mixed_precision: 'no'
+ema_decay: 0.999
+ema_warmup: true
+drop_music_prob: 0.2
+drop_lyrics_prob: 0.3
+loss_weights:
+  simple: 0.636
+  velocity: 2.964
+  fk: 0.646
+  foot_skate: 10.942
+log_every: 50
+val_every: 1000
+val_batches: 4
+sample_every: 0
+sample_windows: 8
+sample_steps: 20
+checkpoint_every: 1000
+keep_checkpoints: 2
+resume: null
+time_limit_minutes: 56
+num_workers_threads: null
+data:
+  data_dir: data/lmd-synth
+  config: clips
+  clip_frames: 150
+  stride_frames: 15
+  validation_fraction: 0.1
+  cache_dir: null
+model:
+  preset: tiny
+  overrides:
+    dropout: 0.0
+export_dir: null
