@@ -75,7 +75,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=3.0,
         help="aim for about this much timed work per mode and config (repeats between --min/--max-repeats)",
     )
-    p.add_argument("--min-repeats", type=int, default=5)
+    p.add_argument("--min-repeats", type=int, default=10)
     p.add_argument("--max-repeats", type=int, default=30)
     p.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
@@ -89,6 +89,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.min_repeats = args.max_repeats = 2
         args.seconds_per_mode = 0.0
     return args
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
+    CPUs that went to other guests, which no load average shows."""
+    try:
+        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
+
+
+def steal_share(start: tuple[int, int]) -> float | None:
+    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
+    total, steal = cpu_ticks()
+    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
 
 
 # ------------------------------------------------------------------------------------ model + inputs
@@ -202,20 +218,21 @@ def make_steps(model, x, cond):
     }
 
 
-def matmul_gflops(dtype_name: str, n: int = 1024, reps: int = 10) -> float:
-    """Achieved GFLOP/s of a plain (n x n) @ (n x n) matmul: this machine's practical ceiling."""
+def matmul_gflops(dtype_name: str, n: int = 1024, reps: int = 20) -> float:
+    """Best GFLOP/s of a plain (n x n) @ (n x n) matmul over ``reps`` runs: this machine's practical
+    ceiling (the fastest run, because the shared machine's stalls only ever slow a run down)."""
     import torch
 
     dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype_name]
     a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
-    for _ in range(2):
+    for _ in range(3):
         a @ b
     times = []
     for _ in range(reps):
         t = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - t)
-    return 2 * n**3 / statistics.median(times) / 1e9
+    return 2 * n**3 / min(times) / 1e9
 
 
 def flops_of(fn) -> int:
@@ -249,6 +266,12 @@ def memory_worker(spec: str) -> int:
     # Only the chosen step's own state stays alive (the other mode's caches are dropped).
     del steps
     gc.collect()
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)  # hand freed heap pages back before the baseline
+    except (OSError, AttributeError):
+        pass
     before = _status_kb("VmRSS")
     try:
         Path("/proc/self/clear_refs").write_text("5")  # reset VmHWM to the current RSS
@@ -273,7 +296,15 @@ def memory_worker(spec: str) -> int:
 
 
 def measure_memory(job: dict) -> dict:
-    env = {**os.environ, "OMP_NUM_THREADS": str(job["threads"]), "PYTHONPATH": str(REPO)}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": str(job["threads"]),
+        "PYTHONPATH": str(REPO),
+        # Every allocation >= 128 KiB gets its own mapping and goes back to the OS when freed, so the
+        # resident size follows the live tensors (glibc's default keeps freed heap resident, and a
+        # step would then reuse set-up memory without raising the peak).
+        "MALLOC_MMAP_THRESHOLD_": "131072",
+    }
     proc = subprocess.run(
         [sys.executable, str(Path(__file__).resolve()), "--memory-worker", json.dumps(job)],
         capture_output=True,
@@ -305,12 +336,17 @@ def time_config(model, x, cond, args) -> dict:
         pair = {m: steps[(m, cache)] for m in ("batched", "separate")}
         for fn in pair.values():  # warm-up (oneDNN primitives, allocator pools)
             fn()
-        t = time.perf_counter()
-        pair["batched"]()
-        pair["separate"]()
-        est = time.perf_counter() - t
+        est = []
+        for _ in range(3):  # the fastest of 3 pairs: a stall of the shared machine must not set the count
+            t = time.perf_counter()
+            pair["batched"]()
+            pair["separate"]()
+            est.append(time.perf_counter() - t)
         reps = int(
-            min(args.max_repeats, max(args.min_repeats, round(args.seconds_per_mode / max(est / 2, 1e-6))))
+            min(
+                args.max_repeats,
+                max(args.min_repeats, round(args.seconds_per_mode / max(min(est) / 2, 1e-6))),
+            )
         )
         times: dict[str, list[float]] = {m: [] for m in pair}
         for r in range(reps):
@@ -321,12 +357,21 @@ def time_config(model, x, cond, args) -> dict:
                 times[m].append(time.perf_counter() - t)
         key = "cache" if cache else "nocache"
         med = {m: statistics.median(v) for m, v in times.items()}
+        best = {m: min(v) for m, v in times.items()}
         flops = {m: flops_of(pair[m]) for m in pair}
         out[key] = {
             "repeats": reps,
             "batched_ms": med["batched"] * 1e3,
             "separate_ms": med["separate"] * 1e3,
             "ratio_batched_over_separate": med["batched"] / med["separate"],
+            # Robust to the shared machine's stalls: the ratio of the fastest runs, and the median of
+            # the per-pair ratios (each pair ran back to back).
+            "ratio_of_fastest": best["batched"] / best["separate"],
+            "median_pair_ratio": statistics.median(
+                a / b for a, b in zip(times["batched"], times["separate"])
+            ),
+            "batched_ms_min": best["batched"] * 1e3,
+            "separate_ms_min": best["separate"] * 1e3,
             "batched_ms_all": [round(v * 1e3, 3) for v in times["batched"]],
             "separate_ms_all": [round(v * 1e3, 3) for v in times["separate"]],
             "gflop_per_step": {m: flops[m] / 1e9 for m in flops},
@@ -343,10 +388,13 @@ def markdown_table(result: dict) -> str:
     def mb(m):
         return "-" if not m or m.get("step_mb") is None else f"{m['step_mb']:.1f} / {m['peak_rss_mb']:.0f}"
 
+    def f(x, nd=2):
+        return "-" if x is None else f"{x:.{nd}f}"
+
     out = [
         "| size | B | dtype | cache | batched ms (3B rows, 1 pass) | separate ms (3 x B rows) | ratio | "
-        "GFLOP/s batched | step MB / peak RSS MB (batched) | (separate) |",
-        "|---|---:|---|---|---:|---:|---:|---:|---:|---:|",
+        "ratio, fastest runs | GFLOP/s batched | step MB / peak RSS MB (batched) | (separate) |",
+        "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for c in result["configs"]:
         for key in ("cache", "nocache"):
@@ -355,8 +403,8 @@ def markdown_table(result: dict) -> str:
             out.append(
                 f"| {c['size']} | {c['batch']} | {c['dtype']} | {'yes' if key == 'cache' else 'no'} "
                 f"| {r['batched_ms']:.1f} | {r['separate_ms']:.1f} | {r['ratio_batched_over_separate']:.2f} "
-                f"| {r['gflops_per_s']['batched']:.0f} | {mb(mem.get(f'batched_{key}'))} "
-                f"| {mb(mem.get(f'separate_{key}'))} |"
+                f"| {f(r.get('ratio_of_fastest'))} | {r['gflops_per_s']['batched']:.0f} "
+                f"| {mb(mem.get(f'batched_{key}'))} | {mb(mem.get(f'separate_{key}'))} |"
             )
     return "\n".join(out)
 
@@ -369,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.memory_worker:
         return memory_worker(args.memory_worker)
     load_start = list(os.getloadavg())
+    ticks_start = cpu_ticks()
     import torch
 
     torch.set_num_threads(args.threads)
@@ -453,6 +502,7 @@ def main(argv: list[str] | None = None) -> int:
             "bf16_matmul_hw": _cpu_flags(),
             "load_average_start": load_start,
             "load_average_end": list(os.getloadavg()),
+            "cpu_steal_share": steal_share(ticks_start),
         },
         "settings": {
             "guidance_scale": GUIDANCE,

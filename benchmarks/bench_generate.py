@@ -108,6 +108,42 @@ def parse_samplers(spec: str) -> list[tuple[str, int]]:
     return rows
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
+    CPUs that went to other guests, which no load average shows."""
+    try:
+        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
+
+
+def steal_share(start: tuple[int, int]) -> float | None:
+    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
+    total, steal = cpu_ticks()
+    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
+
+
+class ForwardTimer:
+    """Wall seconds spent inside a module's forward (pre/post hooks), to split a generation run
+    into the denoiser and everything around it (features, window blending, scheduler, FK)."""
+
+    def __init__(self, module) -> None:
+        self.seconds, self.calls, self._t = 0.0, 0, 0.0
+        module.register_forward_pre_hook(self._pre)
+        module.register_forward_hook(self._post)
+
+    def reset(self) -> None:
+        self.seconds, self.calls = 0.0, 0
+
+    def _pre(self, module, args) -> None:
+        self._t = time.perf_counter()
+
+    def _post(self, module, args, output) -> None:
+        self.seconds += time.perf_counter() - self._t
+        self.calls += 1
+
+
 def _cpu_seconds() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -241,17 +277,18 @@ def markdown_table(result: dict) -> str:
         return "n/a" if x is None else f"{x:.{nd}f}"
 
     out = [
-        "| song | sampler | steps | runs | median s | realtime x | BAS | PFC | gesture acc |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| song | sampler | steps | runs | median s | in denoiser s | realtime x | BAS | PFC | gesture acc |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in result["rows"]:
         out.append(
             f"| {r['song_seconds']:.0f} s | {r['sampler']} | {r['steps']} | {r['runs']} | {r['median_s']:.2f} "
-            f"| {r['realtime_x']:.2f} | {f(r['bas'], 3)} | {f(r['pfc'], 4)} | {f(r['gesture_acc'], 3)} |"
+            f"| {f(r.get('denoiser_s_median'), 2)} | {r['realtime_x']:.2f} | {f(r['bas'], 3)} | {f(r['pfc'], 4)} "
+            f"| {f(r['gesture_acc'], 3)} |"
         )
     for g in result.get("ground_truth", []):
         out.append(
-            f"| {g['song_seconds']:.0f} s | ground truth (synth) | - | - | - | - | {f(g['bas'], 3)} "
+            f"| {g['song_seconds']:.0f} s | ground truth (synth) | - | - | - | - | - | {f(g['bas'], 3)} "
             f"| {f(g['pfc'], 4)} | {f(g['gesture_acc'], 3)} |"
         )
     return "\n".join(out)
@@ -265,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     samplers = parse_samplers(args.samplers)
     seconds = [float(s) for s in args.seconds.split(",") if s.strip()]
     load_start = list(os.getloadavg())
+    ticks_start = cpu_ticks()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
@@ -279,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         # Random weights say nothing about quality; --quick still scores them to exercise the code.
         quality = not args.random_weights or args.quick
         pipe.set_progress_bar_config(disable=True)
+        timer = ForwardTimer(pipe.denoiser)
         n_params = sum(p.numel() for p in pipe.denoiser.parameters())
         default_sampler = type(pipe.scheduler).__name__
 
@@ -324,7 +363,17 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 runs = args.ddpm_repeats if name == "ddpm" else args.repeats
                 plan.append(
-                    {"song": s, "name": name, "steps": steps, "runs": runs, "times": [], "cpu": [], "q": []}
+                    {
+                        "song": s,
+                        "name": name,
+                        "steps": steps,
+                        "runs": runs,
+                        "times": [],
+                        "cpu": [],
+                        "den": [],
+                        "calls": 0,
+                        "q": [],
+                    }
                 )
         for r in range(max(p["runs"] for p in plan)):
             for row in plan:
@@ -333,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
                 s = row["song"]
                 set_sampler(pipe, row["name"])
                 pipe.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
+                timer.reset()
                 c0, t0 = _cpu_seconds(), time.perf_counter()
                 out = pipe(
                     str(s["audio"]),
@@ -344,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 row["times"].append(time.perf_counter() - t0)
                 row["cpu"].append(_cpu_seconds() - c0)
+                row["den"].append(timer.seconds)
+                row["calls"] = timer.calls
                 if quality:
                     row["q"].append(song_quality(out.joints[0], s["beat_col"], s["truth"]["lines"], 0.0))
                 print(
@@ -370,6 +422,8 @@ def main(argv: list[str] | None = None) -> int:
                     "median_s": med,
                     "realtime_x": dance_s / med,
                     "cpu_s_median": statistics.median(row["cpu"]),
+                    "denoiser_s_median": statistics.median(row["den"]),
+                    "denoiser_calls_per_run": row["calls"],
                     "bas": _mean([q["bas"] for q in row["q"]]),
                     "pfc": _mean([q["pfc"] for q in row["q"]]),
                     "gesture_acc": _mean([q["gesture_acc"] for q in row["q"]]),
@@ -431,6 +485,7 @@ def main(argv: list[str] | None = None) -> int:
             "torch_threads": torch.get_num_threads(),
             "load_average_start": load_start,
             "load_average_end": list(os.getloadavg()),
+            "cpu_steal_share": steal_share(ticks_start),
         },
         "model": {
             "source": source,

@@ -77,6 +77,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
+    CPUs that went to other guests, which no load average shows."""
+    try:
+        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
+
+
+def steal_share(start: tuple[int, int]) -> float | None:
+    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
+    total, steal = cpu_ticks()
+    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
+
+
 def run_worker(audio: Path, numba_dir: Path, warm_calls: int, threads: int) -> dict:
     env = {
         **os.environ,
@@ -122,6 +138,7 @@ def markdown_table(result: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     load_start = list(os.getloadavg())
+    ticks_start = cpu_ticks()
     with tempfile.TemporaryDirectory(prefix="justlmd-bench-music-") as tmp:
         tmp = Path(tmp)
         if args.audio is not None:
@@ -165,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
             "threads": args.threads,
             "load_average_start": load_start,
             "load_average_end": list(os.getloadavg()),
+            "cpu_steal_share": steal_share(ticks_start),
         },
         "cold": {k: med(cold, k) for k in ("import_s", "load_audio_s", "first_call_s", "process_wall_s")},
         "cold_numba_cached": {

@@ -87,6 +87,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
+    CPUs that went to other guests, which no load average shows."""
+    try:
+        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
+
+
+def steal_share(start: tuple[int, int]) -> float | None:
+    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
+    total, steal = cpu_ticks()
+    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -186,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         if n not in VARIANTS:
             raise SystemExit(f"unknown variant {n!r}; choose from {list(VARIANTS)}")
     load_start = list(os.getloadavg())
+    ticks_start = cpu_ticks()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from pipelines.training import DataConfig, load_config
 
@@ -251,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             "python": platform.python_version(),
             "load_average_start": load_start,
             "load_average_end": list(os.getloadavg()),
+            "cpu_steal_share": steal_share(ticks_start),
         },
         "settings": {
             "config": str(args.config),

@@ -196,11 +196,24 @@ def generate_verdict(g: dict) -> str:
     if t.get("met"):
         return text + f"met, with {x / 10.0:.2f}x margin."
     need = row["dance_seconds"] / 10.0
-    return text + (
-        f"MISSED by {(10.0 - x) / 10.0:.0%} ({row['median_s']:.2f} s against the {need:.2f} s allowed). Of the "
-        f"run, audio decode + music features + lyrics encoding take {fixed:.2f} s ({fixed / row['median_s']:.0%}); "
-        f"the other {row['median_s'] - fixed:.2f} s are the 50 guided steps over the song's windows (3 rows each)."
+    text += (
+        f"MISSED by {(10.0 - x) / 10.0:.1%} ({row['median_s']:.2f} s against the {need:.2f} s allowed; "
+        f"runs {', '.join(f'{v:.2f}' for v in row['runs_s'])} s). Of the run, audio decode + music features + "
+        f"lyrics encoding take {fixed:.2f} s ({fixed / row['median_s']:.0%})"
     )
+    den = row.get("denoiser_s_median")
+    if den is not None:
+        rest = row["median_s"] - fixed - den
+        text += (
+            f", the denoiser's forward passes {den:.2f} s ({den / row['median_s']:.0%}; "
+            f"{row['denoiser_calls_per_run']} calls), and the remaining {rest:.2f} s ({rest / row['median_s']:.0%}) "
+            "the window slicing and blending, the scheduler steps, decoding and forward kinematics."
+        )
+    else:
+        text += (
+            f"; the other {row['median_s'] - fixed:.2f} s are the 50 guided steps over the song's windows."
+        )
+    return text
 
 
 def denoiser_verdict(d: dict) -> str:
@@ -222,6 +235,12 @@ def denoiser_verdict(d: dict) -> str:
                 f"- B={c['batch']} {c['dtype']} {'cached' if key == 'cache' else 'uncached'}: "
                 f"{r['batched_ms']:.0f} vs {r['separate_ms']:.0f} ms = {v:.2f} -> {verdict}; "
                 f"{r['gflops_per_s']['batched']:.0f} vs {r['gflops_per_s']['separate']:.0f} GFLOP/s"
+                + (
+                    f"; fastest runs {r['ratio_of_fastest']:.2f}, median of back-to-back pairs "
+                    f"{r['median_pair_ratio']:.2f}"
+                    if "ratio_of_fastest" in r
+                    else ""
+                )
             )
     missed = [(c, k) for c in ref for k in ("cache", "nocache") if c[k]["ratio_batched_over_separate"] > 0.6]
     ceiling = d.get("matmul_gflops_1024") or {}
