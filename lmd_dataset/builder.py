@@ -156,7 +156,7 @@ def songs_features() -> datasets.Features:
     )
 
 
-def _window_features(frames: int | None, clip_audio: bool) -> dict:
+def _window_features(frames: int | None, clip_audio: bool, music_dim: int = 35) -> dict:
     feats: dict[str, Any] = {
         "song_id": datasets.Value("string"),
         "group": datasets.Value("string"),
@@ -165,7 +165,7 @@ def _window_features(frames: int | None, clip_audio: bool) -> dict:
         "start_frame": datasets.Value("int32"),
         "num_frames": datasets.Value("int32"),
         "motion": datasets.Array2D(shape=(frames, 151), dtype="float32"),
-        "music": datasets.Array2D(shape=(frames, 35), dtype="float32"),
+        "music": datasets.Array2D(shape=(frames, music_dim), dtype="float32"),
     }
     if clip_audio:
         feats["audio"] = datasets.Audio()
@@ -175,14 +175,17 @@ def _window_features(frames: int | None, clip_audio: bool) -> dict:
     return feats
 
 
-def clips_features(clip_frames: int = DEFAULT_CLIP_FRAMES, clip_audio: bool = True) -> datasets.Features:
-    """Features of the ``clips`` config (fixed ``clip_frames`` windows)."""
-    return datasets.Features(_window_features(clip_frames, clip_audio))
+def clips_features(
+    clip_frames: int = DEFAULT_CLIP_FRAMES, clip_audio: bool = True, music_dim: int = 35
+) -> datasets.Features:
+    """Features of the ``clips`` config (fixed ``clip_frames`` windows; ``music_dim`` = the
+    width of the music recipe, 35 for ``edge35``)."""
+    return datasets.Features(_window_features(clip_frames, clip_audio, music_dim))
 
 
-def sliced_features(clip_audio: bool = True) -> datasets.Features:
+def sliced_features(clip_audio: bool = True, music_dim: int = 35) -> datasets.Features:
     """Features of the ``sliced`` config (the release's lyric groups; variable length)."""
-    feats = _window_features(None, clip_audio)
+    feats = _window_features(None, clip_audio, music_dim)
     out: dict[str, Any] = {}
     for k, v in feats.items():
         out[k] = v
@@ -441,9 +444,10 @@ def read_sliced(source: SongSource) -> list[tuple[str, float, str]]:
 class _SongAudio:
     """A song's audio, for the clips' excerpts and the music features."""
 
-    def __init__(self, song: LoadedSong):
+    def __init__(self, song: LoadedSong, recipe: str = "edge35"):
         from .music import load_audio
 
+        self.recipe = recipe
         try:
             y, sr = load_audio(song.source.audio, mono=False)
         except (ValueError, FileNotFoundError, OSError) as exc:
@@ -470,7 +474,9 @@ class _SongAudio:
         from .music import music_features_at
 
         try:
-            return music_features_at(self.full, self.sr, self.song.motion_offset, self.song.num_frames)
+            return music_features_at(
+                self.full, self.sr, self.song.motion_offset, self.song.num_frames, recipe=self.recipe
+            )
         except ValueError as exc:
             raise BadSongError(self.song.source.song_id, self.song.source.audio, str(exc)) from exc
 
@@ -577,6 +583,8 @@ class JustLMDConfig(datasets.BuilderConfig):
         validation_songs: explicit validation song ids (overrides ``validation_fraction``).
         skip_bad_songs: log a warning and skip a bad song folder instead of raising.
         clip_audio: store the audio excerpt in ``clips`` / ``sliced`` rows.
+        music_recipe: music features of ``clips`` / ``sliced`` rows (``lmd_dataset.music``:
+            ``edge35``, the default, or ``beat41``).
     """
 
     clip_frames: int = DEFAULT_CLIP_FRAMES
@@ -586,6 +594,7 @@ class JustLMDConfig(datasets.BuilderConfig):
     validation_songs: tuple[str, ...] | None = None
     skip_bad_songs: bool = False
     clip_audio: bool = True
+    music_recipe: str = "edge35"
 
     def check(self) -> None:
         """Validate the parameters (they may be set after construction by ``datasets``)."""
@@ -600,6 +609,9 @@ class JustLMDConfig(datasets.BuilderConfig):
         f = self.validation_fraction
         if not (isinstance(f, int | float) and 0.0 <= f < 1.0 and math.isfinite(f)):
             raise ValueError(f"validation_fraction must be in [0, 1), got {f!r}")
+        from .music import music_dim
+
+        music_dim(self.music_recipe)  # ValueError naming the known recipes
         if self.validation_songs is not None:
             if isinstance(self.validation_songs, str):
                 raise ValueError("validation_songs must be a list of song ids, not one string")
@@ -645,9 +657,15 @@ class JustLMD(datasets.GeneratorBasedBuilder):
         if self.config.name == "songs":
             features = songs_features()
         elif self.config.name == "clips":
-            features = clips_features(self.config.clip_frames, self.config.clip_audio)
+            from .music import music_dim
+
+            features = clips_features(
+                self.config.clip_frames, self.config.clip_audio, music_dim(self.config.music_recipe)
+            )
         else:
-            features = sliced_features(self.config.clip_audio)
+            from .music import music_dim
+
+            features = sliced_features(self.config.clip_audio, music_dim(self.config.music_recipe))
         from .hub_export import CITATION
 
         return datasets.DatasetInfo(
@@ -739,7 +757,7 @@ class JustLMD(datasets.GeneratorBasedBuilder):
         if cfg.name == "songs":
             yield source.song_id, song_row(song)
             return
-        audio = _SongAudio(song)
+        audio = _SongAudio(song, self.config.music_recipe)
         music = audio.music()
         if cfg.name == "clips":
             starts = clip_starts(song.num_frames, cfg.clip_frames, cfg.stride_frames)

@@ -6,8 +6,13 @@ whether figures are comparable, so they are spelled out here and in each docstri
 
 * **Frame rate.** Everything is computed at the motion's own rate, ``fps`` (30 for JustLMD).
   The AIST++ reference code hard-codes 60 fps (``frame_time = 1/60``) for the kinetic features;
-  pass ``fps=60`` to reproduce that constant on any data. Frame-based quantities (BAS's σ, the
-  motion-beat smoothing, PFC's per-frame foot displacement) are in frames of the input.
+  pass ``fps=60`` to reproduce that constant on any data. ``faithful=True`` (``justlmd evaluate
+  --faithful``) does **not** do that: it runs the kinetic features at the data's ``fps``, not at
+  the reference's 1/60 s. FID_k / Div_k hardly notice, since both sets are z-scored by the real
+  set's per-dimension statistics (identical with the corrected acceleration; within ~6e-5
+  relative with the faithful term, which is not a pure rescaling), but the raw kinetic features
+  differ (the speed terms by ``(60 / fps)²``). Frame-based quantities (BAS's σ, the
+  motion-beat detectors, PFC's per-frame foot displacement) are in frames of the input.
 * **Root.** Like the reference ``calc_and_save_feats``, the feature extractors first subtract the
   pelvis position of frame 0 from every joint. Only the faithful (buggy) acceleration term and
   nothing else depends on it; the other features are translation invariant.
@@ -34,11 +39,19 @@ whether figures are comparable, so they are spelled out here and in each docstri
 * **FID** normalises both feature sets with the real set's mean and standard deviation
   (Bailando ``quantized_metrics``); **Div** is the mean pairwise Euclidean distance of the
   generated features after that same normalisation (Bailando reports ``div_k``/``div_m`` this
-  way), so Div of the real set and of a model are on one scale.
+  way), so Div of the real set and of a model are on one scale. One deliberate difference: a
+  dimension whose real-set std is zero (std < 1e-8; common for the boolean geometric features
+  of small sets) is floored to a scale of 1, i.e. only centred, where Bailando divides by
+  ``std + 1e-10`` and its FID_g / Div_g explode (any generated deviation on that dimension is
+  multiplied by 1e10). Figures from such sets are therefore not comparable with Bailando's.
 * **BAS** defaults to Bailando's direction (mean over *music* beats of exp(-d²/2σ²), σ = 3
   frames, d = distance to the nearest motion beat); ``direction="motion"`` averages over motion
-  beats instead (FACT/EDGE). Motion beats are local minima of the Gaussian-smoothed (σ = 5
-  frames) mean joint speed.
+  beats instead, as FACT does. The motion beats are, by default, Bailando's detector: local
+  minima of the Gaussian-smoothed (σ = 5 frames) mean joint speed — so ``direction="motion"``
+  alone is Bailando's detector with FACT's averaging, neither paper's exact score. FACT detects
+  beats with ``argrelextrema(order=10)`` on the *unsmoothed* summed joint speed;
+  ``beat_detector="fact"`` selects that detector (:func:`fact_motion_beat_frames`), and with
+  ``direction="motion"`` gives FACT's BAS. EDGE published no BAS code.
 * **PFC** is EDGE's physical foot contact score (``calc_physical_score``), ``x 10^4`` included.
 """
 
@@ -59,6 +72,7 @@ __all__ = [
     "GEOMETRIC_FEATURE_NAMES",
     "METRIC_KEYS",
     "beat_align_score",
+    "beat_lock",
     "diversity",
     "evaluate_motion_set",
     "fid_g",
@@ -67,6 +81,7 @@ __all__ = [
     "format_table",
     "frechet_distance",
     "geometric_features",
+    "fact_motion_beat_frames",
     "kinetic_features",
     "motion_beat_frames",
     "normalize_features",
@@ -77,6 +92,8 @@ METRIC_KEYS: tuple[str, ...] = ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc"
 KINETIC_WINDOW = 2  # frames either side over which the reference averages velocities
 BAS_SIGMA = 3.0  # frames; Bailando divides by 2 * 9
 MOTION_BEAT_SMOOTHING = 5.0  # frames, the σ of the Gaussian on the mean joint speed
+FACT_BEAT_ORDER = 10  # frames either side a FACT motion beat must be the strict minimum of
+BEAT_DETECTORS = ("bailando", "fact")
 # Body lengths of the reference ``ManualFeatures``: distances between SMPL rest joints
 # (l_shoulder-l_elbow, l_shoulder-r_shoulder, l_hip-r_hip), metres.
 _L_SHOULDER = np.array([1.99113488e-01, 2.36807942e-01, -1.80702247e-02])
@@ -209,6 +226,8 @@ def kinetic_features(joints, fps: float = FPS, faithful: bool = False) -> np.nda
         faithful: reproduce the reference's precedence bug in the acceleration,
             ``v1 = p[k] - p[k-1] / dt`` (then position-dependent: a still joint at ``c`` relative
             to frame 0's pelvis reads ``|c| * fps * (fps - 1)``). Default: the corrected term.
+            It does not change the frame time: ``dt`` stays ``1 / fps``, not the reference's
+            1/60 s (pass ``fps=60`` for that).
     Returns:
         (72,) float64.
     """
@@ -433,7 +452,7 @@ def fid_g(
 
 
 def motion_beat_frames(joints, smoothing: float = MOTION_BEAT_SMOOTHING) -> np.ndarray:
-    """Kinematic beats (B,) int64: frames ``t`` where the mean joint speed ``|p[t+1] - p[t]|``
+    """Bailando's kinematic beats (B,) int64: frames ``t`` where the mean joint speed ``|p[t+1] - p[t]|``
     (averaged over the 24 joints), smoothed by a Gaussian of σ = ``smoothing`` frames
     (``scipy.ndimage.gaussian_filter``, reflecting edges), has a strict local minimum
     (``argrelextrema(..., np.less)``; the clip's ends never count). Frames of the input's rate."""
@@ -443,21 +462,43 @@ def motion_beat_frames(joints, smoothing: float = MOTION_BEAT_SMOOTHING) -> np.n
     return argrelextrema(smooth, np.less)[0].astype(np.int64)
 
 
+def fact_motion_beat_frames(joints, order: int = FACT_BEAT_ORDER) -> np.ndarray:
+    """FACT's kinematic beats (B,) int64 (AIST++ ``motion_peak_onehot``): frames ``t`` where the
+    *unsmoothed* envelope ``e[t] = sum_j |p[t, j] - p[t-1, j]|`` (``e[0] = 0``) is strictly below
+    every value within ``order`` frames either side (``argrelextrema(e, np.less, order=10)``;
+    FACT's comment: "10 for 60FPS" — ``order`` is in frames of the input, it is not rescaled).
+    Index ``t`` is the later frame of the displacement, one more than in
+    :func:`motion_beat_frames` for the same minimum."""
+    if isinstance(order, bool) or not isinstance(order, numbers.Integral) or order < 1:
+        raise MetricInputError(f"order must be a whole number of frames >= 1, got {order!r}")
+    p = _as_joints(joints, min_frames=2)
+    envelope = np.zeros(p.shape[0])
+    envelope[1:] = np.linalg.norm(p[1:] - p[:-1], axis=-1).sum(axis=1)
+    return argrelextrema(envelope, np.less, axis=0, order=int(order))[0].astype(np.int64)
+
+
 def beat_align_score(
     joints,
     music_beat_frames,
     fps: float = FPS,
     sigma: float = BAS_SIGMA,
     direction: str = "music",
+    beat_detector: str = "bailando",
 ) -> float:
     """Beat align score in [0, 1].
 
     ``direction="music"`` (Bailando, the default): the mean over music beats ``b`` of
-    ``exp(-d(b)² / (2 σ²))``, ``d(b)`` the distance in frames to the nearest motion beat
-    (:func:`motion_beat_frames`). ``direction="motion"`` (FACT/EDGE): the mean over motion beats
-    of the same kernel with ``d`` the distance to the nearest music beat. σ = 3 frames
-    (σ² = 9) as in Bailando; it is in frames of the motion's rate, so at 30 fps it tolerates
-    twice the time offset it does at 60 fps.
+    ``exp(-d(b)² / (2 σ²))``, ``d(b)`` the distance in frames to the nearest motion beat.
+    ``direction="motion"`` (FACT's averaging): the mean over motion beats of the same kernel
+    with ``d`` the distance to the nearest music beat. σ = 3 frames (σ² = 9) as in Bailando and
+    FACT; it is in frames of the motion's rate, so at 30 fps it tolerates twice the time offset
+    it does at 60 fps.
+
+    ``beat_detector`` picks the motion beats: ``"bailando"`` (default, :func:`motion_beat_frames`:
+    minima of the σ = 5 smoothed mean joint speed) or ``"fact"`` (:func:`fact_motion_beat_frames`:
+    ``argrelextrema(order=10)`` on the unsmoothed speed). FACT's own score is
+    ``direction="motion", beat_detector="fact"``; ``direction="motion"`` with the default
+    detector mixes Bailando's detector with FACT's averaging. EDGE published no BAS code.
 
     Music beats are frame indices at the motion's rate (``lmd_dataset.music.beat_frames`` gives
     them at 30 fps); beats outside the clip's frames ``[0, T)`` are ignored (Bailando truncates
@@ -468,6 +509,8 @@ def beat_align_score(
     _check_fps(fps)
     if direction not in ("music", "motion"):
         raise MetricInputError(f"direction must be 'music' or 'motion', got {direction!r}")
+    if beat_detector not in BEAT_DETECTORS:
+        raise MetricInputError(f"beat_detector must be one of {BEAT_DETECTORS}, got {beat_detector!r}")
     if not (sigma > 0 and math.isfinite(sigma)):
         raise MetricInputError(f"sigma must be a positive number of frames, got {sigma!r}")
     p = _as_joints(joints, min_frames=2)
@@ -477,12 +520,45 @@ def beat_align_score(
     music = music[(music >= 0) & (music < p.shape[0])]
     if music.size == 0:
         raise MetricInputError(f"no music beats within the motion's frames [0, {p.shape[0]})")
-    motion = motion_beat_frames(p).astype(np.float64)
+    detect = fact_motion_beat_frames if beat_detector == "fact" else motion_beat_frames
+    motion = detect(p).astype(np.float64)
     if motion.size == 0:
         return 0.0
     ref, other = (music, motion) if direction == "music" else (motion, music)
     d = np.abs(ref[:, None] - other[None, :]).min(axis=1)
     return float(np.mean(np.exp(-(d**2) / (2.0 * sigma**2))))
+
+
+def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4) -> float:
+    """Phase-locking value (PLV) of the motion beats to a music beat grid, in [0, 1].
+
+    For each motion beat (:func:`motion_beat_frames`, σ = 5 frames) inside the grid's span, its
+    phase ``φ = (m - b_k) / (b_{k+1} - b_k)`` in the music-beat interval ``[b_k, b_{k+1})``
+    that contains it; PLV = ``|mean exp(2πiφ)|``. 1 when every motion beat falls at the same
+    phase of the beat (on it, in half time, or at a steady syncopation); about
+    ``1 / sqrt(#motion beats)`` for unrelated motion. Tempo-independent, unlike BAS, whose
+    own-vs-other ratio has a low ceiling on fast music (``DESIGN.md`` §6). The baseline is the
+    same dance against another song's grid over the same span.
+
+    Args:
+        joints: ``(T, 24, 3)`` positions, metres.
+        music_beat_frames: beat positions in frames of the motion's rate (may be fractional,
+            e.g. exact chart beats ``seconds * 30``), increasing.
+        min_motion_beats: fewer motion beats inside the grid give NaN (no estimate).
+    """
+    p = _as_joints(joints, min_frames=2)
+    beats = np.asarray(music_beat_frames, dtype=np.float64).reshape(-1)
+    if not np.isfinite(beats).all():
+        raise MetricInputError("music beat frames are not finite")
+    if beats.size < 2 or np.any(np.diff(beats) <= 0):
+        raise MetricInputError("music beat frames must be at least two increasing positions")
+    m = motion_beat_frames(p).astype(np.float64)
+    m = m[(m >= beats[0]) & (m < beats[-1])]
+    if m.size < min_motion_beats:
+        return float("nan")
+    k = np.searchsorted(beats, m, side="right") - 1
+    phase = (m - beats[k]) / (beats[k + 1] - beats[k])
+    return float(np.abs(np.mean(np.exp(2j * np.pi * phase))))
 
 
 # --------------------------------------------------------------------------------------------
@@ -548,6 +624,7 @@ def evaluate_motion_set(
     fps: float = FPS,
     faithful: bool = False,
     bas_direction: str = "music",
+    bas_beat_detector: str = "bailando",
 ) -> dict[str, float | None]:
     """All set metrics for one system.
 
@@ -556,8 +633,11 @@ def evaluate_motion_set(
         real: ground-truth clips for FID and for the normalisation of Div, or None.
         music_beats: per generated clip, its music beat frames at ``fps`` (or None for a clip
             without); None for no BAS.
-        faithful: the reference's buggy kinetic acceleration and 1/120 s geometric velocities.
-        bas_direction: "music" (Bailando, default) or "motion" (FACT/EDGE).
+        faithful: the reference's buggy kinetic acceleration and 1/120 s geometric velocities;
+            the kinetic features stay at ``fps`` (not the reference's 1/60 s, see the module notes).
+        bas_direction: "music" (Bailando, default) or "motion" (FACT's averaging).
+        bas_beat_detector: the motion beats of BAS, "bailando" (default) or "fact" (see
+            :func:`beat_align_score`).
     Returns:
         ``{"fid_k", "fid_g", "div_k", "div_g", "bas", "pfc"}`` as floats, None where the inputs do
         not allow a value: FID needs >= 2 clips in both sets, Div >= 2 generated clips and a real
@@ -594,7 +674,9 @@ def evaluate_motion_set(
             if not ((b >= 0) & (b < n_frames)).any():
                 continue  # no beat inside this clip: nothing to align
             try:
-                scores.append(beat_align_score(j, b, fps=fps, direction=bas_direction))
+                scores.append(
+                    beat_align_score(j, b, fps=fps, direction=bas_direction, beat_detector=bas_beat_detector)
+                )
             except MetricInputError as exc:
                 raise MetricInputError(f"generated[{i}]: {exc}") from None
         out["bas"] = float(np.mean(scores)) if scores else None

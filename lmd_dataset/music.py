@@ -13,6 +13,25 @@ ONSET_PEAK     1        one-hot of ``librosa.onset.onset_detect`` on the envelop
 BEAT           1        one-hot of ``librosa.beat.beat_track`` on the envelope (tightness 100)
 =============  =======  =========================================================
 
+**Recipes.** ``recipe="edge35"`` is the table above (the default, and what every checkpoint
+saved before recipes existed was trained on). ``recipe="beat41"`` appends six continuous,
+beat-aware columns computed from the *same* beat tracker, so a model sees where it is inside the
+beat and the bar instead of sparse one-hot beat frames:
+
+=============  =======  =========================================================
+BEAT_PHASE     2        ``sin, cos`` of 2π × beat phase (0 on each tracked beat, linear
+                        in time between beats; extrapolated at the ends with the
+                        neighbouring beat interval; both 0 when no beat is found)
+BAR_PHASE      2        ``sin, cos`` of 2π × bar phase (4 beats per bar, 0 on the estimated
+                        downbeats, see :func:`estimate_beat_grid`)
+ONSET_SMOOTH   1        the onset envelope smoothed by a Gaussian of σ = 2 frames
+TEMPO          1        ``log2(local BPM / 120)`` (median of the surrounding 8 beat intervals)
+=============  =======  =========================================================
+
+A model's config names its recipe (``LMDDenoiser.config.music_recipe``) and the pipeline
+computes exactly that recipe, so old and new checkpoints both get the features they were
+trained on.
+
 Frame ``f`` is centred at ``f / 30`` s (librosa's centred frames). librosa yields
 ``1 + n // 512`` frames for ``n`` resampled samples; the last one sits on the very end of the
 track. We keep ``T = floor(duration * 30)`` frames — the frames whose 1/30 s interval
@@ -38,6 +57,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +82,15 @@ __all__ = [
     "CHROMA",
     "ONSET_PEAK",
     "BEAT",
+    "BEAT_PHASE",
+    "BAR_PHASE",
+    "ONSET_SMOOTH",
+    "TEMPO",
+    "MUSIC_RECIPES",
+    "DEFAULT_RECIPE",
+    "BeatGrid",
+    "estimate_beat_grid",
+    "music_dim",
     "load_audio",
     "music_features",
     "beat_frames",
@@ -77,6 +106,24 @@ MFCC = slice(1, 21)
 CHROMA = slice(21, 33)
 ONSET_PEAK = slice(33, 34)
 BEAT = slice(34, 35)
+BEAT_PHASE = slice(35, 37)
+BAR_PHASE = slice(37, 39)
+ONSET_SMOOTH = slice(39, 40)
+TEMPO = slice(40, 41)
+BEATS_PER_BAR = 4
+
+#: Music feature recipes by name -> width. "edge35" is EDGE's baseline and the default.
+MUSIC_RECIPES: dict[str, int] = {"edge35": 35, "beat41": 41}
+DEFAULT_RECIPE = "edge35"
+
+
+def music_dim(recipe: str = DEFAULT_RECIPE) -> int:
+    """Width of the music features of ``recipe`` (ValueError naming the known recipes)."""
+    try:
+        return MUSIC_RECIPES[recipe]
+    except KeyError:
+        raise ValueError(f"unknown music recipe {recipe!r}; known: {', '.join(MUSIC_RECIPES)}") from None
+
 
 # Below this many samples at MUSIC_SR, chroma's constant-Q filters have nothing to work with.
 _MIN_SAMPLES = 2048
@@ -122,7 +169,8 @@ def load_audio(path: str | os.PathLike, sr: int | None = None, mono: bool = True
         data, file_sr = soundfile.read(str(path), dtype="float32", always_2d=True)
         y = data.T  # (C, N)
     except Exception as exc:  # libsndfile raises its own error types for undecodable input
-        errors.append(f"soundfile: {exc}")
+        # "Error opening '<path>': Format not recognised." -> "Format not recognised"
+        errors.append(f"soundfile: {str(exc).replace(f'Error opening {str(path)!r}: ', '').rstrip('.')}")
     if y is None:
         try:
             import librosa
@@ -133,9 +181,13 @@ def load_audio(path: str | os.PathLike, sr: int | None = None, mono: bool = True
                 data, file_sr = librosa.load(str(path), sr=None, mono=False)
             y = np.atleast_2d(np.asarray(data, dtype=np.float32))
         except Exception as exc:
-            errors.append(f"audioread: {exc}")
+            # audioread's NoBackendError has an empty message: name the exception instead.
+            errors.append(f"audioread: {str(exc).strip() or type(exc).__name__}")
     if y is None:
-        raise ValueError(f"{path}: cannot decode audio ({'; '.join(errors)})")
+        raise ValueError(
+            f"{path}: cannot decode audio ({'; '.join(errors)}); is it really an audio file "
+            "(wav, mp3, ogg, flac)?"
+        )
     _check_samples(y, str(path))
     if mono:
         y = y.mean(axis=0)
@@ -217,32 +269,165 @@ def _beats(envelope: np.ndarray, start_bpm: float | None, tightness: float) -> n
     return np.asarray(beats, dtype=np.int64)
 
 
+@dataclass(frozen=True)
+class BeatGrid:
+    """Tracked beats of a song at 30 fps and the estimated bar position.
+
+    Attributes:
+        beats: ``(B,) int64`` beat frames (frame ``f`` is centred at ``f / 30`` s), increasing.
+        downbeat: index in ``beats`` of the first downbeat (0..3): beats ``downbeat + 4 m`` start
+            the bars.
+        tempo: median tempo, beats per minute (0 when fewer than two beats were found).
+    """
+
+    beats: np.ndarray
+    downbeat: int
+    tempo: float
+
+    def beat_times(self) -> np.ndarray:
+        """``(B,)`` beat times in seconds."""
+        return self.beats.astype(np.float64) / FPS
+
+    def downbeat_times(self) -> np.ndarray:
+        """Seconds of the estimated downbeats (bar starts)."""
+        return self.beat_times()[self.downbeat :: BEATS_PER_BAR]
+
+    def phases(self, num_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per frame ``(beat index, bar phase, local BPM)``, each ``(num_frames,) float64``.
+
+        The beat index is fractional (integers on the beats, linear in time between them, and
+        extrapolated before the first / after the last beat with the nearest interval); the bar
+        phase is in [0, 1) with 0 on the downbeats. With fewer than two beats all three are NaN.
+        """
+        b = self.beats.astype(np.float64)
+        f = np.arange(int(num_frames), dtype=np.float64)
+        if b.size < 2:
+            nan = np.full(f.shape, np.nan)
+            return nan, nan.copy(), nan.copy()
+        idx = np.arange(b.size, dtype=np.float64)
+        k = np.interp(f, b, idx)
+        k = np.where(f < b[0], (f - b[0]) / (b[1] - b[0]), k)
+        k = np.where(f > b[-1], idx[-1] + (f - b[-1]) / (b[-1] - b[-2]), k)
+        bar = np.mod(k - self.downbeat, BEATS_PER_BAR) / BEATS_PER_BAR
+        intervals = np.diff(b)
+        # Local tempo: the median of the 8 beat intervals around each beat, robust to a missed or
+        # doubled beat; held constant between beats.
+        pad = np.pad(intervals, (4, 4), mode="edge")
+        win = np.lib.stride_tricks.sliding_window_view(pad, 8)[: intervals.size]
+        local = np.median(win, axis=1)
+        j = np.clip(np.floor(k).astype(np.int64), 0, intervals.size - 1)
+        bpm = 60.0 * FPS / local[j]
+        return k, bar, bpm
+
+
+def _downbeat_offset(y: np.ndarray, envelope: np.ndarray, beats: np.ndarray) -> int:
+    """Which of the first four beats is a downbeat: the phase (mod 4) whose beats carry the most
+    harmonic change (chords and bass notes change on bar lines) plus, at half weight,
+    low-frequency onset (kick drums). Measured on LMD-Synth's MIDI songs (exact downbeats): the
+    harmonic terms alone find the bar phase on 8 of 8 songs, kick onsets alone on 4 of 8 (a
+    four-on-the-floor kick marks every beat), so they only break ties."""
+    import librosa
+
+    if beats.size < 2 * BEATS_PER_BAR:
+        return 0
+    low = librosa.onset.onset_strength(y=y, sr=MUSIC_SR, hop_length=HOP, n_mels=32, fmax=200.0)
+    spec = np.abs(librosa.stft(y, n_fft=4096, hop_length=HOP)) ** 2
+    freqs = librosa.fft_frequencies(sr=MUSIC_SR, n_fft=4096)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        chroma = librosa.feature.chroma_stft(S=spec, sr=MUSIC_SR, hop_length=HOP, n_fft=4096)
+        bass = librosa.feature.chroma_stft(
+            S=spec * (freqs[:, None] < 300.0), sr=MUSIC_SR, hop_length=HOP, n_fft=4096
+        )
+    n = min(low.shape[0], chroma.shape[1])
+    b = beats[beats < n]
+    if b.size < 2 * BEATS_PER_BAR:
+        return 0
+
+    def change(c: np.ndarray) -> np.ndarray:
+        # 1 - cosine similarity of the mean chroma of each beat span and the previous one.
+        sync = librosa.util.sync(c[:, :n], b, aggregate=np.mean)[:, 1 : b.size + 1]
+        sync = sync / np.maximum(np.linalg.norm(sync, axis=0, keepdims=True), 1e-9)
+        return np.concatenate([[0.0], 1.0 - np.sum(sync[:, 1:] * sync[:, :-1], axis=0)])
+
+    def z(v: np.ndarray) -> np.ndarray:
+        return (v - v.mean()) / max(float(v.std()), 1e-9)
+
+    lo = np.max(np.stack([low[np.clip(b + d, 0, n - 1)] for d in (-1, 0, 1)]), axis=0)
+    score = z(change(chroma)) + z(change(bass)) + 0.5 * z(lo)
+    per = [float(np.mean(score[o::BEATS_PER_BAR])) for o in range(BEATS_PER_BAR)]
+    return int(np.argmax(per))
+
+
+def _grid(y: np.ndarray, envelope: np.ndarray, start_bpm: float | None, tightness: float) -> BeatGrid:
+    beats = _beats(envelope, start_bpm, tightness)
+    tempo = float(60.0 * FPS / np.median(np.diff(beats))) if beats.size >= 2 else 0.0
+    return BeatGrid(beats=beats, downbeat=_downbeat_offset(y, envelope, beats), tempo=tempo)
+
+
+def estimate_beat_grid(
+    audio: np.ndarray, sr: int, start_bpm: float | None = None, tightness: float = 100.0
+) -> BeatGrid:
+    """Beats (the same tracker as the :data:`BEAT` column), median tempo and a downbeat estimate.
+
+    The downbeat is the beat phase (mod 4, i.e. 4/4 is assumed) whose beats carry the most
+    low-frequency onset strength plus chroma change. Beats are limited to
+    ``floor(duration * 30)`` frames.
+    """
+    y, total = _prepare(audio, sr)
+    g = _grid(y, _envelope(y), start_bpm, tightness)
+    keep = g.beats < total
+    return BeatGrid(beats=g.beats[keep], downbeat=g.downbeat if keep.sum() > g.downbeat else 0, tempo=g.tempo)
+
+
+def _beat_columns(grid: BeatGrid, envelope: np.ndarray, n: int) -> np.ndarray:
+    """The six extra columns of the ``beat41`` recipe, ``(n, 6)`` float32."""
+    from scipy.ndimage import gaussian_filter1d
+
+    out = np.zeros((n, 6), dtype=np.float32)
+    out[:, 4] = gaussian_filter1d(envelope[:n].astype(np.float64), sigma=2.0, mode="nearest")
+    k, bar, bpm = grid.phases(n)
+    if not np.all(np.isfinite(k)):
+        return out  # no beat found: phases and tempo stay 0
+    out[:, 0] = np.sin(2 * np.pi * k)
+    out[:, 1] = np.cos(2 * np.pi * k)
+    out[:, 2] = np.sin(2 * np.pi * bar)
+    out[:, 3] = np.cos(2 * np.pi * bar)
+    out[:, 5] = np.log2(np.clip(bpm, 20.0, 400.0) / 120.0)
+    return out
+
+
 def music_features(
     audio: np.ndarray,
     sr: int,
     num_frames: int | None = None,
     start_bpm: float | None = None,
     tightness: float = 100.0,
+    recipe: str = DEFAULT_RECIPE,
 ) -> np.ndarray:
-    """The 35-d EDGE baseline music features at 30 fps.
+    """The per-frame music features at 30 fps (EDGE's 35-d baseline, or another recipe).
 
     Args:
         audio: waveform, ``(N,)`` or ``(C, N)`` / ``(N, C)`` (averaged to mono), any scale.
         sr: its sample rate in Hz (resampled to 15360 Hz).
         num_frames: crop or pad to this many frames (padding repeats the last frame's continuous
-            features and leaves the one-hots at 0). Default ``floor(duration * 30)``.
+            features and leaves the one-hots at 0; ``beat41``'s phases keep advancing at the
+            last tempo). Default ``floor(duration * 30)``.
         start_bpm: beat tracker's starting tempo; None estimates it from the onset envelope.
         tightness: beat tracker's tightness (EDGE uses 100).
+        recipe: ``"edge35"`` (default) or ``"beat41"`` (see the module docstring).
 
     Returns:
-        ``(T, 35)`` float32, columns per :data:`ONSET_ENV`, :data:`MFCC`, :data:`CHROMA`,
-        :data:`ONSET_PEAK`, :data:`BEAT`; row ``f`` is centred at ``f / 30`` s.
+        ``(T, D)`` float32 (D = 35 or 41), columns per :data:`ONSET_ENV`, :data:`MFCC`,
+        :data:`CHROMA`, :data:`ONSET_PEAK`, :data:`BEAT` (then :data:`BEAT_PHASE`,
+        :data:`BAR_PHASE`, :data:`ONSET_SMOOTH`, :data:`TEMPO`); row ``f`` is centred at ``f / 30`` s.
 
     Raises:
-        ValueError: empty, NaN/inf, too short (< 0.13 s), or badly shaped audio.
+        ValueError: empty, NaN/inf, too short (< 0.13 s), or badly shaped audio; unknown recipe.
     """
     import librosa
 
+    dim = music_dim(recipe)
     y, total = _prepare(audio, sr)
     envelope = _envelope(y)
     mfcc = librosa.feature.mfcc(y=y, sr=MUSIC_SR, n_mfcc=20, hop_length=HOP)
@@ -256,22 +441,35 @@ def music_features(
     peaks = librosa.onset.onset_detect(onset_envelope=envelope, sr=MUSIC_SR, hop_length=HOP, units="frames")
     peak_onehot = np.zeros(n, dtype=np.float32)
     peak_onehot[peaks[peaks < n]] = 1.0
-    beats = _beats(envelope, start_bpm, tightness)
-    beat_onehot = np.zeros(n, dtype=np.float32)
-    beat_onehot[beats[beats < n]] = 1.0
-    feats = np.concatenate(
-        [envelope[:n, None], mfcc[:, :n].T, chroma[:, :n].T, peak_onehot[:, None], beat_onehot[:, None]],
-        axis=1,
-    ).astype(np.float32)
     target = total if num_frames is None else int(num_frames)
     if target < 0:
         raise ValueError(f"num_frames must be >= 0, got {num_frames}")
-    if target <= feats.shape[0]:
-        return np.ascontiguousarray(feats[:target])
-    pad = np.repeat(feats[-1:], target - feats.shape[0], axis=0)
-    pad[:, ONSET_PEAK] = 0.0
-    pad[:, BEAT] = 0.0
-    return np.concatenate([feats, pad], axis=0)
+    if recipe == "edge35":
+        beats = _beats(envelope, start_bpm, tightness)
+        grid = None
+    else:
+        grid = _grid(y, envelope, start_bpm, tightness)
+        beats = grid.beats
+    beat_onehot = np.zeros(n, dtype=np.float32)
+    beat_onehot[beats[beats < n]] = 1.0
+    cols = [envelope[:n, None], mfcc[:, :n].T, chroma[:, :n].T, peak_onehot[:, None], beat_onehot[:, None]]
+    if grid is not None:
+        # Computed over max(n, target) frames so that padding continues the phases.
+        cols.append(
+            _beat_columns(grid, np.pad(envelope, (0, max(0, target - n)), mode="edge"), max(n, target))
+        )
+    base = np.concatenate(cols[:5], axis=1).astype(np.float32)
+    if target <= n:
+        feats = base[:target]
+    else:
+        pad = np.repeat(base[-1:], target - n, axis=0)
+        pad[:, ONSET_PEAK] = 0.0
+        pad[:, BEAT] = 0.0
+        feats = np.concatenate([base, pad], axis=0)
+    if grid is not None:
+        feats = np.concatenate([feats, cols[5][:target]], axis=1)
+    assert feats.shape[1] == dim
+    return np.ascontiguousarray(feats, dtype=np.float32)
 
 
 def beat_frames(
@@ -285,7 +483,7 @@ def beat_frames(
 
 
 def music_features_at(audio: np.ndarray, sr: int, start: float, num_frames: int, **kwargs) -> np.ndarray:
-    """``(num_frames, 35)`` music features whose row ``f`` is centred at ``start + f / 30`` s.
+    """``(num_frames, D)`` music features (``recipe=`` in ``kwargs``, default ``edge35``) whose row ``f`` is centred at ``start + f / 30`` s.
 
     The one place where music is aligned to motion (the dataset builder and the pipeline both
     call it): features are computed on the whole track, after dropping its first

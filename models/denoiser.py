@@ -339,7 +339,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
 
     Args:
         motion_dim: per-frame motion features (151: 4 contacts, 3 root, 24 x 6-D rotations).
-        music_dim: per-frame music features (35, ``lmd_dataset.music``).
+        music_dim: per-frame music features (35 for ``edge35``, 41 for ``beat41``).
         lyrics_dim: lyric-line embedding size of the text encoder (384 for MiniLM, 512 CLIP, 768 BERT).
         d_model: transformer width.
         num_layers: decoder layers.
@@ -350,6 +350,9 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         rotary_base: rotary frequency base; wavelengths span 2*pi .. 2*pi*base frames.
         patch_size: motion frames per decoder token (1 = one token per frame, EDGE). With ``p > 1``
             the decoder runs on ``ceil(T / p)`` tokens: about ``p`` times less work per step.
+        music_recipe: the music-feature recipe the model was trained on
+            (``lmd_dataset.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
+            Configs saved before recipes existed load as ``"edge35"``.
     """
 
     _supports_gradient_checkpointing = True
@@ -368,8 +371,16 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         dropout: float = 0.1,
         rotary_base: float = 10000.0,
         patch_size: int = 1,
+        music_recipe: str = "edge35",
     ):
         super().__init__()
+        from lmd_dataset.music import music_dim as recipe_dim
+
+        if recipe_dim(music_recipe) != music_dim:
+            raise ValueError(
+                f"music_dim ({music_dim}) does not match music_recipe {music_recipe!r} "
+                f"({recipe_dim(music_recipe)} features)"
+            )
         if d_model % num_heads or (d_model // num_heads) % 2:
             raise ValueError(
                 f"d_model ({d_model}) must be divisible by num_heads ({num_heads}) into an even head size "

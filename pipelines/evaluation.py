@@ -6,10 +6,17 @@ the same 5 s segments (150 frames, 30 fps), on which the set metrics of
 :mod:`lmd_dataset.metrics` are computed:
 
 * FID_k / FID_g against the real segments of the same split, Div_k / Div_g (z-scored by the real
-  set's statistics) — kinetic features use the corrected acceleration term unless ``--faithful``;
+  set's statistics; a zero-std dimension is only centred, where Bailando divides by std + 1e-10)
+  — kinetic features use the corrected acceleration term unless ``--faithful``, and always the
+  data's 30 fps frame time, not the reference's 1/60 s (FID_k / Div_k agree to ~6e-5 either
+  way; the raw kinetic features do not);
 * BAS, Bailando's direction (mean over **music** beats, sigma^2 = 9 frames^2 at 30 fps), music
   beats from the BEAT column of the 35-d music features (librosa);
 * PFC (EDGE), mean over segments;
+* foot sliding (cm per planted frame) over whole songs;
+* beat lock (PLV of the motion beats to the song's beat grid, ``lmd_dataset.metrics.beat_lock``)
+  and, as its baseline, to the next song's grid over the same span (``beat_lock_other``);
+  beats from ``synth.json`` when present (LMD-Synth), else librosa's;
 * lyric-gesture accuracy over whole songs, on LMD-Synth only (``synth.json`` present).
 
 Rows: the model; the model with the lyrics dropped at inference (music only); the ground truth;
@@ -27,7 +34,24 @@ from typing import Any
 import numpy as np
 
 SEGMENT_FRAMES = 150
-METRIC_KEYS = ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "gesture_accuracy")
+METRIC_KEYS = (
+    "fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "foot_sliding_cm", "beat_lock", "beat_lock_other",
+    "gesture_accuracy",
+)  # fmt: skip
+
+
+def song_beat_frames(song: dict[str, Any], y: np.ndarray, sr: int, n: int) -> np.ndarray:
+    """The song's beats as (fractional) frames of its motion: ``synth.json``'s beats (exact for
+    MIDI songs, estimated for recordings) when the song folder has one, else librosa's beats
+    (the BEAT column of the music features)."""
+    from lmd_dataset.music import BEAT, music_features_at
+
+    truth = Path(song["audio"]).parent / "synth.json"
+    if truth.is_file():
+        beats = np.asarray(json.loads(truth.read_text(encoding="utf-8"))["beats"], dtype=np.float64)
+        return (beats - song["motion_offset"]) * 30.0
+    col = music_features_at(y, sr, song["motion_offset"], n)[:, BEAT.start]
+    return np.flatnonzero(col > 0.5).astype(np.float64)
 
 
 def _segments(joints: np.ndarray, n: int = SEGMENT_FRAMES) -> list[tuple[int, np.ndarray]]:
@@ -86,7 +110,13 @@ def evaluate(
         raise ValueError(f"{data_dir}: the {split!r} split has no songs")
     synthetic = all(s["synthetic"] for s in songs)
     pipe.set_progress_bar_config(disable=True)
+    from lmd_dataset.metrics import beat_lock, foot_sliding
+
     systems = {"model": [], "model (music only)": [], "ground truth": [], "random": []}
+    per_song: dict[str, dict[str, list[float]]] = {
+        k: {"foot_sliding_cm": [], "beat_lock": [], "beat_lock_other": []} for k in systems
+    }
+    song_beats: list[np.ndarray | None] = [None] * len(songs)
     beats_per_seg: list[np.ndarray] = []
     gesture: dict[str, list[float]] = {k: [] for k in systems}
     t_start = time.time()
@@ -133,6 +163,10 @@ def evaluate(
             "random": other[:n],
         }
         beat_col = music_features_at(y, sr, song["motion_offset"], n)[:, BEAT.start]
+        song_beats[i] = song_beat_frames(song, y, sr, n)
+        for name, j in per.items():
+            per_song[name]["foot_sliding_cm"].append(foot_sliding(j))
+            per_song[name]["_joints"] = per_song[name].get("_joints", []) + [j]
         for s, _ in _segments(per["model"]):
             beats_per_seg.append(np.flatnonzero(beat_col[s : s + SEGMENT_FRAMES] > 0.5))
         for name, j in per.items():
@@ -148,6 +182,21 @@ def evaluate(
     for name, segs in systems.items():
         m = evaluate_motion_set(segs, real, beats_per_seg, faithful=faithful)
         m["gesture_accuracy"] = float(np.mean(gesture[name])) if gesture[name] else None
+        m["foot_sliding_cm"] = float(np.mean(per_song[name]["foot_sliding_cm"]))
+        own, other = [], []
+        for i, j in enumerate(per_song[name]["_joints"]):
+            b = song_beats[i]
+            b = b[(b >= -30) & (b < j.shape[0] + 30)]
+            if b.size >= 2:
+                own.append(beat_lock(j, b))
+            if len(songs) > 1:
+                # The next song's grid on its own clock (frames of its motion), unshifted.
+                ob = song_beats[(i + 1) % len(songs)]
+                ob = ob[(ob >= -30) & (ob < j.shape[0] + 30)]
+                if ob.size >= 2:
+                    other.append(beat_lock(j, ob))
+        m["beat_lock"] = float(np.nanmean(own)) if own and not np.all(np.isnan(own)) else None
+        m["beat_lock_other"] = float(np.nanmean(other)) if other and not np.all(np.isnan(other)) else None
         rows[name] = {k: m.get(k) for k in METRIC_KEYS}
     return {
         "split": split,
@@ -188,7 +237,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--faithful", action="store_true", help="AIST++'s buggy kinetic acceleration term, for comparability"
+        "--faithful",
+        action="store_true",
+        help="AIST++'s buggy kinetic acceleration term and 1/120 s geometric velocities, for "
+        "comparability (kinetic features stay at the data's fps, not the reference's 1/60 s)",
     )
 
 

@@ -28,7 +28,7 @@ import torch
 import yaml
 
 from lmd_dataset.motion import MOTION_DIM
-from lmd_dataset.music import BEAT, MUSIC_DIM
+from lmd_dataset.music import BEAT
 
 DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
 
@@ -44,6 +44,7 @@ class DataConfig:
     stride_frames: int = 15
     validation_fraction: float = 0.1
     cache_dir: str | None = None
+    music_recipe: str = "edge35"  # lmd_dataset.music.MUSIC_RECIPES; the model records it
 
 
 @dataclass
@@ -81,6 +82,12 @@ class TrainConfig:
     keep_checkpoints: int = 2
     resume: str | None = None  # "latest" or a checkpoint folder
     time_limit_minutes: float | None = None  # stop cleanly (and export) after this wall time
+    # Early stopping on the validation loss (checked every val_every steps): stop after
+    # `early_stopping_patience` validations without an improvement of at least
+    # `early_stopping_min_delta` (relative); the export then uses the EMA weights of the best
+    # validation. 0 disables it.
+    early_stopping_patience: int = 0
+    early_stopping_min_delta: float = 0.005
     num_workers_threads: int | None = None
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -175,6 +182,7 @@ def load_windows(
         stride_frames=dc.stride_frames,
         validation_fraction=dc.validation_fraction,
         clip_audio=False,
+        music_recipe=dc.music_recipe,
     )
     if split not in ds:
         return None
@@ -219,10 +227,12 @@ def batch_indices(n: int, batch: int, step: int, seed: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------ model io
 
 
-def build_denoiser(mc: ModelConfig, lyrics_dim: int):
+def build_denoiser(mc: ModelConfig, lyrics_dim: int, music_recipe: str = "edge35"):
+    from lmd_dataset.music import music_dim
     from models.denoiser import LMDDenoiser
 
-    return LMDDenoiser.from_preset(mc.preset, lyrics_dim=lyrics_dim, **(mc.overrides or {}))
+    kw = {"music_dim": music_dim(music_recipe), "music_recipe": music_recipe, **(mc.overrides or {})}
+    return LMDDenoiser.from_preset(mc.preset, lyrics_dim=lyrics_dim, **kw)
 
 
 def make_pipeline(denoiser, normalizer, music_normalizer, scheduler_name: str = "ddim"):
@@ -293,8 +303,8 @@ class Trainer:
         del encoder
 
         self.normalizer = MotionNormalizer(MOTION_DIM).fit(self.train_set.motion)
-        self.music_normalizer = MotionNormalizer(MUSIC_DIM).fit(self.train_set.music)
-        self.model = build_denoiser(cfg.model, self.lyrics_dim)
+        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1]).fit(self.train_set.music)
+        self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
         self.scheduler = make_scheduler("ddpm")
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay
@@ -314,6 +324,9 @@ class Trainer:
         self.step = 0
         self.started = time.time()
         self.train_seconds = 0.0
+        self.best_val: float | None = None
+        self.bad_validations = 0
+        self.best_ema: list[torch.Tensor] | None = None
         self.out.mkdir(parents=True, exist_ok=True)
         if cfg.resume:
             self._resume(cfg.resume)
@@ -327,8 +340,22 @@ class Trainer:
         self.accelerator.save_state(str(path))
         if self.accelerator.is_main_process:
             (path / "trainer_state.json").write_text(
-                json.dumps({"step": self.step, "train_seconds": self.train_seconds})
+                json.dumps(
+                    {
+                        "step": self.step,
+                        "train_seconds": self.train_seconds,
+                        "best_val": self.best_val,
+                        "bad_validations": self.bad_validations,
+                    }
+                )
             )
+            if self.best_ema is not None:
+                from safetensors.torch import save_file
+
+                save_file(
+                    {f"p{i}": t.contiguous() for i, t in enumerate(self.best_ema)},
+                    str(path / "best_ema.safetensors"),
+                )
             for old in self._checkpoints()[: -self.cfg.keep_checkpoints]:
                 shutil.rmtree(old, ignore_errors=True)
         self.accelerator.wait_for_everyone()
@@ -344,6 +371,13 @@ class Trainer:
         state = json.loads((path / "trainer_state.json").read_text())
         self.step = int(state["step"])
         self.train_seconds = float(state.get("train_seconds", 0.0))
+        self.best_val = state.get("best_val")
+        self.bad_validations = int(state.get("bad_validations", 0))
+        if (path / "best_ema.safetensors").is_file():
+            from safetensors.torch import load_file
+
+            d = load_file(str(path / "best_ema.safetensors"))
+            self.best_ema = [d[f"p{i}"] for i in range(len(d))]
 
     # -------------------------------------------------------------- batches
     def _tensors(self, ws: WindowSet, idx: np.ndarray) -> dict[str, torch.Tensor]:
@@ -511,6 +545,17 @@ class Trainer:
             }
             if cfg.val_every and self.step % cfg.val_every == 0:
                 row.update(self.validate())
+                if cfg.early_stopping_patience and self._early_stop(row["val_total"]):
+                    stop_reason = (
+                        f"early stopping: val_total did not improve by {cfg.early_stopping_min_delta:.1%} "
+                        f"in {cfg.early_stopping_patience} validations (best {self.best_val:.4f})"
+                    )
+                    row["wall_seconds"] = self.train_seconds
+                    history.append(row)
+                    if csv_writer is not None:
+                        csv_writer.writerow(row)
+                    self.save_checkpoint()
+                    break
             if cfg.sample_every and self.step % cfg.sample_every == 0 and acc.is_main_process:
                 row.update({k: v for k, v in self.sample_metrics().items() if v is not None})
             if acc.is_main_process and (
@@ -560,12 +605,28 @@ class Trainer:
             "last": history[-1] if history else {},
         }
 
+    def _early_stop(self, val: float) -> bool:
+        """Record a validation loss; True when patience is exhausted. Keeps the best EMA weights."""
+        if self.best_val is None or val < self.best_val * (1.0 - self.cfg.early_stopping_min_delta):
+            self.best_val = float(val)
+            self.bad_validations = 0
+            self.best_ema = [p.detach().cpu().clone() for p in self.ema.shadow_params]
+            return False
+        self.bad_validations += 1
+        return self.bad_validations >= self.cfg.early_stopping_patience
+
     # -------------------------------------------------------------- export
     def ema_model(self):
+        """The EMA model (of the best validation when early stopping kept one), eval mode."""
         import copy
 
         model = copy.deepcopy(self.accelerator.unwrap_model(self.model)).float()
-        self.ema.copy_to(model.parameters())
+        if self.cfg.early_stopping_patience and self.best_ema is not None:
+            with torch.no_grad():
+                for p, b in zip(model.parameters(), self.best_ema):
+                    p.copy_(b.to(p.dtype))
+        else:
+            self.ema.copy_to(model.parameters())
         return model.eval()
 
     def export(

@@ -39,7 +39,7 @@ from ..io_utils import atomic_dir, atomic_path
 from . import music
 from .lyrics import GESTURE_DESCRIPTIONS, KEYWORDS, write_lyrics
 
-GENERATOR_VERSION = "lmd-synth-1"
+GENERATOR_VERSION = "lmd-synth-2"
 TRAIN_DIR, TEST_DIR = "Songs_Synth", "Songs_Test"
 DEFAULT_TEST_FRACTION = 0.1
 TINY_SONGS, TINY_SECONDS = 3, 30.0
@@ -79,11 +79,22 @@ class SynthSong:
 
 
 def synthesize(
-    seed: int, duration_s: float, keyword_rate: float = 0.6, tempo: float | None = None
+    seed: int,
+    duration_s: float,
+    keyword_rate: float = 0.6,
+    tempo: float | None = None,
+    recording: str | os.PathLike | None = None,
+    max_seconds: float | None = None,
 ) -> SynthSong:
     """Plan the music, write the lyrics and choreograph the dance of song ``seed`` (no files).
 
     The random streams of music, lyrics, dance and camera are independent children of ``seed``.
+    With ``recording`` (a real audio file) the plan comes from the audio's estimated beats,
+    bars, sections and loudness (:mod:`lmd_dataset.synth.recording`, first ``max_seconds``
+    only) instead of a MIDI arrangement; ``duration_s`` and ``tempo`` are then ignored.
+
+    Raises:
+        lmd_dataset.synth.recording.UnusableRecording: the recording has no usable pulse.
     """
     import torch
 
@@ -94,7 +105,12 @@ def synthesize(
     torch.set_num_threads(1)
     ss = np.random.SeedSequence(int(seed))
     r_music, r_lyrics, r_dance, r_cam = (np.random.default_rng(s) for s in ss.spawn(4))
-    plan = music.plan_song(r_music, duration_s, tempo=tempo)
+    if recording is not None:
+        from .recording import analyse_recording, plan_from_recording
+
+        plan = plan_from_recording(analyse_recording(recording, max_seconds=max_seconds))
+    else:
+        plan = music.plan_song(r_music, duration_s, tempo=tempo)
     lines = write_lyrics(plan, r_lyrics, keyword_rate=keyword_rate)
     res = choreograph(plan, lines, r_dance)
     poses, trans, _ = canonicalize(res.poses, res.trans)
@@ -111,6 +127,9 @@ def generate_song(
     keyword_rate: float = 0.6,
     tempo: float | None = None,
     test_layout: bool = False,
+    recording: str | os.PathLike | None = None,
+    max_seconds: float | None = None,
+    recording_info: dict | None = None,
 ) -> dict:
     """Write one song folder (see the module docstring) and return a summary dict.
 
@@ -122,13 +141,16 @@ def generate_song(
         keyword_rate: probability that a lyric line calls for a gesture.
         tempo: force the tempo (BPM, 80-160) instead of drawing it.
         test_layout: put ``smplfull.json`` under ``output-smpl-3d/`` (the release's test songs).
+        recording: dance to this real recording instead of a MIDI song (its first
+            ``max_seconds`` are converted to the release's audio format; ``vocals`` is ignored).
+        recording_info: provenance recorded in ``synth.json`` (e.g. source package, licence).
     """
     from ..easymocap import write_smplfull
     from ..lyrics import DEFAULT_LAST_LINE_SECONDS, LyricLine, format_lrc, sliced_groups
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    song = synthesize(seed, duration_s, keyword_rate, tempo)
+    song = synthesize(seed, duration_s, keyword_rate, tempo, recording=recording, max_seconds=max_seconds)
     plan, lines, res, motion = song.plan, song.lines, song.dance, song.motion
     distance, tilt = song.camera
     smpl_path = out / "output-smpl-3d" / "smplfull.json" if test_layout else out / "smplfull.json"
@@ -143,15 +165,25 @@ def generate_song(
         tmp.write_text(format_lrc(lrc_lines), encoding="utf-8")
     _dump_json(out / "sliced.json", sliced_groups(lrc_lines), indent=4)
 
-    music.render_song(
-        plan, out / "audio.wav", vocals=[(ln.text, ln.start, ln.end) for ln in lines] if vocals else None
-    )
+    is_rec = plan.source == "recording"
+    if is_rec:
+        from .recording import write_release_audio
+
+        write_release_audio(recording, out / "audio.wav", max_seconds=max_seconds)
+    else:
+        music.render_song(
+            plan, out / "audio.wav", vocals=[(ln.text, ln.start, ln.end) for ln in lines] if vocals else None
+        )
 
     gestures = [ln.gesture for ln in lines]
     truth = {
         "synthetic": True,
         "generator": GENERATOR_VERSION,
         "seed": int(seed),
+        "source": plan.source,
+        # Beats, downbeats and sections of a recording are estimates from the audio; MIDI
+        # songs' are exact (note-on times).
+        "estimated": bool(is_rec),
         "tempo": float(plan.tempo),
         "beats": [_r(t) for t in plan.beat_times()],
         "downbeats": [_r(t) for t in plan.downbeat_times()],
@@ -171,10 +203,14 @@ def generate_song(
         "fps": 30,
         "num_frames": int(motion.num_frames),
         "duration": _r(plan.duration),
-        "requested_seconds": float(duration_s),
+        "requested_seconds": _r(plan.duration) if is_rec else float(duration_s),
         "lead_in": float(plan.lead_in),
         "beats_per_bar": music.BEATS_PER_BAR,
-        "music": {
+        "energy": [_r(e, 3) for e in plan.energy] if plan.energy is not None else None,
+        "recording": ({"file": Path(recording).name, **(recording_info or {})} if is_rec else None),
+        "music": None
+        if is_rec
+        else {
             "key": plan.key,
             "mode": plan.mode,
             "groove": plan.groove,
@@ -191,9 +227,10 @@ def generate_song(
         "song": out.name,
         "seed": int(seed),
         "duration": plan.duration,
-        "requested_seconds": float(duration_s),
+        "requested_seconds": _r(plan.duration) if is_rec else float(duration_s),
         "motion_seconds": motion.duration,
         "tempo": plan.tempo,
+        "source": plan.source,
         "lines": len(lines),
         "keyword_lines": sum(g is not None for g in gestures),
         **_gesture_check(song),
@@ -237,21 +274,81 @@ class _Job:
     duration: float
     vocals: bool
     keyword_rate: float
+    recording: str | None = None
+    max_seconds: float | None = None
+    recording_info: dict | None = None
 
 
 def _run_job(job: _Job, root: str) -> dict:
+    from .recording import UnusableRecording
+
     folder = Path(root) / (TEST_DIR if job.split == "test" else TRAIN_DIR) / job.name
-    with atomic_dir(folder, overwrite=True) as tmp:
-        summary = generate_song(
-            tmp,
-            job.seed,
-            job.duration,
-            vocals=job.vocals,
-            keyword_rate=job.keyword_rate,
-            test_layout=job.split == "test",
-        )
-    summary.update(song=job.name, split=job.split, index=job.index)
+    try:
+        with atomic_dir(folder, overwrite=True) as tmp:
+            summary = generate_song(
+                tmp,
+                job.seed,
+                job.duration,
+                vocals=job.vocals,
+                keyword_rate=job.keyword_rate,
+                test_layout=job.split == "test",
+                recording=job.recording,
+                max_seconds=job.max_seconds,
+                recording_info=job.recording_info,
+            )
+    except (UnusableRecording, ValueError, FileNotFoundError, OSError) as exc:
+        if job.recording is None:
+            raise
+        # A bad recording is skipped (and reported in the manifest); the rest of the set builds.
+        return {"song": job.name, "split": job.split, "index": job.index, "skipped": True,
+                "recording": job.recording, "reason": str(exc)}  # fmt: skip
+    summary.update(song=job.name, split=job.split, index=job.index, recording=job.recording)
     return summary
+
+
+def _manifest_info(music_dir: Path) -> dict[str, dict]:
+    """Provenance of the recordings under ``music_dir`` by file name, from a ``manifest.json``
+    in that folder or its parent (as ``scripts/fetch_music.sh`` writes it), else empty."""
+    for cand in (music_dir / "manifest.json", music_dir.parent / "manifest.json"):
+        if not cand.is_file():
+            continue
+        try:
+            data = json.loads(cand.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+        entries = data.get("files") or data.get("tracks") or data.get("songs") or []
+        out = {}
+        for e in entries if isinstance(entries, list) else []:
+            if not isinstance(e, dict):
+                continue
+            name = e.get("path") or e.get("file") or e.get("name")
+            if name:
+                keep = ("source_package", "package", "package_version", "licence", "license", "title")
+                out[Path(str(name)).name] = {k: e[k] for k in keep if k in e}
+        return out
+    return {}
+
+
+def plan_recordings(
+    music_dir: str | os.PathLike, seed: int, test_fraction: float, first_index: int
+) -> list[tuple[int, str, str, int, str]]:
+    """The recording songs of a data set: (index, name, split, song seed, file path) for every
+    audio file under ``music_dir`` (sorted), indices from ``first_index``; ``test_fraction`` of
+    them (deterministically by ``seed``) go to the test split."""
+    from .recording import find_recordings
+
+    files = find_recordings(music_dir)
+    n = len(files)
+    n_test = int(round(n * test_fraction))
+    if n >= 3 and test_fraction > 0:
+        n_test = max(1, n_test)
+    order = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EC])).permutation(n)
+    test = {int(i) for i in order[:n_test]}
+    return [
+        (first_index + i, f"rec{first_index + i:04d}", "test" if i in test else "train",
+         song_seed(seed, first_index + i), str(f))
+        for i, f in enumerate(files)
+    ]  # fmt: skip
 
 
 def plan_dataset(
@@ -312,13 +409,34 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
         for k, v in args.items()
         if v not in (None, False)
     )
+    recs = [s for s in songs if s.get("source") == "recording"]
+    if recs:
+        pk: dict[str, str] = {}
+        for s in recs:
+            name = s.get("source_package") or s.get("package") or "unknown package"
+            pk[name] = str(s.get("licence") or s.get("license") or "see the package's copyright file")
+        prov = "\n".join(f"  - `{k}`: {v}" for k, v in sorted(pk.items()))
+        music_txt = (
+            f"the music of {len(songs) - len(recs)} songs is MIDI written by a program and rendered with the "
+            f"General MIDI soundfont shipped in `pretty_midi` (exact beats); the music of {len(recs)} songs "
+            "is **real recordings** (freely licensed game soundtracks installed from Debian packages), "
+            "whose beats, downbeats and sections were **estimated** from the audio "
+            '(`"estimated": true` in their `synth.json`). Recordings by package and licence:\n'
+            + prov
+            + "\n\n"
+            "The lyrics are template sentences and the dances are procedural SMPL motion. It is not JustLMD "
+            "and contains no recorded lyrics or motion capture."
+        )
+    else:
+        music_txt = (
+            "the music is MIDI written by a program and rendered with\nthe General MIDI soundfont shipped in "
+            "`pretty_midi`, the lyrics are template sentences and the\ndances are procedural SMPL motion. It is "
+            "not JustLMD and contains no recorded music, lyrics\nor motion capture."
+        )
     return f"""# LMD-Synth (synthetic data)
 
-**Everything in this folder is synthetic.** It was generated by `justlmd synth` (LMD-Synth,
-{GENERATOR_VERSION}) with seed {seed}: the music is MIDI written by a program and rendered with
-the General MIDI soundfont shipped in `pretty_midi`, the lyrics are template sentences and the
-dances are procedural SMPL motion. It is not JustLMD and contains no recorded music, lyrics
-or motion capture.
+**The dances and lyrics in this folder are synthetic.** It was generated by `justlmd synth`
+(LMD-Synth, {GENERATOR_VERSION}) with seed {seed}: {music_txt}
 
 - songs: {len(songs)} ({n_train} in `{TRAIN_DIR}/`, {n_test} held out in `{TEST_DIR}/`)
 - audio: {hours:.3f} h; motion: {motion_h:.3f} h at 30 fps
@@ -357,23 +475,40 @@ def generate_dataset(
     test_fraction: float = DEFAULT_TEST_FRACTION,
     overwrite: bool = False,
     progress: bool = True,
+    music_dir: str | os.PathLike | None = None,
+    max_recording_seconds: float | None = 240.0,
 ) -> dict:
     """Generate a data set under ``out`` (see the module docstring); returns a summary dict
-    with ``songs`` (per-song summaries), ``seconds`` (audio) and ``wall_seconds``.
+    with ``songs`` (per-song summaries), ``skipped`` (recordings that could not be used, with
+    the reason), ``seconds`` (audio) and ``wall_seconds``.
 
-    Raises FileExistsError when ``out`` already holds a data set and ``overwrite`` is False.
+    ``hours`` of MIDI songs (0 for none) plus, with ``music_dir``, one song per real recording
+    under it (first ``max_recording_seconds`` of each), danced on its estimated beats.
+
+    Raises FileExistsError when ``out`` already holds a data set and ``overwrite`` is False;
+    FileNotFoundError / ValueError for a missing ``music_dir`` or one without recordings.
     """
     from tqdm.auto import tqdm
 
     root = Path(out)
+    info: dict[str, dict] = {}
     for sub in (TRAIN_DIR, TEST_DIR):
         d = root / sub
         if d.exists() and any(d.iterdir()) and not overwrite:
             raise FileExistsError(f"{d} already holds songs; choose another --out or pass --overwrite")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    songs = plan_dataset(hours, seed, min_seconds, max_seconds, test_fraction, tiny)
+    songs = (
+        []
+        if (hours == 0 and not tiny and music_dir is not None)
+        else plan_dataset(hours, seed, min_seconds, max_seconds, test_fraction, tiny)
+    )
     jobs = [_Job(i, name, split, s, dur, vocals, keyword_rate) for i, name, split, s, dur in songs]
+    if music_dir is not None:
+        info.update(_manifest_info(Path(music_dir)))
+        for i, name, split, s, path in plan_recordings(music_dir, seed, test_fraction, len(jobs)):
+            jobs.append(_Job(i, name, split, s, 0.0, False, keyword_rate, path, max_recording_seconds,
+                             info.get(Path(path).name)))  # fmt: skip
     root.mkdir(parents=True, exist_ok=True)
     if overwrite:
         import shutil
@@ -397,6 +532,15 @@ def generate_dataset(
     bar.close()
     wall = time.perf_counter() - t_start
     results.sort(key=lambda r: r["index"])
+    skipped = [
+        {"song": r["song"], "file": r["recording"], "reason": r["reason"]}
+        for r in results
+        if r.get("skipped")
+    ]
+    results = [r for r in results if not r.get("skipped")]
+    for r in results:
+        if r.get("recording"):
+            r.update(info.get(Path(r["recording"]).name) or {})
     args = {"out": "DIR", "seed": seed}  # not the real path: the README must not depend on it
     if tiny:
         args["tiny"] = True
@@ -404,6 +548,8 @@ def generate_dataset(
         args.update(hours=hours, min_seconds=min_seconds, max_seconds=max_seconds)
     if vocals:
         args["vocals"] = True
+    if music_dir is not None:
+        args["music"] = "MUSIC_DIR"
     with atomic_path(root / "README.md") as tmp:
         tmp.write_text(_readme(root, seed, results, args), encoding="utf-8")
     manifest = {
@@ -421,12 +567,24 @@ def generate_dataset(
                     "duration",
                     "requested_seconds",
                     "tempo",
+                    "source",
                     "lines",
                     "keyword_lines",
                 )
             }
+            | (
+                {"recording": Path(r["recording"]).name, **(info.get(Path(r["recording"]).name) or {})}
+                if r.get("recording")
+                else {}
+            )
             for r in results
         ],
+        "skipped": skipped,
     }
     _dump_json(root / "manifest.json", manifest, indent=1)
-    return {"songs": results, "seconds": sum(r["duration"] for r in results), "wall_seconds": wall}
+    return {
+        "songs": results,
+        "skipped": skipped,
+        "seconds": sum(r["duration"] for r in results),
+        "wall_seconds": wall,
+    }

@@ -130,9 +130,16 @@ class SongPlan:
     swing: float = 0.0
     melody_seed: int = 0
     extra: dict = field(default_factory=dict)
+    # Real recordings: the estimated beat grid (seconds of beats 0..num_beats, one more than
+    # num_beats so the last bar has an end) replaces the constant-tempo grid, and ``energy``
+    # (loudness per beat, 0..1) drives how big the dancer moves. Both None for MIDI songs.
+    beat_grid: np.ndarray | None = None
+    energy: np.ndarray | None = None
+    source: str = "midi"  # "midi" (rendered, exact beats) or "recording" (estimated beats)
 
     @property
     def seconds_per_beat(self) -> float:
+        """Mean seconds per beat (exact for MIDI songs)."""
         return 60.0 / self.tempo
 
     @property
@@ -150,22 +157,57 @@ class SongPlan:
 
     @property
     def duration(self) -> float:
-        """Length of the rendered audio, seconds (the last bar plus a short ring-out)."""
+        """Length of the audio, seconds (MIDI: the last bar plus a short ring-out)."""
+        if self.source == "recording":
+            return float(self.extra.get("audio_seconds", self.music_end))
         return self.music_end + TAIL_SECONDS
 
     def beat_time(self, k: float) -> float:
-        return self.lead_in + k * self.seconds_per_beat
+        """Seconds of (fractional) beat ``k``; beyond an estimated grid, its end tempos continue."""
+        return float(self.beat_time_array(np.asarray([k], dtype=np.float64))[0])
+
+    def beat_time_array(self, k: np.ndarray) -> np.ndarray:
+        """Seconds of the (fractional) beat indices ``k`` (any shape)."""
+        k = np.asarray(k, dtype=np.float64)
+        if self.beat_grid is None:
+            return self.lead_in + k * self.seconds_per_beat
+        g = np.asarray(self.beat_grid, dtype=np.float64)
+        idx = np.arange(len(g), dtype=np.float64)
+        out = np.interp(k, idx, g)
+        lo, hi = k < 0, k > idx[-1]
+        out = np.where(lo, g[0] + k * (g[1] - g[0]), out)
+        return np.where(hi, g[-1] + (k - idx[-1]) * (g[-1] - g[-2]), out)
+
+    def beat_phase(self, times: np.ndarray) -> np.ndarray:
+        """Fractional beat index ("beats since beat 0") of each time (seconds), any shape: the
+        inverse of :meth:`beat_time_array`. Integer values are on the beats."""
+        t = np.asarray(times, dtype=np.float64)
+        if self.beat_grid is None:
+            return (t - self.lead_in) / self.seconds_per_beat
+        g = np.asarray(self.beat_grid, dtype=np.float64)
+        idx = np.arange(len(g), dtype=np.float64)
+        out = np.interp(t, g, idx)
+        out = np.where(t < g[0], (t - g[0]) / (g[1] - g[0]), out)
+        return np.where(t > g[-1], idx[-1] + (t - g[-1]) / (g[-1] - g[-2]), out)
 
     def bar_time(self, b: float) -> float:
-        return self.lead_in + b * self.seconds_per_bar
+        return self.beat_time(b * BEATS_PER_BAR)
 
     def beat_times(self) -> np.ndarray:
         """(num_beats,) float64 seconds of every beat (4 per bar) on the audio clock."""
-        return self.lead_in + np.arange(self.num_beats) * self.seconds_per_beat
+        return self.beat_time_array(np.arange(self.num_beats))
 
     def downbeat_times(self) -> np.ndarray:
         """(num_bars,) float64 seconds of every bar's first beat."""
-        return self.lead_in + np.arange(self.num_bars) * self.seconds_per_bar
+        return self.beat_time_array(np.arange(self.num_bars) * BEATS_PER_BAR)
+
+    def energy_at_beats(self, k: np.ndarray) -> np.ndarray:
+        """Loudness (0..1) at (fractional) beat indices ``k``; 0.7 everywhere for MIDI songs."""
+        k = np.asarray(k, dtype=np.float64)
+        if self.energy is None:
+            return np.full(k.shape, 0.7)
+        e = np.asarray(self.energy, dtype=np.float64)
+        return np.interp(k, np.arange(len(e), dtype=np.float64), e)
 
 
 # ----------------------------------------------------------------------------------------------
