@@ -100,7 +100,10 @@ def real_music_part(models: dict[str, str], songs: list[dict], seconds: float, s
         start = excerpt_start(s["beats"], y.shape[0] / sr, seconds)
         spans[s["id"]] = start
     grids = {s["id"]: (s["beats"] - spans[s["id"]]) * 30.0 for s in songs}
-    out: dict = {"songs": {s["id"]: {"tempo": s["tempo"], "start": spans[s["id"]]} for s in songs}, "rows": {}}
+    out: dict = {
+        "songs": {s["id"]: {"tempo": s["tempo"], "start": spans[s["id"]]} for s in songs},
+        "rows": {},
+    }
     for name, path in models.items():
         pipe = LMDPipeline.from_pretrained(path)
         pipe.set_progress_bar_config(disable=True)
@@ -156,7 +159,9 @@ def summarise(rows: dict) -> dict:
 
 def print_real(summary: dict, part: dict) -> None:
     print("\n## Real recordings (exact chart beats), music-only dances\n")
-    print("| system | songs | beat lock own | beat lock other songs | ratio | BAS own | BAS other | motion beats/s | music beats/s |")
+    print(
+        "| system | songs | beat lock own | beat lock other songs | ratio | BAS own | BAS other | motion beats/s | music beats/s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, m in summary.items():
         print(
@@ -184,7 +189,9 @@ def synth_part(models: dict[str, str], data_dirs: list[str], max_seconds: float,
         out[d] = {}
         for name, path in models.items():
             pipe = LMDPipeline.from_pretrained(path)
-            r = evaluate(pipe, d, split="test", max_seconds=max_seconds, num_inference_steps=steps, show_progress=False)
+            r = evaluate(
+                pipe, d, split="test", max_seconds=max_seconds, num_inference_steps=steps, show_progress=False
+            )
             out[d][name] = r
     return out
 
@@ -194,10 +201,21 @@ def _f(v) -> str:
 
 
 def print_synth(part: dict) -> None:
-    keys = ("fid_k", "fid_g", "bas", "beat_lock", "beat_lock_other", "pfc", "foot_sliding_cm", "gesture_accuracy")
+    keys = (
+        "fid_k",
+        "fid_g",
+        "bas",
+        "beat_lock",
+        "beat_lock_other",
+        "pfc",
+        "foot_sliding_cm",
+        "gesture_accuracy",
+    )
     for d, per_model in part.items():
         first = next(iter(per_model.values()))
-        print(f"\n## LMD-Synth `{d}` (test split: {first['songs']} songs, {first['segments']} segments of 5 s)\n")
+        print(
+            f"\n## LMD-Synth `{d}` (test split: {first['songs']} songs, {first['segments']} segments of 5 s)\n"
+        )
         print("| row | " + " | ".join(keys) + " |")
         print("|---|" + "---|" * len(keys))
         shown_truth = False
@@ -214,18 +232,26 @@ def print_synth(part: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", action="append", default=[], metavar="NAME=PATH", help="pipeline folder (repeat)")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--model", action="append", default=[], metavar="NAME=PATH", help="pipeline folder (repeat)"
+    )
     p.add_argument("--music-test", default="data/music/test", help="reserved real-recording test set")
     p.add_argument("--seconds", type=float, default=30.0, help="excerpt length per song (default 30)")
-    p.add_argument("--synth-data", action="append", default=[], help="LMD-Synth folder(s) to evaluate (test split)")
+    p.add_argument(
+        "--synth-data", action="append", default=[], help="LMD-Synth folder(s) to evaluate (test split)"
+    )
     p.add_argument("--synth-max-seconds", type=float, default=60.0)
     p.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)
     models = {}
-    for m in args.model or [f"bundled={Path(__file__).resolve().parents[1] / 'pipelines/pretrained/lmd-synth-tiny'}"]:
+    for m in args.model or [
+        f"bundled={Path(__file__).resolve().parents[1] / 'pipelines/pretrained/lmd-synth-tiny'}"
+    ]:
         name, _, path = m.partition("=")
         models[name] = path or name
     result: dict = {"models": models, "seconds": args.seconds, "steps": args.steps}
