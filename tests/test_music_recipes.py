@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from test_music import click_track
 
 from lmd_dataset.music import (
     BAR_PHASE,
@@ -22,7 +23,6 @@ from lmd_dataset.music import (
     music_features,
     music_features_at,
 )
-from test_music import click_track
 
 
 @pytest.fixture(scope="module")
