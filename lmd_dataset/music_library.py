@@ -112,8 +112,16 @@ def validate_beat_grid(grid: Any, path: str | os.PathLike = "beats.json") -> dic
     path = Path(path)
     if not isinstance(grid, dict):
         raise ValueError(f"{path}: must hold a JSON object, got {type(grid).__name__}")
-    for field in ("beats", "downbeats", "tempo", "source_package", "licence", "chart",
-                  "offset_s", "estimated"):
+    for field in (
+        "beats",
+        "downbeats",
+        "tempo",
+        "source_package",
+        "licence",
+        "chart",
+        "offset_s",
+        "estimated",
+    ):
         if field not in grid:
             raise _err(path, field, "is missing")
     beats = _times(path, grid, "beats")
@@ -257,8 +265,9 @@ def read_song_ini_delay(song_ini: str | os.PathLike) -> float:
     return 0.0
 
 
-def chart_beat_grid(midi_path: str | os.PathLike, offset_s: float = 0.0,
-                    duration_s: float | None = None) -> dict:
+def chart_beat_grid(
+    midi_path: str | os.PathLike, offset_s: float = 0.0, duration_s: float | None = None
+) -> dict:
     """Beats, downbeats and median tempo from a MIDI file's tempo map and time signatures.
 
     Uses ``pretty_midi`` (``get_beats``/``get_downbeats`` honour tempo and meter changes; no
@@ -278,9 +287,12 @@ def chart_beat_grid(midi_path: str | os.PathLike, offset_s: float = 0.0,
         raise ValueError(f"{midi_path}: fewer than 2 beats in the chart")
     tempo = float(np.median(60.0 / np.diff(beats)))
     _, tempi = pm.get_tempo_changes()
-    return {"beats": [round(float(t), 6) for t in beats],
-            "downbeats": [round(float(t), 6) for t in downs],
-            "tempo": round(tempo, 4), "n_tempo_changes": int(len(tempi))}
+    return {
+        "beats": [round(float(t), 6) for t in beats],
+        "downbeats": [round(float(t), 6) for t in downs],
+        "tempo": round(tempo, 4),
+        "n_tempo_changes": int(len(tempi)),
+    }
 
 
 def _f_measure(ref: np.ndarray, est: np.ndarray, window: float = 0.07, skip: float = 5.0) -> float:
@@ -302,8 +314,13 @@ def _f_measure(ref: np.ndarray, est: np.ndarray, window: float = 0.07, skip: flo
     return 0.0 if hit == 0 else 2 * p * rc / (p + rc)
 
 
-def verify_beat_grid(y: np.ndarray, sr: int, beats: list[float],
-                     notes: np.ndarray | None = None, y_notes: np.ndarray | None = None) -> dict:
+def verify_beat_grid(
+    y: np.ndarray,
+    sr: int,
+    beats: list[float],
+    notes: np.ndarray | None = None,
+    y_notes: np.ndarray | None = None,
+) -> dict:
     """Figures of a beat grid against audio (librosa onset strength; hop 256).
 
     - ``onset_beat_over_halfbeat``: mean onset strength at grid beats / at half-beat points
@@ -325,7 +342,7 @@ def verify_beat_grid(y: np.ndarray, sr: int, beats: list[float],
     def at(t):
         f = np.round(np.asarray(t) * fps).astype(int)
         f = f[(f >= 1) & (f < len(env) - 1)]
-        return float(np.mean([env[i - 1:i + 2].max() for i in f])) if len(f) else 0.0
+        return float(np.mean([env[i - 1 : i + 2].max() for i in f])) if len(f) else 0.0
 
     period = float(np.median(np.diff(b)))
     ratio = at(b) / max(at(b[:-1] + np.diff(b) / 2), 1e-9)
@@ -335,10 +352,12 @@ def verify_beat_grid(y: np.ndarray, sr: int, beats: list[float],
     f1 = _f_measure(b, lb)
     half = b[::2]
     double = np.sort(np.concatenate([b, b[:-1] + np.diff(b) / 2]))
-    out = {"onset_beat_over_halfbeat": round(ratio, 3), "best_shift_s": round(best, 3),
-           "f_measure_librosa": round(f1, 3),
-           "f_measure_librosa_any_level": round(max(f1, _f_measure(half, lb),
-                                                    _f_measure(double, lb)), 3)}
+    out = {
+        "onset_beat_over_halfbeat": round(ratio, 3),
+        "best_shift_s": round(best, 3),
+        "f_measure_librosa": round(f1, 3),
+        "f_measure_librosa_any_level": round(max(f1, _f_measure(half, lb), _f_measure(double, lb)), 3),
+    }
     if notes is not None and y_notes is not None and len(notes):
         e2 = librosa.onset.onset_strength(y=y_notes, sr=sr, hop_length=hop)
         sh = np.arange(-0.3, 0.3, 1 / fps)
@@ -433,7 +452,7 @@ def _build_test_song(src: Path, dst: Path, pkg: str, licence: str, force: bool =
         # libsndfile's Vorbis encoder crashes on very large single writes: write in blocks
         with sf.SoundFile(str(tmp), "w", sr, mix.shape[1], format="OGG", subtype="VORBIS") as f:
             for i in range(0, len(mix), 32768):
-                f.write(mix[i:i + 32768])
+                f.write(mix[i : i + 32768])
         tmp.replace(audio)
     if not force and (dst / BEATS).is_file():
         try:
@@ -453,18 +472,32 @@ def _build_test_song(src: Path, dst: Path, pkg: str, licence: str, force: bool =
     if (src / "guitar.ogg").is_file():
         y_notes, _ = librosa.load(str(src / "guitar.ogg"), sr=22050, mono=True)
     ver = verify_beat_grid(y, sr, grid["beats"], notes=notes, y_notes=y_notes)
-    out = {"beats": grid["beats"], "downbeats": grid["downbeats"], "tempo": grid["tempo"],
-           "source_package": pkg, "licence": licence, "chart": "notes.mid",
-           "offset_s": offset, "estimated": False, "audio": "audio.ogg",
-           "stems": [f"stems/{s.name}" for s in stems],
-           "n_tempo_changes": grid["n_tempo_changes"], "verification": ver}
+    out = {
+        "beats": grid["beats"],
+        "downbeats": grid["downbeats"],
+        "tempo": grid["tempo"],
+        "source_package": pkg,
+        "licence": licence,
+        "chart": "notes.mid",
+        "offset_s": offset,
+        "estimated": False,
+        "audio": "audio.ogg",
+        "stems": [f"stems/{s.name}" for s in stems],
+        "n_tempo_changes": grid["n_tempo_changes"],
+        "verification": ver,
+    }
     validate_beat_grid(out, dst / BEATS)
     (dst / BEATS).write_text(json.dumps(out, indent=1) + "\n")
     return out
 
 
-def build(root: str | os.PathLike, cache: str | os.PathLike, tracks: str | os.PathLike,
-          force: bool = False, log=print) -> dict:
+def build(
+    root: str | os.PathLike,
+    cache: str | os.PathLike,
+    tracks: str | os.PathLike,
+    force: bool = False,
+    log=print,
+) -> dict:
     """Lay out ``root`` from the unpacked packages in ``<cache>/unpacked/<pkg>/`` (see module
     doc) and write the manifest. Idempotent: existing links, mixes, grids and tempo estimates
     of unchanged files are reused. Returns the manifest."""
@@ -488,11 +521,18 @@ def build(root: str | os.PathLike, cache: str | os.PathLike, tracks: str | os.Pa
         src = cache / "unpacked" / pkg / rel
         if not src.exists():
             raise FileNotFoundError(f"{src}: listed in {tracks} but not in the unpacked {pkg}")
-        lic = {"name": r["licence"], "copyright_file": f"licences/{pkg}.copyright",
-               "package_copyright_path": f"/usr/share/doc/{pkg}/copyright"}
-        base = {"split": r["split"], "source_package": pkg,
-                "package_version": _pkg_version(cache, pkg), "licence": lic,
-                "source_path": rel}
+        lic = {
+            "name": r["licence"],
+            "copyright_file": f"licences/{pkg}.copyright",
+            "package_copyright_path": f"/usr/share/doc/{pkg}/copyright",
+        }
+        base = {
+            "split": r["split"],
+            "source_package": pkg,
+            "package_version": _pkg_version(cache, pkg),
+            "licence": lic,
+            "source_path": rel,
+        }
         if r["split"] == "train":
             name = train_name(pkg, rel)
             wanted_train.add(name)
@@ -513,17 +553,28 @@ def build(root: str | os.PathLike, cache: str | os.PathLike, tracks: str | os.Pa
             grid = _build_test_song(src, d, pkg, r["licence"], force=force)
             ver = grid.get("verification", {})
             log(f"  test {sid}: {grid['tempo']:.1f} BPM, {len(grid['beats'])} beats, {ver}")
-            files.append({**base, "path": f"test/{sid}/audio.ogg",
-                          "duration_s": _audio_info(d / "audio.ogg"),
-                          "tempo_chart": grid["tempo"], "beats": f"test/{sid}/{BEATS}",
-                          "chart": f"test/{sid}/notes.mid", "stems": grid.get("stems", [])})
+            files.append(
+                {
+                    **base,
+                    "path": f"test/{sid}/audio.ogg",
+                    "duration_s": _audio_info(d / "audio.ogg"),
+                    "tempo_chart": grid["tempo"],
+                    "beats": f"test/{sid}/{BEATS}",
+                    "chart": f"test/{sid}/notes.mid",
+                    "stems": grid.get("stems", []),
+                }
+            )
     # drop stale train links that are no longer in the list
     if (root / "train").is_dir():
         for p in (root / "train").iterdir():
             if p.is_symlink() and p.name not in wanted_train:
                 p.unlink()
-    write_manifest(root, files, note="test/ is reserved for evaluation: never train on it",
-                   tracks_file=str(Path(tracks).name))
+    write_manifest(
+        root,
+        files,
+        note="test/ is reserved for evaluation: never train on it",
+        tracks_file=str(Path(tracks).name),
+    )
     return read_manifest(root)
 
 
@@ -541,10 +592,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m lmd_dataset.music_library",
         description="Real music from Debian packages: build the library laid out by "
-                    "scripts/fetch_music.sh, or check/summarise an existing one.")
+        "scripts/fetch_music.sh, or check/summarise an existing one.",
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
-    b = sub.add_parser("build", help="link train tracks, mix test songs, write beats.json and "
-                                     "manifest.json from unpacked packages")
+    b = sub.add_parser(
+        "build",
+        help="link train tracks, mix test songs, write beats.json and manifest.json from unpacked packages",
+    )
     b.add_argument("--root", required=True, help="destination, e.g. data/music")
     b.add_argument("--cache", required=True, help="folder with unpacked/<package>/ trees")
     b.add_argument("--tracks", required=True, help="track list (scripts/music_tracks.txt)")

@@ -17,9 +17,16 @@ MUSIC = Path(os.environ.get("JUSTLMD_MUSIC_DIR", REPO / "data" / "music"))
 
 
 def _grid(**over) -> dict:
-    g = {"beats": [0.5, 1.0, 1.5, 2.0, 2.5], "downbeats": [0.5, 2.5], "tempo": 120.0,
-         "source_package": "pkg", "licence": "Expat", "chart": "notes.mid", "offset_s": 0.0,
-         "estimated": False}
+    g = {
+        "beats": [0.5, 1.0, 1.5, 2.0, 2.5],
+        "downbeats": [0.5, 2.5],
+        "tempo": 120.0,
+        "source_package": "pkg",
+        "licence": "Expat",
+        "chart": "notes.mid",
+        "offset_s": 0.0,
+        "estimated": False,
+    }
     g.update(over)
     return g
 
@@ -39,19 +46,22 @@ def test_load_beat_grid_ok(tmp_path):
     assert ml.load_beat_grid(tmp_path / "song" / "beats.json")["licence"] == "Expat"
 
 
-@pytest.mark.parametrize("over, field", [
-    ({"beats": [1.0, 0.5, 2.0]}, "beats"),
-    ({"beats": [0.5, "x", 2.0]}, "beats"),
-    ({"beats": [-1.0, 0.5]}, "beats"),
-    ({"beats": "0.5 1.0"}, "beats"),
-    ({"beats": [0.5]}, "beats"),
-    ({"downbeats": [0.7]}, "downbeats"),
-    ({"tempo": 0}, "tempo"),
-    ({"tempo": "fast"}, "tempo"),
-    ({"licence": ""}, "licence"),
-    ({"offset_s": float("nan")}, "offset_s"),
-    ({"estimated": "no"}, "estimated"),
-])
+@pytest.mark.parametrize(
+    "over, field",
+    [
+        ({"beats": [1.0, 0.5, 2.0]}, "beats"),
+        ({"beats": [0.5, "x", 2.0]}, "beats"),
+        ({"beats": [-1.0, 0.5]}, "beats"),
+        ({"beats": "0.5 1.0"}, "beats"),
+        ({"beats": [0.5]}, "beats"),
+        ({"downbeats": [0.7]}, "downbeats"),
+        ({"tempo": 0}, "tempo"),
+        ({"tempo": "fast"}, "tempo"),
+        ({"licence": ""}, "licence"),
+        ({"offset_s": float("nan")}, "offset_s"),
+        ({"estimated": "no"}, "estimated"),
+    ],
+)
 def test_load_beat_grid_bad_field(tmp_path, over, field):
     p = _write(tmp_path, _grid(**over))
     with pytest.raises(ValueError) as e:
@@ -83,12 +93,23 @@ def test_manifest_round_trip_and_list_tracks(tmp_path):
     _write(tmp_path / "test" / "pkg__s", _grid())
     (tmp_path / "test" / "empty").mkdir()
     files = [
-        {"path": "train/pkg__a.ogg", "split": "train", "source_package": "pkg",
-         "package_version": "1-1", "licence": {"name": "GPL-2+", "copyright_file": "x"},
-         "duration_s": 61.5, "tempo_librosa": 123.0},
-        {"path": "test/pkg__s/audio.ogg", "split": "test", "source_package": "pkg",
-         "package_version": "1-1", "licence": {"name": "Expat", "copyright_file": "y"},
-         "duration_s": 100.0},
+        {
+            "path": "train/pkg__a.ogg",
+            "split": "train",
+            "source_package": "pkg",
+            "package_version": "1-1",
+            "licence": {"name": "GPL-2+", "copyright_file": "x"},
+            "duration_s": 61.5,
+            "tempo_librosa": 123.0,
+        },
+        {
+            "path": "test/pkg__s/audio.ogg",
+            "split": "test",
+            "source_package": "pkg",
+            "package_version": "1-1",
+            "licence": {"name": "Expat", "copyright_file": "y"},
+            "duration_s": 100.0,
+        },
     ]
     ml.write_manifest(tmp_path, reversed(files), note="n")
     m = ml.read_manifest(tmp_path)
@@ -143,8 +164,9 @@ def test_f_measure():
 
 # ---- the fetched library (bash scripts/fetch_music.sh) -------------------------------------
 
-needs_music = pytest.mark.skipif(not (MUSIC / "manifest.json").is_file(),
-                                 reason=f"{MUSIC} not fetched (bash scripts/fetch_music.sh)")
+needs_music = pytest.mark.skipif(
+    not (MUSIC / "manifest.json").is_file(), reason=f"{MUSIC} not fetched (bash scripts/fetch_music.sh)"
+)
 
 
 @needs_music
