@@ -34,6 +34,7 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING, Any  # noqa: E402
@@ -244,6 +245,31 @@ def _prune_outputs(root: Path, keep_seconds: float) -> None:
             pass
 
 
+def _whole(value, name: str, lo: int, hi: int) -> int:
+    """``value`` as an int in ``[lo, hi]``, else a message naming the setting and the limits."""
+    limits = f"between {lo} and {hi}" if hi - lo < 10**6 else "a whole number"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise _user_error(f"{name} must be {limits}, got {value!r}.", title="Bad setting")
+    if value != int(value) or not lo <= value <= hi:
+        raise _user_error(f"{name} must be {limits} (a whole number), got {value:g}.", title="Bad setting")
+    return int(value)
+
+
+def progress_status(frac: float, desc: str, elapsed: float) -> str:
+    """The status line while a request runs: the stage, a bar with the percentage, the time."""
+    frac = min(1.0, max(0.0, float(frac)))
+    filled = int(round(frac * 20))
+    bar = "▰" * filled + "▱" * (20 - filled)
+    return f"⏳ **{desc}**  \n{bar} {frac * 100:.0f} % · {elapsed:.0f} s"
+
+
+def error_status(err: gr.Error) -> str:
+    """The status line after a failed request: the error's title and message (it stays)."""
+    title = getattr(err, "title", None) or "Error"
+    message = getattr(err, "message", None) or str(err)
+    return f"❌ **{title}:** {message}"
+
+
 def _fmt_s(x: float) -> str:
     return f"{x:.1f} s" if x >= 0.95 else f"{x * 1000:.0f} ms"
 
@@ -278,7 +304,8 @@ class DanceDemo:
 
     # ---------------------------------------------------------------------------- inputs
 
-    def _read_song(self, song: str | None) -> tuple[np.ndarray, int]:
+    def _read_song(self, song: str | None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(mono samples for the model, all channels (C, N) for the video, sample rate)."""
         from lmd_dataset.music import load_audio
 
         if song is None or (isinstance(song, str) and not song.strip()):
@@ -290,14 +317,16 @@ class DanceDemo:
         if not path.is_file():
             raise _user_error(f"The song file {path.name} was not found (upload it again).", title="No audio")
         try:
-            y, sr = load_audio(path)
+            channels, sr = load_audio(path, mono=False)
         except Exception as exc:  # any decoder failure is the same thing to a user
             raise _user_error(
                 f"Could not read the song {path.name}: {_clean(str(exc), path)}. "
                 f"Use a wav, mp3, ogg or flac file.",
                 title="Unreadable audio",
             ) from exc
-        return y, sr
+        # The same mix as load_audio(mono=True); the video keeps the song's channels (stereo).
+        y = np.ascontiguousarray(channels.mean(axis=0), dtype=np.float32)
+        return y, channels, sr
 
     def _read_lyrics(
         self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
@@ -339,6 +368,9 @@ class DanceDemo:
         except (ValueError, FileNotFoundError) as exc:
             raise _user_error(f"{where}: {_clean(str(exc), file)}", title="Malformed lyrics") from exc
         lines = [ln for ln in lines if ln.text.strip()]
+        if not lines:
+            what = f"the lyrics file {_display_name(file)}" if file else "the lyrics text"
+            notes.append(f"{what} has no lyric lines: the dance follows the music only")
         for i, ln in enumerate(lines, 1):
             if ln.start >= audio_seconds:
                 raise _user_error(
@@ -429,9 +461,11 @@ class DanceDemo:
 
         from lmd_dataset.music import beat_frames
         from lmd_dataset.skeleton import FPS
+        from pipelines._inputs import LMDWarning
         from pipelines.export.bvh import write_bvh
         from pipelines.export.gltf import write_glb
         from pipelines.export.video import render_video
+        from pipelines.generate_cli import npz_metadata
 
         def report(frac: float, desc: str) -> None:
             if progress is not None:
@@ -442,16 +476,14 @@ class DanceDemo:
         notes: list[str] = []
         report(0.0, "Reading the song")
         t = time.perf_counter()
-        y, sr = self._read_song(song)
+        y, channels, sr = self._read_song(song)
         audio_seconds = y.shape[-1] / sr
         start, duration = self._excerpt(audio_seconds, start, duration, notes)
         lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
-        steps = int(steps)
-        seed = 0 if seed is None else int(seed)
-        if not 1 <= steps <= MAX_STEPS:
-            raise _user_error(f"Steps must be between 1 and {MAX_STEPS}, got {steps}.", title="Bad setting")
+        steps = _whole(steps, "Steps", 1, MAX_STEPS)
+        seed = 0 if seed is None else _whole(seed, "Seed", -(2**63), 2**63 - 1)
         for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
-            if value is None or not math.isfinite(float(value)):
+            if not isinstance(value, int | float) or not math.isfinite(float(value)):
                 raise _user_error(f"{name} must be a number, got {value!r}.", title="Bad setting")
         body_style = BODIES.get(body, body)
         if body_style not in BODIES.values():
@@ -470,14 +502,13 @@ class DanceDemo:
                 report(0.05 + 0.6 * (i + 1) / steps, f"Dancing: diffusion step {i + 1}/{steps}")
                 return kwargs
 
-            report(0.03, "Analysing music and lyrics")
+            report(0.03, "Analysing the music and the lyrics")
             try:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     out = self.pipe(
-                        y,
+                        {"array": y, "sampling_rate": sr, "path": _display_name(song)},
                         lines or None,
-                        sampling_rate=sr,
                         start=start,
                         duration=duration,
                         num_inference_steps=steps,
@@ -490,8 +521,8 @@ class DanceDemo:
                 raise _user_error(_clean(str(exc), song), title="Cannot generate") from exc
             finally:
                 self.pipe.scheduler = self._model_scheduler
-            if any("silent" in str(w.message) for w in caught):
-                notes.append("the song is silent: the dance follows the lyrics only")
+            # What the pipeline warns about (silence, lyrics outside the excerpt) goes to the status.
+            notes += [_clean(str(w.message), song) for w in caught if issubclass(w.category, LMDWarning)]
             t_end = time.perf_counter()
             # Steps cost the same, so step 1 (before the first callback) takes the mean of the others.
             step = (step_ends[-1] - step_ends[0]) / (len(step_ends) - 1) if len(step_ends) > 1 else 0.0
@@ -505,11 +536,18 @@ class DanceDemo:
         folder = Path(tempfile.mkdtemp(prefix=time.strftime("%Y%m%d-%H%M%S-"), dir=self.output_root))
         stem = f"dance_{_safe_stem(song)}_{start:.0f}s"
 
-        report(0.67, f"Rendering the video ({motion.num_frames} frames with music and captions)")
+        frames = motion.num_frames
+        every = max(1, frames // 50)  # about 50 progress reports over the video
+
+        def on_frame(done: int, total: int) -> None:
+            if done % every == 0 or done == total:
+                report(0.67 + 0.25 * done / total, f"Rendering the video: frame {done}/{total}")
+
+        report(0.67, f"Rendering the video: frame 0/{frames}")
         t = time.perf_counter()
         video = render_video(
-            folder / f"{stem}.mp4", motion, audio=(y, sr), lyrics=used, audio_offset=start,
-            width=self.video_size[0], height=self.video_size[1], style=body_style,
+            folder / f"{stem}.mp4", motion, audio=(channels, sr), lyrics=used, audio_offset=start,
+            width=self.video_size[0], height=self.video_size[1], style=body_style, progress=on_frame,
         )  # fmt: skip
         timings["video"] = time.perf_counter() - t
 
@@ -518,7 +556,14 @@ class DanceDemo:
         glb = write_glb(folder / f"{stem}.glb", motion, body=body_style)
         bvh = write_bvh(folder / f"{stem}.bvh", motion)
         npz = folder / f"{stem}.npz"
-        motion.save_npz(npz)
+        motion.save_npz(
+            npz,
+            metadata=npz_metadata(
+                out, written_by="justlmd demo", audio=_display_name(song), model=self.model_name,
+                seed=seed, steps=steps, guidance=float(guidance), lyrics_guidance=float(lyrics_guidance),
+                scheduler=scheduler or DEFAULT_SCHEDULER,
+            ),
+        )  # fmt: skip
         timings["exports"] = time.perf_counter() - t
 
         report(0.97, "Drawing the timeline")
@@ -545,6 +590,64 @@ class DanceDemo:
         status = "  \n".join(parts)
         log.info("generated %s in %.1f s (%s)", folder, timings["total"], timings)
         return DemoResult(video, glb, bvh, npz, plot, status, timings, notes)
+
+    def generate_stream(self, *inputs, poll_seconds: float = 0.25) -> Iterator[tuple]:
+        """:meth:`generate` for the page and the ``/generate`` API, with the status line as the
+        one place that shows the stage, the progress (diffusion steps, then video frames) and
+        the last error.
+
+        ``inputs`` are :meth:`generate`'s (song, lyrics, lyrics_file, start, duration, steps,
+        guidance, lyrics_guidance, seed, scheduler, body). Yields (video, glb, files, plot,
+        status) tuples: ``gr.skip()`` for the media and a progress line while it runs, then the
+        results. On an error it yields the error (title and message) as the status, which stays
+        after the toast has gone, and then raises it as ``gr.Error`` (the toast; API clients get
+        the message).
+        """
+        latest: dict[str, Any] = {"frac": 0.0, "desc": "Starting", "new": True}
+        box: dict[str, Any] = {}
+        wake = threading.Event()
+        lock = threading.Lock()
+
+        def progress(frac, desc=None, **_kw) -> None:
+            with lock:
+                latest.update(frac=float(frac), desc=desc or latest["desc"], new=True)
+            wake.set()
+
+        def work() -> None:
+            try:
+                box["result"] = self.generate(*inputs, progress=progress)
+            except BaseException as exc:  # handed to the generator below
+                box["error"] = exc
+            finally:
+                box["done"] = True
+                wake.set()
+
+        t0 = time.perf_counter()
+        worker = threading.Thread(target=work, name="justlmd-demo-generate", daemon=True)
+        worker.start()
+        skip = (gr.skip(),) * 4
+        shown = -1.0
+        while not box.get("done"):
+            wake.wait(poll_seconds)
+            wake.clear()
+            with lock:
+                new, frac, desc = latest["new"], latest["frac"], latest["desc"]
+                latest["new"] = False
+            elapsed = time.perf_counter() - t0
+            if (new or elapsed - shown >= 1.0) and not box.get("done"):
+                shown = elapsed
+                yield (*skip, progress_status(frac, desc, elapsed))
+        worker.join()
+        if "error" in box:
+            exc = box["error"]
+            if isinstance(exc, gr.Error):
+                err = exc
+            else:  # a bug, not the user's input: say so and keep the traceback in the log
+                log.error("generation failed", exc_info=exc)
+                err = gr.Error(f"Something went wrong while generating: {type(exc).__name__}: {exc}")
+            yield (*skip, error_status(err))
+            raise err
+        yield box["result"].outputs()
 
 
 # --------------------------------------------------------------------------------------------
@@ -661,6 +764,19 @@ def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
     return readme.is_file() and "LMD-Synth" in readme.read_text(encoding="utf-8", errors="replace")
 
 
+IDLE_STATUS = "Pick an example or upload a song, then press **Generate dance** (up to {cap:g} s of dance)."
+BUSY_STATUS = "⏳ **Waiting for the model** (it serves one request at a time)…"
+
+
+def _busy() -> tuple[Any, str]:
+    """The button while a request of this page runs: disabled, so a second click is not lost."""
+    return gr.update(interactive=False, value="Generating…"), BUSY_STATUS
+
+
+def _idle() -> Any:
+    return gr.update(interactive=True, value="Generate dance")
+
+
 HOW_TO = """
 **Try it:** click one of the example songs below, or upload your own song and its lyrics, then press
 **Generate dance** (about half a minute for 20 s of dance on CPU).
@@ -691,7 +807,9 @@ def build_demo(
 
     The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
-    scheduler, body) and outputs (video, glb, [bvh, npz, glb], timeline png, status markdown).
+    scheduler, body) and outputs (video, glb, [bvh, npz, glb], timeline png, status markdown);
+    it streams the status line (stage and progress) while it runs
+    (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
     """
     from lmd_dataset.synth.lyrics import KEYWORDS
     from models.diffusion import SCHEDULERS
@@ -743,20 +861,22 @@ def build_demo(
                             label="An .lrc, .srt or .txt file (used instead of the text box)",
                             file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
                         )  # fmt: skip
+                # Plain number boxes, no min/max: a value out of range is refused with a message that
+                # states the limits, instead of being clamped without a word (a slider would).
                 with gr.Row():
                     start = gr.Number(
-                        value=0.0, minimum=0.0, label="Start (s)", info="where in the song", precision=1,
-                        min_width=110, scale=1,
+                        value=0.0, label="Start (s)", info="where in the song (0 s or later)", precision=1,
+                        min_width=110, scale=1, elem_id="jl-start",
                     )  # fmt: skip
-                    duration = gr.Slider(
-                        minimum=MIN_SECONDS, maximum=cap, value=min(DEFAULT_SECONDS, cap), step=1.0,
-                        label="Duration (s)", info=f"at most {cap:g} s on {'GPU' if on_gpu else 'CPU'}",
-                        elem_id="jl-duration", scale=3,
+                    duration = gr.Number(
+                        value=min(DEFAULT_SECONDS, cap), label="Duration (s)",
+                        info=f"{MIN_SECONDS:g} to {cap:g} s of dance per request on {'GPU' if on_gpu else 'CPU'}",
+                        elem_id="jl-duration", scale=2,
                     )  # fmt: skip
                 with gr.Accordion("Advanced", open=False):
-                    steps = gr.Slider(
-                        1, MAX_STEPS, value=DEFAULT_STEPS, step=1, label="Diffusion steps",
-                        info="fewer = faster, rougher", elem_id="jl-steps",
+                    steps = gr.Number(
+                        value=DEFAULT_STEPS, precision=0, label="Diffusion steps",
+                        info=f"1 to {MAX_STEPS}; fewer = faster, rougher", elem_id="jl-steps",
                     )  # fmt: skip
                     with gr.Row():
                         guidance = gr.Slider(
@@ -777,6 +897,8 @@ def build_demo(
                         )
                     body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
                 button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
+                # The one place for the stage, the progress and the last error, next to the button.
+                status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
                 if examples:
                     gr.Examples(
                         examples=[
@@ -789,9 +911,6 @@ def build_demo(
                         elem_id="jl-examples",
                     )
             with gr.Column(scale=7, min_width=420):
-                status = gr.Markdown(
-                    "Pick an example or upload a song, then press **Generate dance**.", elem_id="jl-status"
-                )
                 video = gr.Video(label="Dance video (with music and lyric captions)", autoplay=True,
                                  height=400, elem_id="jl-video", interactive=False)  # fmt: skip
                 with gr.Row():
@@ -810,21 +929,17 @@ def build_demo(
 
         def generate(
             song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
-            progress=gr.Progress(),  # noqa: B008 (gradio's way to receive a progress tracker)
         ):  # fmt: skip
-            try:
-                result = runner.generate(
-                    song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
-                    scheduler, body, progress=progress,
-                )  # fmt: skip
-            except gr.Error:
-                raise
-            except Exception as exc:  # a bug, not the user's input: say so and keep the traceback in the log
-                log.exception("generation failed")
-                raise gr.Error(f"Something went wrong while generating: {type(exc).__name__}: {exc}") from exc
-            return result.outputs()  # fmt: skip
+            yield from runner.generate_stream(
+                song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            )  # fmt: skip
 
-        button.click(
+        # click -> the button is disabled and the status says the request waits -> the generation
+        # streams its progress into the status -> the button is enabled again (also after an error).
+        busy = button.click(
+            _busy, None, [button, status], queue=False, api_visibility="private", show_progress="hidden"
+        )
+        run = busy.then(
             generate,
             inputs=[
                 song,
@@ -842,8 +957,12 @@ def build_demo(
             outputs=[video, model3d, files, plot, status],
             api_name="generate",
             concurrency_limit=1,
-            show_progress_on=[video],
+            show_progress="hidden",
         )
+        # The page (gradio 6.33) did not run the .then() after a failed generation: a failure
+        # gets its own listener, or the button would stay disabled after an error.
+        for after in (run.then, run.failure):
+            after(_idle, None, [button], queue=False, api_visibility="private", show_progress="hidden")
     demo.queue(default_concurrency_limit=1, max_size=queue_size)
     demo.runner = runner  # the logic behind the UI, for tests and scripts
     return demo

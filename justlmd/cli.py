@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -49,12 +50,24 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     module = importlib.import_module(args._module)
-    try:
-        return int(module.run(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
-        # User errors (bad file, bad field): one clear line, not a traceback.
-        print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        # A warning is one line naming the command, not Python's two lines pointing into a library.
+        warnings.showwarning = _show_warning(args.command)
+        try:
+            return int(module.run(args) or 0)
+        except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
+            # User errors (bad file, bad field): one clear line, not a traceback.
+            print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+
+
+def _show_warning(command: str):
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        kind = "" if issubclass(category, UserWarning) else f" ({category.__name__})"
+        print(f"justlmd {command}: warning{kind}: {text}", file=file or sys.stderr)
+
+    return show
 
 
 if __name__ == "__main__":

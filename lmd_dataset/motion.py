@@ -13,6 +13,7 @@ Every function accepts numpy arrays or torch tensors and returns the same kind.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ CONTACT_SLICE = slice(0, 4)
 ROOT_SLICE = slice(4, 7)
 ROT_SLICE = slice(7, 151)
 CONTACT_THRESHOLD = 0.01  # metres per frame at 30 fps (0.3 m/s)
+#: The npz key of JustLMD's own metadata (a JSON string); AIST++ readers never look at it.
+NPZ_METADATA_KEY = "justlmd_metadata"
 
 
 def _to_torch(x) -> tuple[torch.Tensor, bool]:
@@ -195,11 +198,24 @@ class Motion:
             raise ValueError(f"slice [{start}, {end}) outside the motion's {self.num_frames} frames")
         return Motion(self.poses[start:end].copy(), self.trans[start:end].copy(), self.fps, self.betas)
 
-    def save_npz(self, path: str | Path) -> Path:
+    def save_npz(self, path: str | Path, metadata: dict | None = None) -> Path:
         """Write the AIST++ convention: ``smpl_poses`` (T, 72), ``smpl_trans`` (T, 3) in metres,
         ``smpl_scaling`` [1.0] (AIST++ readers divide trans by it), ``fps``, and ``betas`` when known.
-        The write is atomic."""
+
+        ``metadata`` (a JSON-serialisable dict, e.g. what ``justlmd generate`` records: the audio
+        start ``audio_start`` in seconds, ``duration``, ``fps``, the ``lyrics`` used) is stored as
+        one JSON string under :data:`NPZ_METADATA_KEY`; read it back with
+        :func:`read_npz_metadata`. The write is atomic."""
         path = Path(path)
+        extra = {}
+        if metadata is not None:
+            try:
+                text = json.dumps(metadata, allow_nan=False, sort_keys=True)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"{path}: metadata must be JSON-serialisable with finite numbers ({exc})"
+                ) from exc
+            extra[NPZ_METADATA_KEY] = np.array(text)
         arrays = {
             "smpl_poses": self.poses,
             "smpl_trans": self.trans,
@@ -208,6 +224,7 @@ class Motion:
         }
         if self.betas is not None:
             arrays["betas"] = self.betas
+        arrays.update(extra)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
         return path
@@ -242,3 +259,29 @@ class Motion:
             betas = data["betas"] if "betas" in data else None
         validate_smpl(poses, trans, str(path))
         return cls(poses=poses, trans=trans, fps=fps, betas=betas)
+
+
+def read_npz_metadata(path: str | Path) -> dict:
+    """The JustLMD metadata of an npz written by :meth:`Motion.save_npz` (``{}`` when it has
+    none, e.g. an AIST++ file). ValueError naming the file and the key when it is not a JSON
+    object."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"motion file not found: {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises several types for corrupt archives
+        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    with data:
+        if NPZ_METADATA_KEY not in data:
+            return {}
+        raw = data[NPZ_METADATA_KEY]
+    try:
+        meta = json.loads(str(raw.item() if raw.ndim == 0 else raw))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{path}: the key '{NPZ_METADATA_KEY}' is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise ValueError(
+            f"{path}: the key '{NPZ_METADATA_KEY}' must hold a JSON object, got {type(meta).__name__}"
+        )
+    return meta

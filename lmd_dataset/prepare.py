@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     """Build, export and print a summary (rows per split). Errors are ValueError/FileNotFoundError."""
     import datasets
 
-    from .builder import JustLMD
+    from .builder import BadSongError, JustLMD
     from .hub_export import export_to_hub_layout
 
     raw: Path = args.raw.expanduser()
@@ -113,7 +113,12 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="justlmd-prepare-") as cache:
         builder = JustLMD(config_name=args.config, data_dir=str(raw.resolve()), cache_dir=cache, **params)
-        builder.download_and_prepare()
+        try:
+            builder.download_and_prepare()
+        except BadSongError as exc:
+            if args.skip_bad_songs:
+                raise
+            raise ValueError(f"{exc} (pass --skip-bad-songs to skip bad songs and build the rest)") from None
         # A split whose songs were all skipped as bad is left out rather than exported empty.
         dd = datasets.DatasetDict({k: v for k, v in builder.as_dataset().items() if len(v)})
         if not dd:

@@ -593,6 +593,10 @@ def test_failed_prepare_leaves_no_output(one_song, tmp_path, capsys, monkeypatch
     assert cli_main(["prepare", "--raw", str(one_song), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "song 'Bad'" in err and "smplfull.json" in err and "000005" in err
+    error = [ln for ln in err.splitlines() if ln.startswith("justlmd prepare: error:")]
+    assert len(error) == 1 and error[0].endswith(
+        "(pass --skip-bad-songs to skip bad songs and build the rest)"
+    )
     assert not out.exists()
 
     # A failure in the middle of the export (after shards were written) leaves nothing either.

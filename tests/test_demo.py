@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import subprocess
 import threading
@@ -453,3 +454,112 @@ def test_cli_contract_and_clean_errors(tmp_path, capsys):
     assert err.startswith("justlmd demo: error: --model") and "model_index.json" in err
     assert main(["demo", "--port", "0", "--model", str(tmp_path)]) == 2
     assert "--port must be within" in capsys.readouterr().err
+
+
+def test_cli_device_this_machine_lacks(monkeypatch, model_dir, capsys):
+    from justlmd.cli import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(app, "launch_demo", lambda **kw: pytest.fail("launched with a missing device"))
+    assert main(["demo", "--device", "cuda", "--model", str(model_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("justlmd demo: error: --device cuda: ") and "use cpu" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------ issue 17: the demo's state
+
+
+def test_status_line_streams_stage_progress_and_keeps_the_last_error(runner, examples):
+    e = examples[0]
+    stream = runner.generate_stream(e["audio"], e["lrc"], None, 0.0, 2.0, *dict(FAST, steps=3).values())
+    updates = list(stream)
+    statuses = [u[4] for u in updates]
+    assert all(len(u) == 5 for u in updates)
+    assert all(isinstance(x, type(gr.skip())) for u in updates[:-1] for x in u[:4])  # media untouched
+    running = statuses[:-1]
+    assert any("diffusion step" in s for s in running), running
+    assert any(re.search(r"Rendering the video: frame \d+/60", s) for s in running), running
+    assert all(re.search(r"\d+ % · \d+ s", s) for s in running)
+    assert "2.0 s of dance" in statuses[-1] and Path(updates[-1][0]).suffix == ".mp4"
+    # an error: the status line carries its title and message (it stays), then the toast
+    stream = runner.generate_stream(None, e["lrc"], None, 0.0, 2.0, *FAST.values())
+    shown = []
+    with pytest.raises(gr.Error, match="No song") as err:
+        for u in stream:
+            shown.append(u[4])
+    assert shown[-1].startswith("❌ **No audio:** No song: upload an audio file")
+    assert err.value.title == "No audio"
+    # limits are stated, nothing is clamped: 100 s is refused with the cap
+    shown.clear()
+    with pytest.raises(gr.Error):
+        for u in runner.generate_stream(e["audio"], None, None, 0.0, 100.0, *FAST.values()):
+            shown.append(u[4])
+    assert shown[-1].startswith("❌ **Too long:** Duration 100 s is too long") and "at most 60 s" in shown[-1]
+
+
+def test_page_disables_the_button_while_busy_and_states_limits(demo):
+    cfg = demo.config
+    comps = {c["id"]: c for c in cfg["components"]}
+    by_elem = {c["props"].get("elem_id"): c for c in cfg["components"] if c.get("props")}
+    button, status = by_elem["jl-generate"]["id"], by_elem["jl-status"]["id"]
+    # duration and steps are plain number boxes (no silent clamping) that state their limits
+    for elem, text in (("jl-duration", "1 to 60 s"), ("jl-steps", "1 to 200")):
+        c = by_elem[elem]
+        assert c["type"] == "number" and c["props"].get("maximum") is None and text in c["props"]["info"]
+    deps = {d["id"]: d for d in cfg["dependencies"]}
+    (busy,) = [d for d in deps.values() if (button, "click") in [tuple(t) for t in d["targets"]]]
+    assert busy["outputs"] == [button, status] and busy["api_visibility"] == "private"
+    (gen,) = [d for d in deps.values() if d.get("api_name") == "generate"]
+    assert gen["trigger_after"] == busy["id"] and gen["show_progress"] == "hidden"
+    assert gen["outputs"][-1] == status  # the status line is where progress shows, not the video box
+    idle = [d for d in deps.values() if d.get("trigger_after") == gen["id"]]
+    assert [d["outputs"] for d in idle] == [[button], [button]]  # enabled again after success ...
+    assert sorted(bool(d.get("trigger_only_on_failure")) for d in idle) == [False, True]  # ... and error
+    assert app._busy()[0]["interactive"] is False and app._idle()["interactive"] is True
+    assert comps[status]["props"]["value"].startswith("Pick an example")
+
+
+def test_stereo_song_keeps_its_channels_and_lyrics_outside_are_noted(runner, examples, tmp_path):
+    import soundfile as sf
+
+    from lmd_dataset.motion import read_npz_metadata
+    from lmd_dataset.music import load_audio
+
+    y, sr = load_audio(examples[0]["audio"])
+    stereo = tmp_path / "stereo.flac"
+    sf.write(stereo, np.stack([y, 0.5 * y[::-1]], axis=1), sr)
+    late = "[00:20.00] wave your hand now\n[00:24.00] clap along\n"
+    res = runner.generate(str(stereo), late, None, 1.0, 2.0, **{**FAST, "steps": 2})
+    out = subprocess.run(
+        ["ffprobe", "-v", "error", "-select_streams", "a:0", "-show_entries", "stream=channels", "-of", "json",
+         str(res.video)], check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    assert json.loads(out)["streams"][0]["channels"] == 2
+    assert any(
+        "none of the 2 lyric lines is sung in the excerpt 1.00-3.00 s (the lyrics are sung from 20.00 to" in n
+        for n in res.notes
+    ), res.notes
+    assert "none of the 2 lyric lines" in res.status
+    meta = read_npz_metadata(res.npz)  # the download records where it is in the song
+    assert (meta["audio_start"], meta["duration"], meta["fps"]) == (1.0, 2.0, 30.0) and meta["lyrics"] == []
+    empty = tmp_path / "empty.lrc"
+    empty.write_text("", encoding="utf-8")
+    notes: list[str] = []
+    assert runner._read_lyrics(None, str(empty), 30.0, 0.0, 5.0, notes) == []
+    assert notes == ["the lyrics file empty.lrc has no lyric lines: the dance follows the music only"]
+
+
+def test_api_streams_progress_into_the_status(served, examples):
+    from gradio_client import Client, handle_file
+
+    e = examples[1]
+    client = Client(served, verbose=False)
+    job = client.submit(handle_file(e["audio"]), e["lrc"], None, 0.0, 2.0, *dict(FAST, steps=3).values(),
+                        api_name="/generate")  # fmt: skip
+    final = job.result(timeout=240)
+    statuses = [o[-1] for o in job.outputs() if o and isinstance(o[-1], str)]
+    assert "2.0 s of dance" in final[-1]
+    assert any("diffusion step" in s for s in statuses) and any(
+        "Rendering the video: frame" in s for s in statuses
+    )

@@ -138,12 +138,17 @@ def test_example_generate_and_screenshot(url, driver):
     generate = driver.find_element(By.ID, "jl-generate")
     driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", generate)
     generate.click()
-    WebDriverWait(driver, 240).until(
-        lambda d: (
-            (d.find_elements(By.CSS_SELECTOR, "#jl-video video") or [None])[0] is not None
-            and d.find_element(By.CSS_SELECTOR, "#jl-video video").get_attribute("src")
-        )
-    )
+    # while it runs the button is disabled and the status line (next to it) shows the progress
+    WebDriverWait(driver, 10, poll_frequency=0.05).until(lambda d: not _button(d).is_enabled())
+    seen: list[str] = []
+
+    def video_ready(d) -> bool:
+        seen.append(d.find_element(By.ID, "jl-status").text)
+        v = d.find_elements(By.CSS_SELECTOR, "#jl-video video")
+        return bool(v and v[0].get_attribute("src"))
+
+    WebDriverWait(driver, 240, poll_frequency=0.05).until(video_ready)
+    assert any("diffusion step" in s or "Rendering the video: frame" in s for s in seen), seen
     WebDriverWait(driver, 60).until(lambda d: "of dance" in d.find_element(By.ID, "jl-status").text)
     status = driver.find_element(By.ID, "jl-status").text
     assert "3.0 s of dance" in status, status
@@ -166,3 +171,25 @@ def test_example_generate_and_screenshot(url, driver):
 
     external = {h for h in _requested_hosts(driver) if h not in ("127.0.0.1", "localhost")}
     assert not external, f"the page fetched from the network: {sorted(external)}"
+
+    # a duration over the cap is refused with the cap stated (not clamped), and the error stays
+    # in the status line after the pop-up has gone; the button is usable again
+    driver.set_window_size(1400, 1900)
+    WebDriverWait(driver, 30).until(lambda d: _button(d).is_enabled())
+    _set_number(driver, "#jl-duration", "100")
+    time.sleep(0.5)
+    _button(driver).click()
+    WebDriverWait(driver, 60).until(lambda d: "Too long" in d.find_element(By.ID, "jl-status").text)
+    time.sleep(11.0)  # gradio's error pop-up lasts 10 s
+    status = driver.find_element(By.ID, "jl-status").text
+    assert "Duration 100 s is too long" in status and "at most 60 s" in status, status
+    assert (
+        driver.find_element(By.CSS_SELECTOR, "#jl-duration input[type=number]").get_attribute("value")
+        == "100"
+    )
+    assert _button(driver).is_enabled()
+    assert "Error" not in driver.find_element(By.ID, "jl-video").text  # no stale red pill in the video box
+
+
+def _button(drv):
+    return drv.find_element(By.CSS_SELECTOR, "#jl-generate")

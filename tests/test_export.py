@@ -561,3 +561,107 @@ def test_cli_errors_are_clean(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     blocker.write_text("x")
     assert _cli(str(src), "--to", "glb", "--out", str(blocker / "x.glb")) == 2
     assert folder_listing(tmp_path) == ["dance.npz", "file", "short.wav"]
+
+
+# ------------------------------------------------------------------------------------------------
+# what `justlmd generate` records in the npz (issue 17, item 1) and per-frame progress (item 5)
+
+
+def _audio_onset(path: Path, sr: int) -> float:
+    """Video time (s) at which the muxed audio first gets loud."""
+    pcm = subprocess.run(
+        ["ffmpeg", "-v", "error", "-i", str(path), "-vn", "-f", "f32le", "-ac", "1", "-ar", str(sr), "pipe:1"],
+        check=True, capture_output=True,
+    ).stdout  # fmt: skip
+    return float(np.argmax(np.abs(np.frombuffer(pcm, np.float32)) > 0.1) / sr)
+
+
+def test_npz_metadata_round_trip_keeps_aist_keys(tmp_path: Path) -> None:
+    from lmd_dataset.motion import NPZ_METADATA_KEY, read_npz_metadata
+
+    m = make_dance(30)
+    meta = {
+        "audio_start": 20.0,
+        "duration": 1.0,
+        "fps": 30.0,
+        "lyrics": [LyricLine("hi", 20.2, 20.8).to_dict()],
+    }
+    path = m.save_npz(tmp_path / "d.npz", metadata=meta)
+    with np.load(path, allow_pickle=False) as data:  # an AIST++ reader needs no pickle
+        assert {"smpl_poses", "smpl_trans", "smpl_scaling", "fps"} <= set(data.files)
+        assert data[NPZ_METADATA_KEY].dtype.kind == "U"
+    assert read_npz_metadata(path) == meta
+    np.testing.assert_array_equal(Motion.load(path).poses, m.poses)
+    assert read_npz_metadata(m.save_npz(tmp_path / "plain.npz")) == {}  # an AIST++-style file
+    with pytest.raises(ValueError, match="JSON"):
+        m.save_npz(tmp_path / "bad.npz", metadata={"audio_start": float("nan")})
+    assert not (tmp_path / "bad.npz").exists()
+    np.savez(
+        tmp_path / "broken.npz", smpl_poses=m.poses, smpl_trans=m.trans, justlmd_metadata=np.array("{oops")
+    )
+    with pytest.raises(ValueError, match=r"broken\.npz: the key 'justlmd_metadata' is not valid JSON"):
+        read_npz_metadata(tmp_path / "broken.npz")
+
+
+@needs_ffmpeg
+def test_cli_mp4_plays_the_excerpt_recorded_in_the_npz(tmp_path: Path, capsys, monkeypatch) -> None:
+    """The README flow: generate --start 20 ... then export --audio song: the song must play from
+    20 s (recorded in the npz) with the recorded lyrics as captions; --audio-offset overrides."""
+    import soundfile as sf
+
+    sr = 16000
+    song = np.zeros(int(4.0 * sr), np.float32)
+    song[int(2.0 * sr) : int(2.2 * sr)] = 0.5  # a burst at song time 2.0 s
+    sf.write(tmp_path / "song.wav", song, sr)
+    lines = [LyricLine("in the excerpt", 1.8, 2.4)]
+    meta = {"audio_start": 1.5, "duration": 1.0, "fps": 30.0, "lyrics": [ln.to_dict() for ln in lines]}
+    src = make_dance(30).save_npz(tmp_path / "d.npz", metadata=meta)
+    common = ("--audio", str(tmp_path / "song.wav"), "--width", "64", "--height", "48")
+    assert _cli(str(src), "--to", "mp4", "--out", str(tmp_path / "a.mp4"), *common) == 0
+    assert "song from 1.50 s as recorded in d.npz" in capsys.readouterr().out
+    assert _audio_onset(tmp_path / "a.mp4", sr) == pytest.approx(0.5, abs=0.03)  # 2.0 s - 1.5 s
+    assert (
+        _cli(str(src), "--to", "mp4", "--out", str(tmp_path / "b.mp4"), "--audio-offset", "1.8", *common) == 0
+    )
+    assert _audio_onset(tmp_path / "b.mp4", sr) == pytest.approx(0.2, abs=0.03)
+
+    # captions: the recorded lyrics, at the recorded offset (unless --lyrics is given)
+    from pipelines.export import video
+
+    seen = []
+    monkeypatch.setattr(video, "render_video", lambda out, motion, **kw: seen.append(kw) or Path(out))
+    assert _cli(str(src), "--to", "mp4", "--out", str(tmp_path / "c.mp4")) == 0
+    assert seen[-1]["audio_offset"] == 1.5 and seen[-1]["lyrics"] == lines
+    (tmp_path / "other.lrc").write_text("[00:01.60] from the file\n")
+    assert (
+        _cli(
+            str(src), "--to", "mp4", "--out", str(tmp_path / "c.mp4"), "--lyrics", str(tmp_path / "other.lrc")
+        )
+        == 0
+    )
+    assert [ln.text for ln in seen[-1]["lyrics"]] == ["from the file"] and seen[-1]["audio_offset"] == 1.5
+    plain = make_dance(30).save_npz(tmp_path / "plain.npz")  # no metadata: frame 0 is song time 0
+    assert _cli(str(plain), "--to", "mp4", "--out", str(tmp_path / "c.mp4")) == 0
+    assert seen[-1]["audio_offset"] == 0.0 and seen[-1]["lyrics"] is None
+
+    # npz -> npz keeps the metadata; other formats refuse --audio-offset
+    assert _cli(str(src), "--to", "npz", "--out", str(tmp_path / "copy.npz")) == 0
+    from lmd_dataset.motion import read_npz_metadata
+
+    assert read_npz_metadata(tmp_path / "copy.npz") == meta
+    assert _cli(str(src), "--to", "bvh", "--audio-offset", "2") == 2
+    assert "--audio-offset only apply to --to mp4" in capsys.readouterr().err
+    assert _cli(str(src), "--to", "npz", "--out", "/proc/x.npz") == 2  # refused up front, by its name
+    err = capsys.readouterr().err
+    assert "cannot write /proc/x.npz" in err and ".x." not in err
+
+
+@needs_ffmpeg
+def test_video_reports_per_frame_progress(tmp_path: Path) -> None:
+    from pipelines.export.video import render_video
+
+    calls: list[tuple[int, int]] = []
+    render_video(
+        tmp_path / "v.mp4", make_dance(12), width=64, height=48, progress=lambda d, t: calls.append((d, t))
+    )
+    assert calls == [(k, 12) for k in range(1, 13)]

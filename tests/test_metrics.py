@@ -266,3 +266,69 @@ def test_bad_input_names_the_clip_and_frame():
         M.kinetic_features(still(2))
     with pytest.raises(ValueError, match="fps"):
         M.geometric_features(still(), fps=0)
+
+
+# ---------------------------------------------------------------------------- FACT's beat detector (issue 17)
+
+
+def _fact_reference(joints: np.ndarray, music_beats: np.ndarray, sigma: float = 3.0) -> float:
+    """AIST++/FACT's ``motion_peak_onehot`` + ``alignment_score``, written out as they publish it."""
+    from scipy.signal import argrelextrema
+
+    velocity = np.zeros_like(joints, dtype=np.float32)
+    velocity[1:] = joints[1:] - joints[:-1]
+    envelope = np.sum(np.linalg.norm(velocity, axis=2), axis=1)
+    peak_idxs = argrelextrema(envelope, np.less, axis=0, order=10)
+    motion_beats = np.zeros_like(envelope, dtype=bool)
+    motion_beats[peak_idxs] = 1
+    if motion_beats.sum() == 0:
+        return 0.0
+    music_idx = np.where(music_beats)[0]
+    scores = []
+    for b in np.where(motion_beats)[0]:
+        d = np.abs(music_idx - b).astype(np.float32)
+        scores.append(np.exp(-(d[np.argmin(d)] ** 2) / 2 / sigma**2))
+    return float(sum(scores) / len(scores))
+
+
+def test_fact_detector_and_score_match_the_reference():
+    rng = np.random.default_rng(7)
+    t = np.arange(240)
+    # a bouncing dance: speed dips every ~24 frames, plus jitter that σ = 5 smoothing would hide
+    speed = 0.02 * (1.2 + np.cos(2 * np.pi * t / 24)) + rng.uniform(0, 0.01, t.size)
+    offsets = np.cumsum(speed)[:, None] * rng.normal(size=(1, 24))
+    joints = REST[None] + np.stack([offsets, 0.3 * offsets, np.zeros_like(offsets)], axis=-1)
+    music_onehot = np.zeros(t.size, bool)
+    music_onehot[5::24] = True
+    fact_beats = M.fact_motion_beat_frames(joints)
+    from scipy.signal import argrelextrema
+
+    env = np.zeros(t.size)
+    env[1:] = np.linalg.norm(np.diff(joints, axis=0), axis=-1).sum(axis=1)
+    np.testing.assert_array_equal(fact_beats, argrelextrema(env, np.less, order=10)[0])
+    got = M.beat_align_score(joints, np.where(music_onehot)[0], direction="motion", beat_detector="fact")
+    assert got == pytest.approx(_fact_reference(joints, music_onehot), abs=1e-6)
+    # the default (Bailando's smoothed detector) is a different score
+    default = M.beat_align_score(joints, np.where(music_onehot)[0], direction="motion")
+    assert not np.array_equal(M.motion_beat_frames(joints), fact_beats) and default != got
+    with pytest.raises(ValueError, match="beat_detector must be one of"):
+        M.beat_align_score(joints, [5, 29], beat_detector="edge")
+    res = M.evaluate_motion_set([joints], None, [np.where(music_onehot)[0]], bas_direction="motion",
+                                bas_beat_detector="fact")  # fmt: skip
+    assert res["bas"] == pytest.approx(got)
+
+
+def test_metric_docs_say_what_is_computed():
+    def words(text: str) -> str:
+        return " ".join(text.split())
+
+    doc, bas = words(M.__doc__), words(M.beat_align_score.__doc__)
+    assert "FACT/EDGE" not in doc and "FACT/EDGE" not in bas
+    assert "EDGE published no BAS code" in doc and "EDGE published no BAS code" in bas
+    assert "argrelextrema(order=10)" in doc and 'beat_detector="fact"' in doc
+    assert "Bailando's detector with FACT's averaging" in doc
+    # --faithful keeps the data's fps for the kinetic features; zero std is floored, not 1e-10
+    assert "runs the kinetic features at the data's ``fps``, not at the reference's 1/60 s" in doc
+    assert "6e-5" in doc and "the raw kinetic features differ" in doc
+    assert "not the reference's 1/60 s" in words(M.kinetic_features.__doc__)
+    assert "``std + 1e-10`` and its FID_g / Div_g explode" in doc

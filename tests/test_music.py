@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 
@@ -189,8 +190,13 @@ def test_load_audio_errors_name_the_file(tmp_path):
         load_audio(nan)
     garbage = tmp_path / "garbage.wav"
     garbage.write_bytes(b"this is not audio at all" * 50)
-    with pytest.raises(ValueError, match=r"garbage\.wav: cannot decode audio"):
+    with pytest.raises(ValueError, match=r"garbage\.wav: cannot decode audio") as err:
         load_audio(garbage)
+    # a text file renamed .wav: each decoder says why (audioread's error has no message of its
+    # own: its type is named), the path is named once, and the user is told what to check
+    msg = str(err.value)
+    assert "audioread: )" not in msg and re.search(r"audioread: \w", msg), msg
+    assert msg.count(str(garbage)) == 1 and msg.endswith("is it really an audio file (wav, mp3, ogg, flac)?")
 
 
 @pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg not installed")

@@ -10,7 +10,9 @@ root changes every second), a few seconds long; every call uses 2-4 steps.
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -20,6 +22,7 @@ import pytest
 import soundfile
 import torch
 
+from lmd_dataset.foot_lock import lock_features
 from lmd_dataset.lyrics import LyricLine, LyricsFormatError
 from lmd_dataset.motion import decode_motion, encode_motion, features_to_joints
 from lmd_dataset.music import music_features
@@ -190,7 +193,8 @@ def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
     # Every output type carries the same dance, and the SMPL fields decode the features.
     o = outs["np"]
     np.testing.assert_array_equal(o.features, outs["smpl"].features)
-    np.testing.assert_array_equal(o.features, outs["features"].features)
+    # output_type "features" is the raw model output; the motion outputs carry its foot-locked dance.
+    np.testing.assert_array_equal(o.features, lock_features(outs["features"].features))
     np.testing.assert_array_equal(o.joints, outs["joints"].joints)
     poses, trans = decode_motion(o.features[0].astype(np.float64))
     np.testing.assert_allclose(o.poses[0], poses, atol=1e-5)
@@ -814,3 +818,214 @@ def test_no_warnings_on_a_clean_call(pipe, audio4):
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         run(pipe, audio4, output_type="features")
+
+
+# ----------------------------------------------------------------------------- issue 17: clear, early errors
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        ({"guidance_scale": float("nan")}, r"guidance_scale must be a finite number, got nan"),
+        ({"guidance_scale": float("inf")}, r"guidance_scale must be a finite number, got inf"),
+        ({"lyrics_guidance_scale": float("nan")}, r"lyrics_guidance_scale must be a finite number"),
+        ({"lyrics_guidance_scale": -float("inf")}, r"lyrics_guidance_scale must be a finite number"),
+        ({"guidance_scale": "2"}, r"guidance_scale must be a number, got '2'"),
+        ({"eta": float("nan")}, r"eta must be a finite number"),
+        ({"eta": -1.0}, r"eta must be >= 0"),
+        ({"start": float("nan")}, r"start must be a finite number of seconds"),
+        ({"duration": float("inf")}, r"duration must be positive and finite"),
+        ({"num_inference_steps": 2.5}, r"num_inference_steps must be a whole number"),
+        ({"window_batch_size": 0}, r"window_batch_size must be >= 1"),
+    ],
+)
+def test_every_number_is_checked_before_any_work(pipe, audio4, monkeypatch, kw, message):
+    def no_work(*a, **k):
+        raise AssertionError("the inputs were not checked first")
+
+    monkeypatch.setattr(pipe, "prepare_audio", no_work)
+    monkeypatch.setattr(pipe, "_denoise", no_work)
+    with pytest.raises(ValueError, match=message):
+        run(pipe, audio4, **kw)
+
+
+def test_generators_must_match_the_number_of_dances(pipe, audio4):
+    with pytest.raises(ValueError, match=r"generator is a list of 2 generators but num_dances_per_prompt=3"):
+        pipe(
+            audio4,
+            LRC,
+            sampling_rate=SR,
+            num_inference_steps=2,
+            num_dances_per_prompt=3,
+            generator=[gen(0), gen(1)],
+        )
+    with pytest.raises(ValueError, match=r"list of 2 generators but num_dances_per_prompt=1"):
+        pipe(audio4, LRC, sampling_rate=SR, num_inference_steps=2, generator=[gen(0), gen(1)])
+    with pytest.raises(TypeError, match="generator must be a torch.Generator"):
+        pipe(audio4, LRC, sampling_rate=SR, num_inference_steps=2, generator=0)
+    two = pipe(
+        audio4,
+        LRC,
+        sampling_rate=SR,
+        num_inference_steps=2,
+        num_dances_per_prompt=2,
+        generator=[gen(0), gen(1)],
+    )
+    assert two.poses.shape[0] == 2
+
+
+def test_lyrics_outside_the_excerpt_warn_with_where_they_are(pipe, tmp_path):
+    from pipelines._inputs import LMDWarning
+
+    audio = song(6.0)
+    late = "[00:04.00] wave your hand\n[00:05.00] clap along\n"
+    with pytest.warns(LMDWarning) as rec:
+        run(pipe, audio, lyrics=late, duration=2.0, num_inference_steps=2)
+    msgs = [str(w.message) for w in rec]
+    assert any(
+        "none of the 2 lyric lines is sung in the excerpt 0.00-2.00 s (the lyrics are sung from 4.00 to 6.00 s)"
+        in m
+        for m in msgs
+    ), msgs
+    assert all(w.filename == __file__ for w in rec)  # the caller's line, not torch's no_grad wrapper
+    empty = tmp_path / "empty.lrc"
+    empty.write_text("", encoding="utf-8")
+    with pytest.warns(LMDWarning, match=r"empty\.lrc holds no lyric lines: the dance follows the music only"):
+        run(pipe, audio, lyrics=str(empty), duration=2.0, num_inference_steps=2)
+    with warnings.catch_warnings():  # lines inside the excerpt: no warning
+        warnings.simplefilter("error", LMDWarning)
+        run(pipe, audio, lyrics=late, start=3.5, duration=2.0, num_inference_steps=2)
+
+
+def test_silent_audio_warning_says_what_the_dance_follows(pipe):
+    from pipelines._inputs import LMDWarning
+
+    silent = np.zeros(4 * SR, np.float32)
+    with pytest.warns(LMDWarning) as rec:
+        run(pipe, silent, lyrics=None, num_inference_steps=2)
+    (msg,) = [str(w.message) for w in rec]
+    assert "silent" in msg and "no lyrics were given" in msg and "lyrics only" not in msg
+    with pytest.warns(LMDWarning, match="the dance will follow the lyrics only"):
+        run(pipe, silent, lyrics=LRC, num_inference_steps=2)
+
+
+def test_devices_this_machine_lacks_are_clear_errors(pipe, saved_dir, monkeypatch):
+    import pipelines.pipeline_lmd as pl
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(torch.backends.mps, "is_available", lambda: False)
+    loaded = []
+    monkeypatch.setattr(pl.LMDPipeline, "from_pretrained", classmethod(lambda cls, *a, **k: loaded.append(a)))
+    with pytest.raises(ValueError, match=r"device='cuda': .*(no CUDA support|no CUDA GPU).*use cpu"):
+        load_pipeline(saved_dir, "cuda")
+    with pytest.raises(ValueError, match=r"device='mps': Apple's Metal \(MPS\) backend is not available"):
+        load_pipeline(saved_dir, "mps")
+    with pytest.raises(ValueError, match=r"device='gpu0': not a device; use one of cpu, cuda, cuda:N, mps"):
+        load_pipeline(saved_dir, "gpu0")
+    with pytest.raises(ValueError, match=r"unsupported device type 'meta'"):
+        load_pipeline(saved_dir, "meta")
+    assert loaded == []  # refused before loading anything
+    with pytest.raises(ValueError, match=r"device='cuda'"):
+        pipe.to("cuda")
+
+
+def test_float16_on_cpu_is_one_clear_warning(normalizers, capfd):
+    from pipelines._inputs import LMDWarning
+
+    fresh = [MotionNormalizer(n.config.dim).fit(torch.stack([n.data_min, n.data_max])) for n in normalizers]
+    p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *fresh)
+    capfd.readouterr()
+    with pytest.warns(LMDWarning) as rec:
+        p.to("cpu", torch.float16)
+    assert [str(w.message).split(":")[0] for w in rec] == ["float16 on the CPU"]
+    assert "runs" in str(rec[0].message) and rec[0].filename == __file__
+    err = capfd.readouterr().err
+    assert "cannot run with `cpu`" not in err and "should be kept in float32" not in err, err
+
+
+def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files, saved_dir, capsys):
+    import pipelines.pipeline_lmd as pl
+
+    def no_model(*a, **k):
+        raise AssertionError("the model was loaded before the inputs were checked")
+
+    monkeypatch.setattr(pl, "load_pipeline", no_model)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    bad_lrc = tmp_path / "bad.lrc"
+    bad_lrc.write_text("[00:00.50] hello\nno stamp here\n", encoding="utf-8")
+    text_wav = tmp_path / "notes.wav"
+    text_wav.write_text("these are my notes, not a song\n" * 20, encoding="utf-8")
+    song4, ok_out = str(files["song4"]), str(tmp_path / "d.npz")
+    cases = [
+        ([str(tmp_path / "nope.wav"), "--out", ok_out], r"nope\.wav"),
+        ([str(text_wav), "--out", ok_out], r"notes\.wav: cannot decode audio .*audioread: \w"),
+        ([song4, "--out", "/proc/x.npz"], r"--out: cannot write /proc/x\.npz"),
+        ([song4, "--out", str(blocker / "d.npz")], r"--out: cannot write .*file is a file"),
+        ([song4, "--out", str(tmp_path)], r"--out must end in \.npz"),
+        ([song4, "--out", ok_out, "--guidance", "nan"], r"--guidance must be a finite number, got nan"),
+        ([song4, "--out", ok_out, "--lyrics-guidance", "inf"], r"--lyrics-guidance must be a finite number"),
+        ([song4, "--out", ok_out, "--steps", "0"], r"--steps must be >= 1, got 0"),
+        ([song4, "--out", ok_out, "--start", "-1"], r"--start must be >= 0"),
+        (
+            [song4, "--out", ok_out, "--start", "10"],
+            r"--start 10 s is at or after the end of .*song4\.wav \(4\.00 s\)",
+        ),
+        ([song4, "--out", ok_out, "--start", "3.5"], r"leave 0\.50 s .*at least 1 s is needed"),
+        ([song4, "--out", ok_out, "--duration", "nan"], r"--duration must be a finite number"),
+        ([song4, "--out", ok_out, "--lyrics", str(bad_lrc)], r"bad\.lrc, line 2"),
+        ([song4, "--out", ok_out, "--lyrics", str(tmp_path / "none.lrc")], r"none\.lrc"),
+        ([song4, "--out", ok_out, "--scheduler", "fastest"], r"--scheduler 'fastest': choose one of"),
+        ([song4, "--out", ok_out, "--device", "cuda"], r"--device cuda: .*use cpu"),
+        ([song4, "--out", ok_out, "--device", "tpu9"], r"--device tpu9: not a device"),
+    ]
+    for argv, message in cases:
+        rc = _cli(monkeypatch, ["generate", *argv, "--model", str(saved_dir)])
+        err = capsys.readouterr().err
+        assert rc == 2, (argv, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("justlmd generate: error: "), (argv, err)
+        assert re.search(message, lines[0]), (argv, message, err)
+        assert ".x." not in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.lrc", "file", "notes.wav"]  # nothing written
+
+
+def test_cli_npz_records_the_excerpt_for_export_and_edits(monkeypatch, tmp_path, files, saved_dir, capsys):
+    from lmd_dataset.motion import Motion, read_npz_metadata
+
+    out = tmp_path / "d.npz"
+    argv = ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--out", str(out)]
+    rc = _cli(
+        monkeypatch, [*argv, "--model", str(saved_dir), "--steps", "2", "--start", "1", "--duration", "2"]
+    )
+    assert rc == 0, capsys.readouterr().err
+    with np.load(out, allow_pickle=False) as data:  # AIST++ keys as before, plus one JSON string
+        assert {"smpl_poses", "smpl_trans", "smpl_scaling", "fps"} <= set(data.files)
+        assert data["smpl_poses"].shape == (60, 72)
+    assert Motion.load(out).num_frames == 60
+    meta = read_npz_metadata(out)
+    assert (meta["audio_start"], meta["duration"], meta["fps"]) == (1.0, 2.0, 30.0)
+    assert [(d["text"], d["start"], d["end"]) for d in meta["lyrics"]] == [
+        (ln.text, ln.start, ln.end)
+        for ln in LRC_LINES[:2]  # the lines sung in 1-3 s
+    ]
+    assert meta["seed"] == 0 and meta["steps"] == 2 and meta["lyrics_file"] == str(files["lrc"])
+    info = json.loads(capsys.readouterr().out)
+    assert info["lyric_lines"] == 2 and info["lyric_lines_outside"] == 1
+
+
+def test_cli_warnings_are_one_clear_line(monkeypatch, tmp_path, files, saved_dir, capsys):
+    late = tmp_path / "late.lrc"
+    late.write_text("[00:03.50] only at the end\n", encoding="utf-8")
+    argv = ["generate", str(files["song4"]), "--lyrics", str(late), "--out", str(tmp_path / "d.npz")]
+    rc = _cli(monkeypatch, [*argv, "--model", str(saved_dir), "--steps", "2", "--duration", "2"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    warned = [ln for ln in err.splitlines() if "warning" in ln]
+    assert warned == [
+        f"justlmd generate: warning: none of the 1 lyric line of {late} is sung in the excerpt 0.00-2.00 s "
+        "(the lyrics are sung from 3.50 to 4.00 s): the dance follows the music only; move the start or "
+        "check the lyrics' time stamps"
+    ], err
+    assert "UserWarning" not in err and "warnings.warn" not in err

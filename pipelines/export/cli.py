@@ -1,7 +1,12 @@
 """``justlmd export``: convert a motion file to a video, BVH, SMPL npz, EasyMocap JSON or glTF.
 
+An npz written by ``justlmd generate`` records where in the song its frame 0 is and the lyrics
+it danced to (``lmd_dataset.motion.read_npz_metadata``): the mp4 export plays the song from that
+point and shows those lyrics unless ``--audio-offset`` / ``--lyrics`` say otherwise.
+
 Examples::
 
+    justlmd export dance.npz --to mp4 --audio song.wav
     justlmd export dance.npz --to mp4 --audio song.wav --lyrics song.lrc --audio-offset first-lyric
     justlmd export smplfull.json --to bvh --out dance.bvh
     justlmd export dance.bvh --to glb
@@ -10,8 +15,11 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
+
+from ._common import check_destination
 
 FORMATS = ("mp4", "bvh", "npz", "json", "glb")
 _SUFFIX = {"mp4": ".mp4", "bvh": ".bvh", "npz": ".npz", "json": ".smplfull.json", "glb": ".glb"}
@@ -27,13 +35,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--audio", default=None, help="mp4 only: the song to mux in (any format ffmpeg/libsndfile reads)"
     )
     parser.add_argument(
-        "--lyrics", default=None, help="mp4 only: timed lyrics (LRC, SRT or JSON) shown as captions"
+        "--lyrics",
+        default=None,
+        help="mp4 only: timed lyrics (LRC, SRT or JSON) shown as captions (default: the lyrics "
+        "recorded in the npz by justlmd generate)",
     )
     parser.add_argument(
         "--audio-offset",
-        default="0",
+        default=None,
         help="mp4 only: song time in seconds at motion frame 0, or 'first-lyric' for the JustLMD "
-        "convention (frame 0 = the first LRC timestamp); default 0",
+        "convention (frame 0 = the first LRC timestamp); default: the audio start recorded in the "
+        "npz by justlmd generate, else 0",
     )
     parser.add_argument("--width", type=int, default=640, help="mp4 only: width in pixels (even)")
     parser.add_argument("--height", type=int, default=480, help="mp4 only: height in pixels (even)")
@@ -84,6 +96,28 @@ def _parse_offset(value: str, lyrics) -> float:
         ) from None
 
 
+def recorded_offset(meta: dict, src: Path) -> float | None:
+    """The audio start (s) that ``justlmd generate`` recorded in ``src``'s metadata, or None."""
+    if meta.get("audio_start") is None:
+        return None
+    value = meta["audio_start"]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{src}: the recorded audio_start must be a number of seconds, got {value!r}")
+    return float(value)
+
+
+def recorded_lyrics(meta: dict, src: Path):
+    """The lyric lines recorded in ``src``'s metadata (song time), or None."""
+    if not meta.get("lyrics"):
+        return None
+    from lmd_dataset.lyrics import lyrics_from_any
+
+    try:
+        return lyrics_from_any(meta["lyrics"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{src}: the recorded lyrics are not valid ({exc})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     src = Path(args.motion)
     fmt = args.fmt
@@ -91,13 +125,28 @@ def run(args: argparse.Namespace) -> int:
     if out.resolve() == src.resolve():
         raise ValueError(f"refusing to overwrite the input {src}; pass --out")
     if fmt != "mp4":
-        used = [flag for flag, v in (("--audio", args.audio), ("--lyrics", args.lyrics)) if v]
+        used = [
+            flag
+            for flag, v in (
+                ("--audio", args.audio),
+                ("--lyrics", args.lyrics),
+                ("--audio-offset", args.audio_offset),
+            )
+            if v is not None
+        ]
         if used:
             raise ValueError(f"{' and '.join(used)} only apply to --to mp4")
+    check_destination(out)  # before reading or rendering anything
     motion = load_motion(src)
+    meta: dict = {}
+    if src.suffix.lower() == ".npz" and fmt in ("npz", "mp4"):  # only these use it
+        from lmd_dataset.motion import read_npz_metadata
+
+        meta = read_npz_metadata(src)
     t0 = time.perf_counter()
+    note = ""
     if fmt == "npz":
-        motion.save_npz(out)
+        motion.save_npz(out, metadata=meta or None)
     elif fmt == "json":
         from lmd_dataset.easymocap import write_smplfull
 
@@ -118,7 +167,15 @@ def run(args: argparse.Namespace) -> int:
             from lmd_dataset.lyrics import read_lyrics
 
             lyrics = read_lyrics(Path(args.lyrics))
-        offset = _parse_offset(str(args.audio_offset), lyrics)
+        else:
+            lyrics = recorded_lyrics(meta, src)
+        if args.audio_offset is not None:
+            offset = _parse_offset(str(args.audio_offset), lyrics)
+        else:
+            recorded = recorded_offset(meta, src)
+            offset = 0.0 if recorded is None else recorded
+            if recorded is not None:
+                note = f"; song from {offset:.2f} s as recorded in {src.name}"
         render_video(
             out,
             motion,
@@ -131,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         )
     dt = time.perf_counter() - t0
     print(
-        f"wrote {out} ({fmt}, {motion.num_frames} frames at {motion.fps:g} fps, {motion.duration:.2f} s) in {dt:.1f} s"
+        f"wrote {out} ({fmt}, {motion.num_frames} frames at {motion.fps:g} fps, {motion.duration:.2f} s) "
+        f"in {dt:.1f} s{note}"
     )
     return 0
