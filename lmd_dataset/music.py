@@ -15,8 +15,10 @@ BEAT           1        one-hot of ``librosa.beat.beat_track`` on the envelope (
 
 **Recipes.** ``recipe="edge35"`` is the table above (the default, and what every checkpoint
 saved before recipes existed was trained on). ``recipe="beat41"`` appends six continuous,
-beat-aware columns computed from the *same* beat tracker, so a model sees where it is inside the
-beat and the bar instead of sparse one-hot beat frames:
+beat-aware columns, so a model sees where it is inside the beat and the bar instead of sparse
+one-hot beat frames. They come from a finer beat tracker (:func:`estimate_beat_grid`: 120 fps
+onset envelope, a starting tempo that does not favour 2:3 relatives of fast music), which
+also gives ``beat41``'s :data:`BEAT` column; the other 34 columns are ``edge35``'s exactly:
 
 =============  =======  =========================================================
 BEAT_PHASE     2        ``sin, cos`` of 2π × beat phase (0 on each tracked beat, linear
@@ -274,7 +276,8 @@ class BeatGrid:
     """Tracked beats of a song at 30 fps and the estimated bar position.
 
     Attributes:
-        beats: ``(B,) int64`` beat frames (frame ``f`` is centred at ``f / 30`` s), increasing.
+        beats: ``(B,) float64`` beat positions in 30 fps frames (fractional; frame ``f`` is
+            centred at ``f / 30`` s), increasing.
         downbeat: index in ``beats`` of the first downbeat (0..3): beats ``downbeat + 4 m`` start
             the bars.
         tempo: median tempo, beats per minute (0 when fewer than two beats were found).
@@ -359,23 +362,69 @@ def _downbeat_offset(y: np.ndarray, envelope: np.ndarray, beats: np.ndarray) -> 
     return int(np.argmax(per))
 
 
-def _grid(y: np.ndarray, envelope: np.ndarray, start_bpm: float | None, tightness: float) -> BeatGrid:
-    beats = _beats(envelope, start_bpm, tightness)
-    tempo = float(60.0 * FPS / np.median(np.diff(beats))) if beats.size >= 2 else 0.0
-    return BeatGrid(beats=beats, downbeat=_downbeat_offset(y, envelope, beats), tempo=tempo)
+TEMPO_RANGE = (60.0, 200.0)  # BPM searched by the beat41 tracker
 
 
-def estimate_beat_grid(
-    audio: np.ndarray, sr: int, start_bpm: float | None = None, tightness: float = 100.0
-) -> BeatGrid:
-    """Beats (the same tracker as the :data:`BEAT` column), median tempo and a downbeat estimate.
+def _fine_beats(y: np.ndarray, tightness: float) -> tuple[np.ndarray, float]:
+    """The ``beat41`` tracker: beat times (s, float64) and the tempo it tracked (BPM).
+
+    The same onset envelope and dynamic-programming tracker as EDGE's (:func:`_beats`), with
+    another starting tempo: the strongest periodicity between 60 and 200 BPM. librosa's default
+    log-normal prior around 120 BPM settles on a 2:3 relative of fast music (measured: 113 BPM
+    for 170 BPM rock songs), which no dance can lock to; only when the strongest periodicity
+    and the prior's choice are an octave apart does the one nearer 120 BPM win (an octave
+    error still leaves a dance on every other beat, or on every beat and the off-beat). A
+    4x finer onset envelope (hop 128) was tried and dropped: it made the tracker follow
+    hi-hat off-beats on MIDI songs.
+    """
+    import librosa
+    from scipy import stats
+
+    env = _envelope(y)
+    if not np.any(env > 0):
+        return np.zeros(0), 0.0
+    lo, hi = TEMPO_RANGE
+    strongest = float(
+        np.atleast_1d(
+            librosa.feature.tempo(
+                onset_envelope=env, sr=MUSIC_SR, hop_length=HOP, prior=stats.uniform(lo, hi - lo)
+            )
+        )[0]
+    )
+    moderate = float(np.atleast_1d(librosa.feature.tempo(onset_envelope=env, sr=MUSIC_SR, hop_length=HOP))[0])
+    bpm = strongest
+    if (
+        strongest > 0 and moderate > 0 and abs(abs(math.log2(strongest / moderate)) - 1.0) < 0.12
+    ):  # 30 fps lags: ~7 %
+        bpm = min((strongest, moderate), key=lambda b: abs(math.log2(b / 120.0)))
+    if not (math.isfinite(bpm) and bpm > 0):
+        bpm = 120.0
+    _, beats = librosa.beat.beat_track(
+        onset_envelope=env, sr=MUSIC_SR, hop_length=HOP, start_bpm=bpm, tightness=tightness, units="time"
+    )
+    beats = np.asarray(beats, dtype=np.float64)
+    tempo = float(60.0 / np.median(np.diff(beats))) if beats.size >= 2 else 0.0
+    return beats, tempo
+
+
+def _grid(y: np.ndarray, envelope: np.ndarray, tightness: float) -> BeatGrid:
+    times, tempo = _fine_beats(y, tightness)
+    frames = times * FPS
+    coarse = np.unique(np.round(frames).astype(np.int64))
+    down = _downbeat_offset(y, envelope, coarse) if coarse.size == frames.size else 0
+    return BeatGrid(beats=frames, downbeat=down, tempo=tempo)
+
+
+def estimate_beat_grid(audio: np.ndarray, sr: int, tightness: float = 100.0) -> BeatGrid:
+    """Beats, median tempo and a downbeat estimate: the grid the ``beat41`` recipe encodes
+    (:func:`_fine_beats`; not EDGE's tracker of the ``edge35`` :data:`BEAT` column).
 
     The downbeat is the beat phase (mod 4, i.e. 4/4 is assumed) whose beats carry the most
-    low-frequency onset strength plus chroma change. Beats are limited to
+    harmonic change plus low-frequency onset strength. Beats are limited to the audio's
     ``floor(duration * 30)`` frames.
     """
     y, total = _prepare(audio, sr)
-    g = _grid(y, _envelope(y), start_bpm, tightness)
+    g = _grid(y, _envelope(y), tightness)
     keep = g.beats < total
     return BeatGrid(beats=g.beats[keep], downbeat=g.downbeat if keep.sum() > g.downbeat else 0, tempo=g.tempo)
 
@@ -448,8 +497,9 @@ def music_features(
         beats = _beats(envelope, start_bpm, tightness)
         grid = None
     else:
-        grid = _grid(y, envelope, start_bpm, tightness)
-        beats = grid.beats
+        # start_bpm is EDGE's tracker's; the beat41 tracker picks its own starting tempo.
+        grid = _grid(y, envelope, tightness)
+        beats = np.unique(np.round(grid.beats).astype(np.int64))
     beat_onehot = np.zeros(n, dtype=np.float32)
     beat_onehot[beats[beats < n]] = 1.0
     cols = [envelope[:n, None], mfcc[:, :n].T, chroma[:, :n].T, peak_onehot[:, None], beat_onehot[:, None]]

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import inspect
 import math
+import numbers
 import os
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,11 +28,24 @@ from diffusers.utils.torch_utils import randn_tensor
 # model_index.json) only among modules already imported: import them with the pipeline.
 import lmd_dataset.normalizer  # noqa: F401
 import models.denoiser  # noqa: F401
+from lmd_dataset.foot_lock import lock_features
 from lmd_dataset.lyrics import LyricLine, lyrics_from_any
 from lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
 from lmd_dataset.music import MUSIC_DIM, load_audio, music_features_at
 from lmd_dataset.skeleton import FPS
 from models.sampling import Conditioning, predict_x0_guided, prepare_guidance
+
+from ._inputs import (
+    check_lyric_times,
+    check_number,
+    check_whole,
+    dtype_note,
+    lyrics_coverage_warning,
+    lyrics_source,
+    quiet_diffusers_dtype_warning,
+    resolve_device,
+)
+from ._inputs import warn as _warn
 
 OUTPUT_TYPES = ("smpl", "np", "pt", "joints", "features")
 MIN_AUDIO_SECONDS = 1.0
@@ -46,7 +59,9 @@ class LMDPipelineOutput(BaseOutput):
         poses: (N, T, 72) SMPL axis-angle, joint 0 = global orientation, y-up world.
         trans: (N, T, 3) pelvis position, metres, ground at y = 0.
         joints: (N, T, 24, 3) joint positions, metres.
-        features: (N, T, 151) motion features (de-normalised).
+        features: (N, T, 151) motion features (de-normalised); after the foot lock when it is on
+            (``foot_lock=True`` and output_type other than "features": the locked leg rotations,
+            the predicted contacts), so the SMPL fields decode exactly these features.
         fps: frames per second (30).
         lyrics: the lyric lines used, times in seconds on the audio's clock.
         start: audio time (s) of frame 0.
@@ -168,10 +183,28 @@ class LMDPipeline(DiffusionPipeline):
 
     def to(self, *args, **kwargs):
         """``DiffusionPipeline.to``; the normalisers stay float32 (their min/max in half precision
-        would shift the de-normalised motion by up to ~1 cm)."""
+        would shift the de-normalised motion by up to ~1 cm).
+
+        A device this machine lacks (``"cuda"`` on a CPU-only install, ``"mps"`` off a Mac, an
+        unknown name) is a ValueError naming it; float16 on the CPU gives one warning saying
+        what happens (instead of diffusers' per-module warnings that it "will fail")."""
+        device, dtype = kwargs.get("device"), kwargs.get("dtype")
+        for arg in args:
+            if isinstance(arg, torch.dtype):
+                dtype = arg
+            elif arg is not None:
+                device = arg
+        if device is not None:
+            resolve_device(device)
+        kwargs.setdefault("silence_dtype_warnings", True)
+        quiet_diffusers_dtype_warning()
         super().to(*args, **kwargs)
         self.normalizer.float()
         self.music_normalizer.float()
+        if device is not None or dtype is not None:
+            note = dtype_note(self.device, self.denoiser.dtype)
+            if note:
+                _warn(note)
         return self
 
     @property
@@ -185,11 +218,14 @@ class LMDPipeline(DiffusionPipeline):
         """Any supported audio input -> (mono float32 samples, sample rate, description).
 
         Accepts a path (wav/mp3/ogg/flac), a numpy array or torch tensor ((N,), (C, N) or
-        (N, C)) with ``sampling_rate``, or a ``{"array", "sampling_rate"}`` dict (``datasets``).
+        (N, C)) with ``sampling_rate``, or a ``{"array", "sampling_rate"}`` dict (``datasets``;
+        its optional ``"path"`` names the audio in messages).
         """
+        label = None
         if isinstance(audio, dict):
             if "array" not in audio or "sampling_rate" not in audio:
                 raise ValueError("an audio dict needs the keys 'array' and 'sampling_rate'")
+            label = audio.get("path")
             audio, sampling_rate = audio["array"], audio["sampling_rate"]
         if isinstance(audio, str | os.PathLike):
             y, sr = load_audio(audio)
@@ -214,20 +250,22 @@ class LMDPipeline(DiffusionPipeline):
                 raise ValueError(
                     f"audio contains NaN or infinite samples (first at {int(np.argmax(~np.isfinite(y)))})"
                 )
-            sr = int(sampling_rate)
-            if sr <= 0:
+            rate = check_number("sampling_rate", sampling_rate)
+            if rate <= 0:
                 raise ValueError(f"sampling_rate must be positive, got {sampling_rate}")
-            name = "audio array"
+            sr = check_whole("sampling_rate", sampling_rate, minimum=1)
+            name = str(label) if label else "audio array"
         seconds = y.shape[-1] / sr
         if seconds < MIN_AUDIO_SECONDS:
             raise ValueError(
                 f"{name} is {seconds:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed"
             )
-        if float(np.abs(y).max()) < 1e-4:
-            warnings.warn(
-                f"{name} is silent: the dance will follow the lyrics only", UserWarning, stacklevel=3
-            )
         return y, sr, name
+
+    @property
+    def music_recipe(self) -> str:
+        """The music-feature recipe of the denoiser (``lmd_dataset.music.MUSIC_RECIPES``)."""
+        return str(getattr(self.denoiser.config, "music_recipe", None) or "edge35")
 
     def encode_conditions(
         self, audio: np.ndarray, sr: int, lines: list[LyricLine], start: float, num_frames: int
@@ -235,9 +273,11 @@ class LMDPipeline(DiffusionPipeline):
         """Music features and frame-aligned lyric embeddings for frames ``[start, start + T/fps)``.
 
         Music features come from :func:`lmd_dataset.music.music_features_at` (whole track, then
-        sliced), exactly as the dataset builder computes them for training.
+        sliced), exactly as the dataset builder computes them for training, with the recipe
+        the denoiser was trained on (``denoiser.config.music_recipe``; ``edge35`` for models
+        saved before recipes existed).
         """
-        music = music_features_at(audio, sr, start, num_frames)
+        music = music_features_at(audio, sr, start, num_frames, recipe=self.music_recipe)
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
         music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
@@ -272,6 +312,7 @@ class LMDPipeline(DiffusionPipeline):
         window_batch_size: int = 16,
         callback_on_step_end: Callable | None = None,
         callback_on_step_end_tensor_inputs: list[str] | None = None,
+        foot_lock: bool = True,
     ) -> LMDPipelineOutput | tuple:
         """Generate dances for ``audio`` (and optional timed ``lyrics``).
 
@@ -294,13 +335,56 @@ class LMDPipeline(DiffusionPipeline):
             window_batch_size: windows per forward pass (memory bound).
             callback_on_step_end: ``fn(pipe, step, timestep, callback_kwargs) -> dict`` with
                 the tensors named in ``callback_on_step_end_tensor_inputs`` ("latents", "x0").
+            foot_lock: clean up foot sliding (default on): every foot the model itself marks as
+                in contact (its 4 contact channels) is held at a fixed world position by two-bone
+                leg IK, blended in and out smoothly (:func:`lmd_dataset.foot_lock.lock_features`).
+                Only hip, knee and ankle rotations change; ``trans`` does not. It applies to
+                every output type that returns motion ("smpl", "np", "pt", "joints"; there the
+                ``features`` field holds the locked motion, contact channels as predicted);
+                output_type "features" always returns the raw model output, unlocked. False
+                gives exactly the output of the pipeline without the lock.
+
+        Raises:
+            ValueError: naming the argument, before any work, for a number that is not finite
+                or out of range (``guidance_scale=nan``, ``eta < 0``, ...), a ``generator``
+                list whose length is not ``num_dances_per_prompt``, and bad audio or lyrics.
+
+        Warns:
+            :class:`pipelines._inputs.LMDWarning` (pointing at the caller's line): silent audio
+            in the excerpt (and what the dance then follows), lyrics none of whose lines is sung
+            in the excerpt (how many, and where they are), lyrics with no lines at all.
         """
         if output_type not in OUTPUT_TYPES:
             raise ValueError(f"output_type must be one of {OUTPUT_TYPES}, got {output_type!r}")
-        if num_inference_steps < 1:
-            raise ValueError(f"num_inference_steps must be >= 1, got {num_inference_steps}")
-        if num_dances_per_prompt < 1:
-            raise ValueError(f"num_dances_per_prompt must be >= 1, got {num_dances_per_prompt}")
+        # Every number is checked before any work: a NaN guidance would otherwise run the whole
+        # sampling and return NaN motion.
+        num_inference_steps = check_whole("num_inference_steps", num_inference_steps)
+        num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
+        window_batch_size = check_whole("window_batch_size", window_batch_size)
+        guidance_scale = check_number("guidance_scale", guidance_scale)
+        lyrics_guidance_scale = check_number("lyrics_guidance_scale", lyrics_guidance_scale)
+        eta = check_number("eta", eta, minimum=0.0)
+        start = check_number("start", start, unit=" of seconds")
+        if duration is not None:
+            if isinstance(duration, numbers.Real) and not math.isfinite(duration):
+                raise ValueError(f"duration must be positive and finite (seconds), got {duration}")
+            duration = check_number("duration", duration, positive=True, unit=" (seconds)")
+        if isinstance(generator, list | tuple):
+            if len(generator) != num_dances_per_prompt:
+                # diffusers' rule: one generator per sample, or a single one for all.
+                raise ValueError(
+                    f"generator is a list of {len(generator)} generators but num_dances_per_prompt="
+                    f"{num_dances_per_prompt}: pass one generator per dance, or a single generator"
+                )
+            generator = list(generator)
+        if not (
+            generator is None
+            or isinstance(generator, torch.Generator)
+            or (isinstance(generator, list) and all(isinstance(g, torch.Generator) for g in generator))
+        ):
+            raise TypeError(
+                f"generator must be a torch.Generator or a list of them, got {type(generator).__name__}"
+            )
         tensor_inputs = callback_on_step_end_tensor_inputs or ["latents"]
         for name in tensor_inputs:
             if name not in self._callback_tensor_inputs:
@@ -315,25 +399,31 @@ class LMDPipeline(DiffusionPipeline):
         if not duration > 0:  # also rejects NaN
             raise ValueError(f"duration must be positive, got {duration}")
         if start + duration > audio_seconds + 1e-6:
-            warnings.warn(
+            _warn(
                 f"start + duration = {start + duration:.2f} s runs past the end of {name} ({audio_seconds:.2f} s); "
-                "generating to the end of the audio",
-                UserWarning,
-                stacklevel=2,
+                "generating to the end of the audio"
             )
             duration = audio_seconds - start
         num_frames = int(math.floor(duration * FPS + 1e-6))
         if num_frames < FPS * MIN_AUDIO_SECONDS:
             raise ValueError(f"the excerpt is {duration:.2f} s; at least {MIN_AUDIO_SECONDS:.0f} s is needed")
         lines = lyrics_from_any(lyrics, duration=audio_seconds) if lyrics is not None else []
-        for i, ln in enumerate(lines, 1):
-            if ln.start < 0:
-                raise ValueError(f"lyric line {i} starts at a negative time ({ln.start:.3f} s): {ln.text!r}")
-            if ln.start >= audio_seconds:
-                raise ValueError(
-                    f"lyric line {i} starts at {ln.start:.3f} s, beyond the end of the audio "
-                    f"({audio_seconds:.2f} s): {ln.text!r}"
-                )
+        check_lyric_times(lines, audio_seconds)
+        end = start + num_frames / FPS
+        note = (
+            lyrics_coverage_warning(lines, start, end, lyrics_source(lyrics)) if lyrics is not None else None
+        )
+        if note:
+            _warn(note)
+        excerpt = y[..., int(start * sr) : int(math.ceil(end * sr))]
+        if float(np.abs(excerpt).max(initial=0.0)) < 1e-4:
+            if lyrics is None:
+                what = " and no lyrics were given: the dance follows neither music nor words"
+            elif note:
+                what = " and no lyric line is sung there: the dance follows neither music nor words"
+            else:
+                what = ": the dance will follow the lyrics only"
+            _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
 
         cond = self.encode_conditions(y, sr, lines, start, num_frames)
         x = self._denoise(
@@ -350,7 +440,9 @@ class LMDPipeline(DiffusionPipeline):
             tensor_inputs,
         )
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
-        end = start + num_frames / FPS
+        if foot_lock and output_type != "features":
+            # Driven by the model's own contact channels; output_type "features" stays raw.
+            feats = lock_features(feats)
         used = [ln for ln in lines if ln.end > start and ln.start < end]
         out = self._format(feats, output_type, used, start)
         self.maybe_free_model_hooks()
@@ -452,7 +544,10 @@ def _cat_conditions(conds: list[Conditioning]) -> Conditioning:
 
 
 def load_pipeline(path: str | Path, device: str | torch.device | None = None) -> LMDPipeline:
-    """``LMDPipeline.from_pretrained(path)`` in eval mode, on ``device`` when given."""
+    """``LMDPipeline.from_pretrained(path)`` in eval mode, on ``device`` when given (checked
+    before loading: ValueError naming a device this machine lacks)."""
+    if device is not None:
+        device = resolve_device(device)
     pipe = LMDPipeline.from_pretrained(str(path))
     pipe.denoiser.eval()
     if device is not None:

@@ -38,20 +38,26 @@ def test_recipe_widths_and_unknown_recipe():
         music_features(np.zeros(22050, np.float32), 22050, recipe="jukebox")
 
 
-def test_beat41_extends_edge35_exactly(clicks_120):
-    _, _, f35, f41 = clicks_120
+def test_beat41_extends_edge35(clicks_120):
+    """edge35's columns are kept exactly but for BEAT, which beat41 takes from its own tracker."""
+    _, clicks, f35, f41 = clicks_120
     assert f41.shape == (f35.shape[0], 41) and f41.dtype == np.float32
-    np.testing.assert_array_equal(f41[:, :35], f35)
+    np.testing.assert_array_equal(f41[:, : BEAT.start], f35[:, : BEAT.start])
     assert np.isfinite(f41).all()
+    beats = np.flatnonzero(f41[:, BEAT.start] > 0.5) / 30.0
+    # Each click has a tracked beat within a frame (the envelope's latency is ~15 ms).
+    d = np.array([np.min(np.abs(beats - c)) for c in clicks[1:-1]])
+    assert np.all(d <= 1.0 / 30 + 1e-9), d
 
 
 def test_beat_phase_is_zero_on_tracked_beats_and_continuous(clicks_120):
     _, _, _, f41 = clicks_120
     beats = np.flatnonzero(f41[:, BEAT.start] > 0.5)
     assert len(beats) >= 18
+    # BEAT marks the nearest frame of a fractional beat time: within half a frame of phase 0.
     s, c = f41[beats, BEAT_PHASE.start], f41[beats, BEAT_PHASE.start + 1]
-    np.testing.assert_allclose(s, 0.0, atol=1e-5)
-    np.testing.assert_allclose(c, 1.0, atol=1e-5)
+    assert np.all(np.abs(s) <= np.sin(2 * np.pi * 0.5 / 15) + 1e-4)
+    assert np.all(c > 0.97)
     # Half-way between two beats the phase is pi: cos = -1.
     mid = (beats[:-1] + beats[1:]) // 2
     assert np.all(f41[mid, BEAT_PHASE.start + 1] < -0.95)

@@ -1,0 +1,237 @@
+"""Benchmark: the foot-contact clean-up (``lmd_dataset.foot_lock``) on the bundled model.
+
+A few LMD-Synth songs (synthetic; seeds that are not the training set's, rendered in a temporary
+folder) are danced by the bundled pipeline with their timed lyrics, over the span the synth's own
+dance covers. Each generated dance is scored raw (``foot_lock=False``) and after the lock (the
+pipeline's default, here applied to the same raw features with
+:func:`lmd_dataset.foot_lock.lock_features`, which is exactly what ``LMDPipeline`` does), beside
+the synth's ground-truth dance raw and locked with its own velocity contacts:
+
+* foot sliding (``lmd_dataset.metrics.foot_sliding``): cm per planted frame (lower is better);
+* PFC (EDGE, ``lmd_dataset.metrics.physical_foot_contact``), mean over 5 s segments as
+  ``justlmd evaluate`` scores it (lower is better);
+* pop: the largest increase, over joints, of a joint's largest frame-to-frame displacement (cm;
+  0 = the lock made no joint faster than it ever was), and the increase of the dance's largest
+  frame-to-frame joint displacement (any joint: the fastest moment of the dance);
+* the share of frames the lock changed, and its runtime per song and per 30 s of dance (median
+  of ``--repeats`` calls, torch on ``--threads`` threads).
+
+    python benchmarks/bench_foot_lock.py                 # 3 songs of 30 s, DDIM 50 steps
+    python benchmarks/bench_foot_lock.py --quick         # 3 songs of 12 s, 10 steps
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
+SEGMENT = 150  # frames: the 5 s segments of justlmd evaluate
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.splitlines()[1:]),
+    )
+    p.add_argument("--model", type=Path, default=BUNDLED, help=f"pipeline folder (default {BUNDLED})")
+    p.add_argument("--songs", type=int, default=3, help="number of LMD-Synth songs (default 3)")
+    p.add_argument("--seconds", type=float, default=30.0, help="song length, seconds (default 30)")
+    p.add_argument("--seed", type=int, default=90300, help="synth seed of the first song (+1 per song)")
+    p.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    p.add_argument("--repeats", type=int, default=5, help="timed lock calls per song (median)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--quick", action="store_true", help="12 s songs, 10 steps, 3 timed calls")
+    p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "foot_lock.json")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.seconds, args.steps, args.repeats = 12.0, 10, 3
+    return args
+
+
+def segment_pfc(joints: np.ndarray) -> float:
+    """PFC averaged over the 5 s segments of a dance (a shorter dance: the whole clip)."""
+    from lmd_dataset.metrics import physical_foot_contact
+
+    n = joints.shape[0]
+    starts = range(0, n - SEGMENT + 1, SEGMENT) if n >= SEGMENT else [0]
+    return float(np.mean([physical_foot_contact(joints[s : s + min(SEGMENT, n)]) for s in starts]))
+
+
+def max_step(joints: np.ndarray) -> np.ndarray:
+    """(24,) each joint's largest frame-to-frame displacement, metres."""
+    return np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=0)
+
+
+def score(raw_joints: np.ndarray, joints: np.ndarray) -> dict:
+    from lmd_dataset.metrics import foot_sliding
+
+    return {
+        "foot_sliding_cm": foot_sliding(joints),
+        "pfc": segment_pfc(joints),
+        "pop_cm": float(max(0.0, (max_step(joints) - max_step(raw_joints)).max()) * 100.0),
+        "pop_fastest_cm": float(max(0.0, max_step(joints).max() - max_step(raw_joints).max()) * 100.0),
+    }
+
+
+def timed_lock(features: np.ndarray, repeats: int) -> tuple[np.ndarray, object, float]:
+    from lmd_dataset.foot_lock import lock_features
+
+    locked, info = lock_features(features, return_info=True)  # warm-up (and the result)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        lock_features(features)
+        times.append(time.perf_counter() - t)
+    return locked, info, statistics.median(times)
+
+
+def markdown_table(result: dict) -> str:
+    out = [
+        "| dance | foot sliding (cm / planted frame) | PFC | pop: any joint / fastest (cm) | frames changed "
+        "| lock ms (per 30 s) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for row in result["rows"]:
+        ms = "-" if row.get("lock_ms") is None else f"{row['lock_ms']:.1f} ({row['lock_ms_per_30s']:.1f})"
+        changed = "-" if row.get("changed") is None else f"{100 * row['changed']:.0f} %"
+        pop = "-" if row.get("pop_cm") is None else f"{row['pop_cm']:.2f} / {row['pop_fastest_cm']:.2f}"
+        out.append(
+            f"| {row['label']} | {row['foot_sliding_cm']:.3f} | {row['pfc']:.3f} | {pop} | {changed} | {ms} |"
+        )
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from lmd_dataset.motion import features_to_joints
+    from lmd_dataset.synth import music
+    from lmd_dataset.synth.generate import synthesize
+    from pipelines.pipeline_lmd import load_pipeline
+
+    if not (args.model / "model_index.json").is_file():
+        print(f"bench_foot_lock: no pipeline at {args.model}", file=sys.stderr)
+        return 2
+    pipe = load_pipeline(args.model)
+    pipe.set_progress_bar_config(disable=True)
+    per_song = []
+    with tempfile.TemporaryDirectory(prefix="justlmd-bench-footlock-") as tmp:
+        for k in range(args.songs):
+            seed = args.seed + k
+            song = synthesize(seed, args.seconds)
+            wav = music.render_song(song.plan, Path(tmp) / f"song{k}.wav")
+            lines = [(ln.text, ln.start, ln.end) for ln in song.lines]
+            frames = song.motion.num_frames
+            t = time.perf_counter()
+            raw = pipe(
+                str(wav),
+                lines,
+                start=float(song.dance.t0),
+                duration=frames / 30.0,
+                num_inference_steps=args.steps,
+                generator=torch.Generator().manual_seed(seed),
+                output_type="features",
+            ).features[0]
+            gen_s = time.perf_counter() - t
+            locked, info, lock_s = timed_lock(raw, args.repeats)
+            j_raw = features_to_joints(raw.astype(np.float64))
+            j_lock = features_to_joints(locked.astype(np.float64))
+            gt = song.motion.features()
+            gt_locked, gt_info, _ = timed_lock(gt, 1)
+            j_gt = features_to_joints(gt.astype(np.float64))
+            j_gt_lock = features_to_joints(gt_locked.astype(np.float64))
+            n = raw.shape[0]
+            per_song.append(
+                {
+                    "seed": seed,
+                    "frames": n,
+                    "generate_s": gen_s,
+                    "model": score(j_raw, j_raw),
+                    "model_locked": {
+                        **score(j_raw, j_lock),
+                        "changed": float(info.changed.any(axis=1).mean()),
+                        "lock_s": lock_s,
+                    },
+                    "ground_truth": score(j_gt, j_gt),
+                    "ground_truth_locked": {
+                        **score(j_gt, j_gt_lock),
+                        "changed": float(gt_info.changed.any(axis=1).mean()),
+                    },
+                    "model_contact_share": float(info.contact.mean()),
+                }
+            )
+            print(
+                f"song {k} (seed {seed}, {n} frames): generated in {gen_s:.1f} s, lock {1000 * lock_s:.1f} ms",
+                file=sys.stderr,
+            )
+
+    def mean(key: str, field: str):
+        vals = [s[key].get(field) for s in per_song]
+        return None if any(v is None for v in vals) else float(np.mean(vals))
+
+    frames = sum(s["frames"] for s in per_song)
+    lock_ms = 1000 * float(np.mean([s["model_locked"]["lock_s"] for s in per_song]))
+    rows = []
+    for key, label in (
+        ("model", "model, raw (`foot_lock=False`)"),
+        ("model_locked", "model, locked (default)"),
+        ("ground_truth", "ground truth (LMD-Synth)"),
+        ("ground_truth_locked", "ground truth, locked (own velocity contacts)"),
+    ):
+        row = {
+            "label": label,
+            "foot_sliding_cm": mean(key, "foot_sliding_cm"),
+            "pfc": mean(key, "pfc"),
+            "pop_cm": mean(key, "pop_cm") if key.endswith("locked") else None,
+            "pop_fastest_cm": mean(key, "pop_fastest_cm") if key.endswith("locked") else None,
+            "changed": mean(key, "changed"),
+            "lock_ms": lock_ms if key == "model_locked" else None,
+        }
+        if key == "model_locked":
+            row["lock_ms_per_30s"] = lock_ms * 900.0 / (frames / len(per_song))
+            row["pop_cm_max"] = float(max(s[key]["pop_cm"] for s in per_song))
+        rows.append(row)
+    result = {
+        "benchmark": "foot_lock",
+        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"platform": platform.platform(), "python": platform.python_version()},
+        "torch_threads": args.threads,
+        "model": str(args.model),
+        "songs": args.songs,
+        "song_seconds": args.seconds,
+        "seed": args.seed,
+        "steps": args.steps,
+        "rows": rows,
+        "per_song": per_song,
+        "command": "python benchmarks/bench_foot_lock.py" + (" --quick" if args.quick else ""),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(markdown_table(result))
+    print(
+        f"\n{args.songs} LMD-Synth songs (seeds {args.seed}..{args.seed + args.songs - 1}, "
+        f"~{args.seconds:g} s), DDIM {args.steps} steps, {frames} frames in all; "
+        f"lock timed on {args.threads} torch thread(s). Results: {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
