@@ -703,7 +703,7 @@ def model_card(
             else "See the dataset's card for what the training data covers."
         ),
         "- A small model trained briefly on a CPU; quality is far below published models trained on GPUs.",
-        "- Music features are the 35-d librosa baseline (no Jukebox).",
+        f"- Music features: recipe `{cfg.data.music_recipe}` (`lmd_dataset.music`; librosa, no Jukebox).",
         "",
     ]
     return "\n".join(lines)
