@@ -181,8 +181,10 @@ def _fit_floor(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         coef, *_ = np.linalg.lstsq(A, p[:, 1], rcond=None)
         slope = dirs @ coef[:-1] if dirs.shape[1] else np.zeros(2)
         res = points[:, 1] - (points[:, [0, 2]] - p[:, [0, 2]].mean(0)) @ slope - coef[-1]
-        sigma = 1.4826 * np.median(np.abs(res[keep])) + 1e-9
-        keep = np.abs(res) < 2.5 * sigma + 1e-6
+        # A 2 mm floor on sigma: on exact (synthetic) contacts the robust sigma is ~0.1 mm and
+        # trimming at 2.5 sigma would keep a few bunched points that no longer fix the tilt.
+        sigma = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.002)
+        keep = np.abs(res) < 2.5 * sigma
     normal = np.array([-slope[0], 1.0, -slope[1]])
     return normal / np.linalg.norm(normal), slope
 

@@ -180,7 +180,8 @@ def test_gestures_own_output_vs_shuffled(songs: list[dict]) -> None:
     assert n_lines >= 8
     assert sum(accs) / n_lines >= 0.95
     # Shuffled: the same motion with the gestures of the keyword lines permuted (chance is about
-    # 1/8) and with the other song's lines laid over it.
+    # 1/len(KEYWORDS) plus the lines a permutation leaves alone) and with the other song's lines
+    # laid over it.
     rng = np.random.default_rng(0)
     shuffled = []
     for s in songs:
@@ -229,7 +230,7 @@ def test_joint_limits(songs: list[dict]) -> None:
         elbow = np.degrees(np.linalg.norm(poses[:, [18, 19]], axis=-1))
         assert elbow.max() < 150.0
         hip = np.degrees(np.linalg.norm(poses[:, [1, 2]], axis=-1))
-        assert hip.max() < 110.0
+        assert hip.max() < 120.0  # high knees ("step") flex the hip up to ~115 deg
         joints = s["joints"]
         assert (joints[:, :, 1] > -0.02).all()  # nothing below the floor
         bone = np.linalg.norm(joints[:, 15] - joints[:, 12], axis=-1)
@@ -237,35 +238,55 @@ def test_joint_limits(songs: list[dict]) -> None:
 
 
 def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
-    """Joint-speed minima sit on the beats: raw speed (lightly smoothed) has a local minimum
-    within 2 frames of most beats, and the BAS of the metrics module is high."""
-    from scipy.ndimage import gaussian_filter1d
-    from scipy.signal import argrelextrema
+    """Joint-speed minima sit on the beats: most motion beats (σ = 5 smoothed speed minima, the
+    metrics' definition) are within 3 frames of an accent beat (every beat, or every other beat
+    in half time above ``HALF_TIME_BPM``), most accent beats have one, the BAS of the metrics
+    module is high, and the beat lock (PLV of the motion beats' phases in the beat grid) is high
+    against the song's own beats and low against the other song's."""
+    from lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
+    from lmd_dataset.synth.dance import HALF_TIME_BPM
 
-    from lmd_dataset.metrics import beat_align_score
-
-    for s in songs:
+    grids = [(np.asarray(s["truth"]["beats"]) - s["truth"]["t0"]) * 30 for s in songs]
+    for i, s in enumerate(songs):
         t, j = s["truth"], s["joints"]
-        speed = gaussian_filter1d(np.linalg.norm(np.diff(j, axis=0), axis=-1).mean(axis=1), 1.0)
-        minima = argrelextrema(speed, np.less_equal, order=2)[0]
-        beats = (np.asarray(t["beats"]) - t["t0"]) * 30
-        beats = beats[(beats > 3) & (beats < len(speed) - 3)]
-        hit = np.abs(beats[:, None] - minima[None, :]).min(axis=1) <= 2
-        assert hit.mean() >= 0.9, hit.mean()
-        assert beat_align_score(j, beats, direction="motion") > 0.7
+        mb = motion_beat_frames(j).astype(np.float64)
+        beats = grids[i]
+        every = 1 if t["tempo"] <= HALF_TIME_BPM else 2
+        accent = beats[np.arange(len(beats)) % every == 0]
+        accent = accent[(accent > 10) & (accent < len(j) - 10)]
+        on_beat = np.abs(mb[:, None] - accent[None, :]).min(axis=1) <= 3
+        assert on_beat.mean() >= 0.75, on_beat.mean()
+        found = np.abs(accent[:, None] - mb[None, :]).min(axis=1) <= 3
+        assert found.mean() >= 0.6, found.mean()
+        inside = beats[(beats > 3) & (beats < len(j) - 3)]
+        assert beat_align_score(j, inside, direction="motion") > 0.7
         # Shifted by half a beat, the same motion aligns far worse.
         half = 30 * 30.0 / t["tempo"]
-        assert beat_align_score(j, beats + half, direction="motion") < beat_align_score(
-            j, beats, direction="motion"
+        assert beat_align_score(j, inside + half, direction="motion") < beat_align_score(
+            j, inside, direction="motion"
         )
+        own, other = beat_lock(j, beats), beat_lock(j, grids[1 - i])
+        assert own >= 0.6 and own >= 2.5 * other, (own, other)
 
 
 def test_keywords_and_vocabulary() -> None:
-    assert len(KEYWORDS) >= 8
+    from lmd_dataset.synth.lyrics import GESTURE_DESCRIPTIONS, KEYWORD_TEMPLATES
+
+    assert len(KEYWORDS) >= 16 and len(set(KEYWORDS)) == len(KEYWORDS)
+    assert KEYWORDS[:8] == ("up", "down", "clap", "wave", "point", "no", "fly", "left")  # class ids kept
+    assert set(GESTURE_DESCRIPTIONS) == set(KEYWORD_TEMPLATES) == set(KEYWORDS)
+    assert set(KEYWORD_FORMS.values()) == set(KEYWORDS)
     assert keyword_of("Put your hands UP!") == "up"
     assert keyword_of("everybody clapping now") == "clap"
     assert keyword_of("we dance tonight") is None
     assert keyword_of("uptown") is None  # whole words only
+    # Synonyms map to one gesture class.
+    for text, kw in (("spin me round", "turn"), ("turn around", "turn"), ("spinning", "turn"),
+                     ("hit the floor", "drop"), ("run to you", "step"), ("walk with me", "step"),
+                     ("I love you", "heart"), ("my heart", "heart"), ("so high", "up"),
+                     ("jumping", "jump"), ("shake it", "shake"), ("don't stop", "stop"),
+                     ("come back", "back"), ("to the right", "right")):  # fmt: skip
+        assert keyword_of(text) == kw, text
     rng = np.random.default_rng(1)
     for _ in range(300):
         assert keyword_of(filler_line(rng)) is None
@@ -273,7 +294,7 @@ def test_keywords_and_vocabulary() -> None:
         for _ in range(20):
             line = keyword_line(kw, rng)
             assert keyword_of(line) == kw
-            assert sum(w in KEYWORD_FORMS for w in line.lower().split()) >= 1
+            assert {KEYWORD_FORMS[w] for w in line.lower().split() if w in KEYWORD_FORMS} == {kw}
 
 
 def test_detectors_on_bad_input_and_no_keywords() -> None:

@@ -1,41 +1,61 @@
 """LMD-Synth dance: SMPL motion (30 fps, y-up, ground at y = 0) that dances to a planned song.
 
-How it is built (all times on the song's beat grid, see ``lmd_dataset.synth.music``):
+How it is built (all times on the song's beat grid, ``SongPlan.beat_phase``: exact for MIDI
+songs, estimated and not uniform for recordings; see ``lmd_dataset.synth.music``):
 
 * **Timing.** Every frame has a beat phase ``phi`` (beats since beat 0). The whole body moves on a
   *warped* phase ``phi_w = floor(phi) + e(frac(phi))`` where ``e`` eases in and out of each beat
   (a per-song mix of linear and smootherstep): all joints slow down on the beat and move fastest
   between beats, so the local minima of joint speed (the "motion beats") fall on the music's beats.
-* **Legs.** A repertoire of 2-bar moves (bounce, sway, step-touch, knee lifts, kicks, march,
-  grapevine-ish side steps, jumping jacks, a stepping turn) gives, for every beat, where each
-  foot is planted (or held in the air), how the weight is shared and how deep the knees dip.
-  Feet travel between beats on an eased arc and land on the beat; a planted foot does not move
-  at all. The pelvis follows the weight and dips on every beat (knee bends whose bottoms are on
-  the beats). Analytic two-bone IK on the exact skeleton offsets solves hip and knee so each
-  ankle sits exactly on its target (the pelvis is lowered where a target would be out of
-  reach), and the ankle keeps the foot flat and pointing where it was planted, so planted feet
-  do not slide. Between phrases the dancer may travel to another spot of the stage (alternately
-  front and back), which also gives the floor fit of a tilted camera something to fit.
+  Above ``HALF_TIME_BPM`` (125) the groove goes to half time: the warp, the arm keys and the
+  steps run over pairs of beats (a "tick" of 2 beats), so the motion beats are every other beat
+  and stay far enough apart to survive the σ = 5 frames smoothing of the beat metrics; the
+  knees still bend on every beat.
+* **Legs.** A repertoire of 8-step moves (bounce, sway, step-touch, knee lifts, kicks, march in
+  place, grapevine-ish side steps, small jumping jacks, a slow 4-bar stepping turn up to 120
+  BPM) gives, for every tick, where each foot is planted (or held in the air), how the weight
+  is shared and how deep the knees dip. Feet travel between ticks on an eased arc (also when
+  stepping in place) and land on the beat; a planted foot does not move at all; both feet leave
+  the floor only in jumps (airborne mid-tick, landing before the beat). The pelvis follows the
+  weight and dips on every beat (knee bends whose bottoms are on the beats). Analytic two-bone
+  IK on the exact skeleton offsets solves hip and knee so each ankle sits exactly on its target
+  (the pelvis is lowered where a target would be out of reach), and the ankle keeps the foot
+  flat and pointing where it was planted, so planted feet do not slide. Every 2-bar phrase of a
+  stepping move the dancer may travel to another spot of the stage (alternately front and
+  back), which also gives the floor fit of a tilted camera something to fit.
+* **Energy.** The loudness per beat (``SongPlan.energy_at_beats`` for recordings; for MIDI songs,
+  which have none, the section's level: choruses loud, intro/outro soft) scales the knee dips,
+  the step sizes and lifts, and the arms' excursion from rest (x0.45 when silent, x1.0 at 0.7,
+  up to x1.25 at full loudness; lifts stay capped below the gesture detectors' thresholds).
 * **Upper body.** Arm patterns (swings, pumps, side sways, elbow grooves, hands on hips,
-  shimmies) and spine/head grooves are key poses on the beats, interpolated by Catmull-Rom
-  splines in the warped phase. During a lyric line with a gesture keyword the upper body
-  performs that gesture (:func:`gesture_keys`; "down" also tips the pelvis forward) for the
-  line's whole duration, blended in and out over ``BLEND_FRAMES`` frames centred on the line's
-  boundaries; the legs keep dancing (no turns under gesture lines).
+  shimmies), drawn per section so the styling changes with the sections, and spine/head grooves
+  are key poses on the beats (every other beat in half time), interpolated by Catmull-Rom
+  splines in the warped phase.
+* **Gestures.** During a lyric line with a gesture keyword the dancer performs that gesture
+  (:func:`gesture_keys`) for the line's whole duration, blended in over the beat (tick) before
+  the line and out over its last one, in the warped phase, so the blends too are still on the
+  beats. Arm gestures leave the legs dancing (no base turns under gesture lines). Whole-body
+  gestures (``BODY_GESTURES``) take over the legs for the line's ticks: "jump" jumps with both
+  feet (``JUMP_HEIGHT``) on every tick (every other beat above 120 BPM); "turn" steps a quarter
+  turn per tick (full spins, ending facing front); "step" marches with high knees
+  (``HIGH_KNEE``) while travelling to the other half of the stage; "drop" squats
+  (``SQUAT_DEPTH``); "back" steps back and leans back (``BACK_LEAN_DEG``); "shake" twists the
+  chest against the hips at ~6 Hz (``SHIMMY_DEG``); "stop" freezes the legs (small knee pulses
+  only). "down" also tips the pelvis forward.
 * **Variation.** Each song draws a style: stance, step sizes, bounce depth, arm amplitude and
   elbow bend, the easing sharpness, lean, the moves and arm patterns per section (repeated
   sections repeat their choreography), gesture pose jitter, and slow "breathing" noise.
 
-Joint angles stay in human ranges (knee 0-130 deg of flexion, elbow 0-150 deg). Arms are posed
-in the chest's frame (x left, y up, z forward) by direction (:class:`Arm`) or by where the wrist
-should be (:func:`reach`).
+Joint angles stay in human ranges (knee 0-130 deg of flexion, hip below 120 deg, elbow 0-150
+deg). Arms are posed in the chest's frame (x left, y up, z forward) by direction (:class:`Arm`)
+or by where the wrist should be (:func:`reach`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -52,8 +72,13 @@ from ..skeleton import FPS, NUM_JOINTS, REST_OFFSETS
 from .lyrics import SynthLine
 from .music import SongPlan
 
-BLEND_FRAMES = 6  # gesture blend in/out, centred on the line boundary
 HIP_FLEX_DOWN = 35.0  # degrees the pelvis tips forward for "down" (the spine bends the rest)
+BACK_LEAN_DEG = 20.0  # degrees the spine leans back for "back"
+BODY_GESTURES = ("jump", "turn", "drop", "step", "shake", "stop", "back")  # legs/root change too
+SQUAT_DEPTH = 0.27  # metres the pelvis sinks for "drop"
+JUMP_HEIGHT = 0.13  # metres both feet leave the floor for "jump" (base-dance hops stay <= 0.04)
+HIGH_KNEE = 0.26  # metres the stepping foot's ankle rises for "step" (base-dance lifts <= 0.14)
+SHIMMY_DEG = 9.0  # chest twist amplitude of "shake", degrees (the pelvis counters 40 %)
 ANKLE_HEIGHT = 0.085  # ankle joint above the floor with the foot flat (toe joint ~2.5 cm up)
 
 # Joint indices
@@ -419,6 +444,70 @@ def gesture_keys(gesture: str, jitter: np.ndarray, amp: float = 1.0) -> list[Upp
             neck=(-4, 0, 30),
         )
         return [k0, k1]
+    if gesture == "right":
+        return [mirror_pose(k) for k in gesture_keys("left", jitter * np.array([1, 1, 1, 1, 1, 1]), amp)]
+    if gesture == "jump":
+        # Fists pumping at the sides: elbows bent, forearms forward, up on one beat, down on the next.
+        hint = (1, -0.3, -0.3)
+        lo = UpperPose(reach("L", (0.24 + 0.02 * j[0], -0.36, 0.22), hint), reach("R", (-0.24 - 0.02 * j[0], -0.36, 0.22), (-1, -0.3, -0.3)),
+                       spine=(4, 0, 0), neck=(6, 0, 0), collars=-2)  # fmt: skip
+        hi = UpperPose(reach("L", (0.25, -0.22 + 0.04 * amp, 0.24), hint), reach("R", (-0.25, -0.22 + 0.04 * amp, 0.24), (-1, -0.3, -0.3)),
+                       spine=(-2, 0, 0), neck=(-4, 0, 0), collars=8)  # fmt: skip
+        return [lo, hi]
+    if gesture == "turn":
+        # Arms held low and a little out while the body spins.
+        y = -0.42 + 0.03 * j[0]
+        k0 = UpperPose(reach("L", (0.33, y, 0.12), (1, 0, -0.3)), reach("R", (-0.33, y, 0.12), (-1, 0, -0.3)),
+                       spine=(2, 0, 0), neck=(4, 0, 0))  # fmt: skip
+        k1 = UpperPose(reach("L", (0.35, y + 0.04 * amp, 0.10), (1, 0, -0.3)), reach("R", (-0.35, y + 0.04 * amp, 0.10), (-1, 0, -0.3)),
+                       spine=(0, 0, 0), neck=(0, 0, 0), collars=4)  # fmt: skip
+        return [k0, k1]
+    if gesture == "drop":
+        # Hands on the knees of the squatting legs (the legs code lowers the pelvis).
+        y = -0.40 + 0.02 * j[0]
+        k0 = UpperPose(reach("L", (0.17, y, 0.30), (1, 0, -0.4)), reach("R", (-0.17, y, 0.30), (-1, 0, -0.4)),
+                       spine=(6, 0, 0), neck=(-8, 0, 0))  # fmt: skip
+        k1 = UpperPose(reach("L", (0.18, y + 0.03 * amp, 0.28), (1, 0, -0.4)), reach("R", (-0.18, y + 0.03 * amp, 0.28), (-1, 0, -0.4)),
+                       spine=(3, 0, 0), neck=(-10, 0, 0))  # fmt: skip
+        return [k0, k1]
+    if gesture == "step":
+        # Arms swinging opposite to the high-knee steps (the right arm forward with the left knee).
+        fwd = Arm((0.10, -0.85, 0.55 * max(amp, 0.7)), 75.0 + 8 * j[1], (0, 1, 0.3))
+        back = Arm((0.10, -0.95, -0.35), 30.0, (0, 0, 1))
+        k0 = UpperPose(back, _mirror_arm(fwd), spine=(3, 0, 6), neck=(4, 0, 0))
+        return [k0, mirror_pose(k0)]
+    if gesture == "shake":
+        # Elbows bent low at the sides; the shimmy itself is added by the dance (fast chest twist).
+        y = -0.40 + 0.03 * j[0]
+        k0 = UpperPose(reach("L", (0.30, y, 0.20), (1, -0.5, -0.2)), reach("R", (-0.30, y, 0.20), (-1, -0.5, -0.2)),
+                       spine=(4, 0, 0), neck=(4, 0, 0), collars=6)  # fmt: skip
+        k1 = UpperPose(reach("L", (0.31, y + 0.02, 0.18), (1, -0.5, -0.2)), reach("R", (-0.31, y + 0.02, 0.18), (-1, -0.5, -0.2)),
+                       spine=(2, 0, 0), neck=(0, 0, 0), collars=10)  # fmt: skip
+        return [k0, k1]
+    if gesture == "stop":
+        # Both hands pushed forward at shoulder height, palms out (wrists bent back), a small push
+        # on every beat; the legs freeze (see choreograph).
+        x, y = 0.17 + 0.02 * j[0], 0.0 + 0.03 * j[1]
+        k0 = UpperPose(reach("L", (x, y, 0.47), (1, -1, 0), -55), reach("R", (-x, y, 0.47), (-1, -1, 0), -55),
+                       spine=(2, 0, 0), neck=(0, 0, 0))  # fmt: skip
+        k1 = UpperPose(reach("L", (x, y, 0.43), (1, -1, 0), -50), reach("R", (-x, y, 0.43), (-1, -1, 0), -50),
+                       spine=(0, 0, 0), neck=(-3, 0, 0))  # fmt: skip
+        return [k0, k1]
+    if gesture == "heart":
+        # Both hands on the heart (the left chest), pulsing toward it on the beat.
+        y = -0.17 + 0.02 * j[0]
+        k0 = UpperPose(reach("L", (0.13, y, 0.10), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.11), (-1, -1, 0)),
+                       spine=(2, 0, 4), neck=(6, 4, 0))  # fmt: skip
+        k1 = UpperPose(reach("L", (0.13, y, 0.13), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.14), (-1, -1, 0)),
+                       spine=(-2, 0, 4), neck=(2, 4, 0))  # fmt: skip
+        return [k0, k1]
+    if gesture == "back":
+        # Arms low and a little back; the legs step back and the torso leans back (choreograph).
+        a = Arm((0.18 + 0.03 * j[0], -0.95, -0.30), 20.0, (0, 0, 1))
+        k0 = UpperPose(a, _mirror_arm(a), spine=(-BACK_LEAN_DEG, 0, 0), neck=(8, 0, 0))
+        a1 = Arm((0.20, -0.95, -0.22 - 0.06 * amp), 25.0, (0, 0, 1))
+        k1 = UpperPose(a1, _mirror_arm(a1), spine=(-BACK_LEAN_DEG + 4, 0, 0), neck=(6, 0, 0))
+        return [k0, k1]
     raise ValueError(f"unknown gesture {gesture!r}")
 
 
@@ -431,10 +520,13 @@ class Step:
     """What happens on one beat of a leg move (positions in the dancer frame: x left, z forward).
 
     ``foot``: "L", "R", "B" (both: a jump, ``to`` for the left foot and ``to_r`` for the right)
-    or None (no foot moves); ``to``: target (x, z) of that foot; ``air``: height the foot is held
-    at on the beat (0 = planted); ``arc``: lift height while travelling (for a jump, the flight
-    height of the whole body); ``weight``: share of the body over the left foot on the beat;
-    ``bounce``: knee-dip factor; ``turn``: heading change over this beat, degrees.
+    or None (no foot moves); ``to``: target (x, z) of that foot, metres; ``air``: height (m) the
+    foot is held at on the beat (0 = planted); ``arc``: lift height (m) of a stepping foot at
+    mid-step, also for a step in place (for a jump, the flight height of the whole body, airborne
+    for at most ``JUMP_AIR_S`` before landing on the beat); ``weight``: share of the body over the
+    left foot on the beat; ``bounce``: knee-dip factor; ``turn``: heading change over this beat,
+    degrees; ``lead``: how far (share of ``turn``) a turning step's foot points ahead of the new
+    heading; ``fwd``: forward swing (m) of a stepping foot at mid-step (high knees).
     """
 
     foot: str | None = None
@@ -445,6 +537,8 @@ class Step:
     bounce: float = 1.0
     turn: float = 0.0
     to_r: tuple[float, float] = (0.0, 0.0)
+    lead: float = 0.5
+    fwd: float = 0.0
 
 
 LEG_MOVES = ("bounce", "sway", "step_touch", "knee_lift", "kick", "march", "grapevine", "jack", "turn")
@@ -514,7 +608,7 @@ def leg_move(name: str, st: DanceStyle) -> list[Step]:
     if name == "jack":
         # Jumping jacks with the legs only: jump the feet apart, jump them together, twice; then
         # a bar of bounces to breathe.
-        o, h = 0.12 + 0.3 * (w - 0.11), 0.05 + 0.3 * (arc - 0.05)
+        o, h = 0.12 + 0.3 * (w - 0.11), 0.025 + 0.3 * (arc - 0.05)
         apart = Step("B", (w + o, 0.0), arc=h, bounce=0.6, to_r=(-w - o, 0.0))
         home = Step("B", (w, 0.0), arc=h, bounce=1.0, to_r=(-w, 0.0))
         return [apart, home, apart, home] + [Step(weight=0.42 if k % 2 == 0 else 0.58) for k in range(4)]
@@ -533,11 +627,11 @@ def mirror_move(steps: list[Step]) -> list[Step]:
     out = []
     for st in steps:
         if st.foot == "B":
-            out.append(Step("B", (-st.to_r[0], st.to_r[1]), st.air, st.arc, 1.0 - st.weight, st.bounce, -st.turn,
-                            (-st.to[0], st.to[1])))  # fmt: skip
+            out.append(replace(st, to=(-st.to_r[0], st.to_r[1]), to_r=(-st.to[0], st.to[1]),
+                               weight=1.0 - st.weight, turn=-st.turn))  # fmt: skip
         else:
-            out.append(Step({"L": "R", "R": "L", None: None}[st.foot], (-st.to[0], st.to[1]), st.air, st.arc,
-                            1.0 - st.weight, st.bounce, -st.turn))  # fmt: skip
+            out.append(replace(st, foot={"L": "R", "R": "L", None: None}[st.foot], to=(-st.to[0], st.to[1]),
+                               weight=1.0 - st.weight, turn=-st.turn))  # fmt: skip
     return out
 
 
@@ -553,7 +647,7 @@ class DanceStyle:
     step_c: float = 0.18  # step-touch half travel
     side_step: float = 0.22  # grapevine step
     arc: float = 0.07  # foot lift while stepping
-    knee_lift: float = 0.24  # foot height of a knee lift
+    knee_lift: float = 0.12  # foot height of a knee lift (below the "step" gesture's high knees)
     bounce: float = 0.035  # pelvis dip on the beat
     stand: float = 0.035  # how far below a straight-leg height the pelvis stands
     ease: float = 0.7  # 0 = even speed, 1 = full stop on every beat
@@ -575,7 +669,7 @@ def draw_style(rng: np.random.Generator, plan: SongPlan) -> DanceStyle:
         step_c=float(rng.uniform(0.14, 0.2 if fast else 0.24)),
         side_step=float(rng.uniform(0.16, 0.2 if fast else 0.26)),
         arc=float(rng.uniform(0.05, 0.09)),
-        knee_lift=float(rng.uniform(0.18, 0.28 if fast else 0.32)),
+        knee_lift=float(rng.uniform(0.10, 0.14)),
         bounce=float(rng.uniform(0.02, 0.05)),
         stand=float(rng.uniform(0.025, 0.05)),
         ease=float(rng.uniform(0.55, 0.85)),
@@ -723,6 +817,105 @@ class DanceResult:
     bar_moves: list
 
 
+HALF_TIME_BPM = 125.0  # above this the groove's main accent falls on every other beat
+# Above this the strokes are sharper (smootherstep of the easing, feet on a double smootherstep):
+# beats (or ticks) shorter than ~0.7 s need a deep, narrow speed dip on the beat to survive the
+# metrics' σ = 5 frames smoothing; slower songs keep the softer, more continuous groove.
+SHARP_BPM = 85.0
+JUMP_AIR_S = 0.32  # seconds a jump is airborne at most (mid-beat: it lands before the beat)
+SECTION_ENERGY = {"intro": 0.55, "verse": 0.7, "chorus": 0.9, "bridge": 0.65, "outro": 0.55}
+BASE_TURN_MAX_BPM = 120.0  # no base-dance turns above this tempo (they would spin too fast)
+
+
+def _accent_cycle(tempo: float) -> int:
+    """Beats per cycle of the body's main accent: 1 up to ``HALF_TIME_BPM``, else 2 (half
+    time), so the motion beats (joint-speed minima after the metrics' σ = 5 frames smoothing)
+    stay at least ~14 frames apart and survive it. (A 4-beat upper-body accent at the fastest
+    tempos was tried: it fights the legs' 2-beat steps and locks worse.)"""
+    return 1 if tempo <= HALF_TIME_BPM else 2
+
+
+def _beat_energy(plan: SongPlan, beats: np.ndarray, bar_of_section: dict) -> np.ndarray:
+    """Loudness (0..1) at beat indices ``beats``: the recording's measured energy, or for MIDI
+    songs (no measurement) the section's level, which follows the renderer's velocities."""
+    beats = np.asarray(beats, dtype=np.float64)
+    if plan.energy is not None:
+        return np.clip(plan.energy_at_beats(beats), 0.0, 1.0)
+    out = np.full(beats.shape, 0.7)
+    for i, k in enumerate(beats.reshape(-1)):
+        sec = bar_of_section.get(int(max(k - 1e-6, 0) // 4))
+        if sec is not None:
+            out.reshape(-1)[i] = SECTION_ENERGY.get(sec[0].name, 0.7)
+    return out
+
+
+def _gain(energy: np.ndarray) -> np.ndarray:
+    """How big the dancer moves for a loudness (0..1): 0.45 when silent, 1.0 at 0.7 (a MIDI
+    verse), 1.25 at full loudness, piecewise linear."""
+    e = np.clip(np.asarray(energy, dtype=np.float64), 0.0, 1.0)
+    return np.where(e <= 0.7, 0.45 + 0.55 * e / 0.7, 1.0 + 0.25 * (e - 0.7) / 0.3)
+
+
+def _scaled_style(st: DanceStyle, g: float) -> DanceStyle:
+    """The style with its step sizes scaled by an energy gain ``g`` (lifts capped below the
+    thresholds of the "jump" and "step" gesture detectors)."""
+    return replace(
+        st, step_c=st.step_c * g, side_step=st.side_step * g, arc=min(st.arc * g, 0.10),
+        knee_lift=min(st.knee_lift * g, 0.14),
+    )  # fmt: skip
+
+
+def _stage_spot(i: int, rng: np.random.Generator) -> np.ndarray:
+    """The ``i``-th spot the dancer travels to, (x, z) metres from the centre of the stage: the
+    quarters round the stage (front left, front right, back right, back left; one coordinate
+    changes side per move, so a move travels at most ~0.45 m), 0.1-0.22 m across and
+    0.16-0.22 m deep."""
+    sx, sz = ((1, 1), (-1, 1), (-1, -1), (1, -1))[i % 4]
+    return np.array([sx * rng.uniform(0.10, 0.22), sz * rng.uniform(0.16, 0.22)])
+
+
+def _body_steps(gesture: str, n: int, first_tick: int, st: DanceStyle, tempo: float,
+                jitter: np.ndarray, tick: int = 1) -> list[Step]:  # fmt: skip
+    """The legs of a whole-body gesture over ``n`` ticks (a tick = ``tick`` beats: 1, or 2 in
+    half time): ``Step`` s landing on ticks ``first_tick`` .. ``first_tick + n - 1``."""
+    w = st.stance
+    out: list[Step] = []
+    for q in range(n):
+        k = first_tick + q
+        if gesture == "jump":
+            # Jump on every beat, or on every other (even) beat above 120 BPM; land on the beat.
+            if tick == 2 or tempo <= 120.0 or k % 2 == 0:
+                out.append(
+                    Step("B", (w, 0.0), arc=JUMP_HEIGHT + 0.01 * jitter[q % 6], bounce=1.3, to_r=(-w, 0.0))
+                )
+            else:
+                out.append(Step(None, bounce=0.8))
+        elif gesture == "turn":
+            foot = "R" if q % 2 == 0 else "L"
+            out.append(Step(foot, (-w if foot == "R" else w, 0.0), arc=st.arc, turn=90.0 * st.turn_dir,
+                            weight=0.3 if foot == "R" else 0.7, bounce=0.5))  # fmt: skip
+        elif gesture == "step":
+            foot = "L" if q % 2 == 0 else "R"
+            out.append(Step(foot, (w if foot == "L" else -w, 0.02), arc=HIGH_KNEE + 0.02 * jitter[q % 6], fwd=0.16,
+                            weight=0.72 if foot == "L" else 0.28, bounce=0.9))  # fmt: skip
+        elif gesture == "back":
+            if q == 0:
+                out.append(Step("R", (-w, -0.24), arc=st.arc, weight=0.3, bounce=0.6))
+            elif q == n - 1:
+                out.append(Step("R", (-w, 0.0), arc=st.arc, weight=0.5, bounce=0.6))
+            else:
+                out.append(Step(None, weight=0.3 if q % 2 else 0.4, bounce=0.6))
+        elif gesture == "shake":
+            out.append(Step(None, weight=0.45 if q % 2 == 0 else 0.55, bounce=0.7))
+        elif gesture == "stop":
+            out.append(Step(None, weight=0.5, bounce=0.35))
+        elif gesture == "drop":
+            out.append(Step(None, weight=0.5, bounce=0.7))
+        else:
+            raise ValueError(f"{gesture!r} is not a whole-body gesture")
+    return out
+
+
 def choreograph(
     plan: SongPlan, lines: list[SynthLine], rng: np.random.Generator, style: DanceStyle | None = None,
     fps: int = FPS,
@@ -734,176 +927,253 @@ def choreograph(
     if not lines:
         raise ValueError("choreograph needs at least one lyric line: frame 0 is the first line's start")
     st = style if style is not None else draw_style(rng, plan)
-    spb = plan.seconds_per_beat
     t0 = float(lines[0].start)
     t_end = plan.music_end
     num_frames = int(round((t_end - t0) * fps))
     times = t0 + np.arange(num_frames) / fps
-    phi = (times - plan.lead_in) / spb  # beats since beat 0
+    phi = plan.beat_phase(times)  # beats since beat 0 (estimated grids are not uniform)
     beat_idx = np.floor(phi + 1e-9).astype(np.int64)
     frac = np.clip(phi - beat_idx, 0.0, 1.0)
-    phi_w = beat_idx + _ease(frac, st.ease)
+    cycle = _accent_cycle(plan.tempo)
+    half_time = cycle > 1
+    if half_time:
+        # Fast songs: ease over 2 beats, so the body's slowest moment (the motion beat) is every
+        # other beat; the knees still bottom out on every beat.
+        grp = np.floor(phi / cycle + 1e-9)
+        phi_w = cycle * (grp + _smooth(_ease(np.clip(phi / cycle - grp, 0.0, 1.0), max(st.ease, 0.9))))
+    elif plan.tempo > SHARP_BPM:
+        phi_w = beat_idx + _smooth(_ease(frac, st.ease))
+    else:
+        phi_w = beat_idx + _ease(frac, st.ease)
     nb = plan.num_beats
+    # The legs' key grid: a step every beat, or every other beat in half time ("ticks").
+    tick = cycle
+    nt = nb // tick
+    tphi = phi / tick
+    t_idx = np.floor(tphi + 1e-9).astype(np.int64)
+    t_frac = np.clip(tphi - t_idx, 0.0, 1.0)
+    tick_s = np.diff(plan.beat_time_array(np.arange(nt + 2) * tick))  # seconds of tick k -> k + 1
 
     # ---- per-bar choreography
     bar_of_section = {}
     for sec in plan.sections:
         for b in range(sec.num_bars):
             bar_of_section[sec.start_bar + b] = (sec, b)
-    first_bar = int(round((t0 - plan.lead_in) / plan.seconds_per_bar))
+    first_bar = int(round(float(plan.beat_phase(t0)) / 4.0))
+    gain_tick = _gain(_beat_energy(plan, np.arange(nt + 1) * tick, bar_of_section))
     keyword_bars = set()
     for ln in lines:
         if ln.gesture is not None:
             keyword_bars.update(range(ln.bar, ln.bar + ln.num_bars))
     bar_moves: list = [None] * plan.num_bars
-    steps: list[Step] = [Step() for _ in range(nb + 1)]
+    steps: list[Step] = [Step() for _ in range(nt + 1)]
     arm_keys: list[UpperPose | None] = [None] * (2 * nb + 3)
-    turn_here = False
+    turn_bars: set[int] = set()
     # The dancer wanders about the stage: a phrase whose move steps with both feet early on may
-    # start from a new spot (its first steps travel there). Home offsets per beat, metres (x, z).
-    home_off = np.zeros((nb + 1, 2))
+    # start from a new spot (its first steps travel there). Home offsets per tick, metres (x, z).
+    home_off = np.zeros((nt + 1, 2))
     spot = np.zeros(2)
+    n_spots = int(rng.integers(0, 4))
+    tpb = 4 // tick  # ticks per bar
+    mbars = 2 * tick  # bars per 8-step move
+    g_move = 1.0
+    move: list[Step] = []
     for bar in range(first_bar, plan.num_bars):
         sec, b = bar_of_section[bar]
-        phrase = b // 2
+        phrase = b // mbars
         leg, arms, mirrored = st.moves[sec.name][phrase % len(st.moves[sec.name])]
         if phrase % 2 == 1:
             mirrored = not mirrored
-        pair = {bar - (b % 2), bar - (b % 2) + 1}
-        short = b == sec.num_bars - 1 and b % 2 == 0  # a lone last bar: close in 4 beats
-        if b % 2 == 0:
-            # A stepping turn now and then, only on 2 bars free of gesture lines (gestures are
-            # performed facing the camera).
-            turn_here = (
-                not short
-                and not (pair & keyword_bars)
-                and bar + 1 < plan.num_bars
-                and rng.random() < (0.6 if sec.name in ("bridge", "outro") else 0.25)
-            )
-        if turn_here:
+        if b % 4 == 0 and not half_time and bar not in turn_bars:
+            # A slow stepping turn now and then (a full turn over 4 bars, <= 45 deg/s), only on
+            # bars free of gesture lines (gestures are performed facing the camera).
+            span = set(range(bar, bar + 4))
+            if (
+                plan.tempo <= BASE_TURN_MAX_BPM
+                and b + 4 <= sec.num_bars
+                and not (span & keyword_bars)
+                and rng.random() < (0.6 if sec.name in ("bridge", "outro") else 0.3)
+            ):
+                turn_bars |= span
+        if bar in turn_bars:
             leg = "turn"
-        move = leg_move(leg, st)
-        if short and leg in ("grapevine", "turn", "step_touch"):
-            move = leg_move("bounce", st)
-        if mirrored:
-            move = mirror_move(move)
+        if b % mbars == 0 or bar == first_bar:
+            group = b - b % mbars
+            g_move = float(np.mean(gain_tick[min(bar * tpb + 1, nt) : min(bar * tpb + 1 + 8, nt + 1)]))
+            move = leg_move(leg, _scaled_style(st, g_move))
+            if leg == "turn":
+                move = [replace(m, turn=22.5 * st.turn_dir) for m in move]
+            if group + mbars > sec.num_bars and leg in ("grapevine", "turn", "step_touch"):
+                move = leg_move("bounce", st)  # no room to travel and come back: bounce
+            if mirrored:
+                move = mirror_move(move)
         if b % 2 == 0 and leg in ("step_touch", "march", "grapevine", "knee_lift", "kick", "jack", "turn"):
-            # Alternate between the front and the back of the stage, anywhere across it: the
-            # feet then cover both floor directions, which levelling a tilted camera needs.
-            front = spot[1] <= 0.0
-            spot = np.array([np.clip(spot[0] + rng.uniform(-0.25, 0.25), -0.3, 0.3),
-                             (1.0 if front else -1.0) * rng.uniform(0.15, 0.22)])  # fmt: skip
-        half = (b % 2) * 4
-        for k in range(4):
-            steps[bar * 4 + k + 1] = move[half + k]
-            home_off[bar * 4 + k + 1] = spot
+            # Every 2-bar phrase of a stepping move: go to the next quarter of the stage (round
+            # the stage; the move's next steps travel there):
+            # the feet then cover both floor directions, which levelling a tilted camera needs
+            # (its robust plane fit wants well over 10 cm of spread each way).
+            spot = _stage_spot(n_spots, rng)
+            n_spots += 1
+        pos_in = (b % mbars) * tpb
+        for k in range(tpb):
+            if bar * tpb + k + 1 <= nt:
+                steps[bar * tpb + k + 1] = move[pos_in + k]
+                home_off[bar * tpb + k + 1] = spot
         bar_moves[bar] = (leg, arms)
-        keys, per_beat = arm_pattern(arms, st.arm_amp, st.elbow)
+        # Arm styling changes with the section (its own patterns) and follows the loudness.
+        keys, per_beat = arm_pattern(arms, st.arm_amp * g_move, st.elbow)
         if mirrored:
             keys = [mirror_pose(k) for k in keys]
         for hk in range(8):
             j = bar * 8 + hk
-            if per_beat == 2:
+            if half_time:  # one key every ``cycle`` beats: the arms turn round on those only
+                if hk % (2 * cycle) == 0:
+                    arm_keys[j] = keys[(hk // (2 * cycle) + b * 4 // cycle) % len(keys)]
+            elif per_beat == 2:
                 arm_keys[j] = keys[(hk + b * 8) % len(keys)]
             elif hk % 2 == 0:
                 arm_keys[j] = keys[(hk // 2 + b * 4) % len(keys)]
-    # ---- feet and pelvis key states per beat
-    start_beat = first_bar * 4
+    # ---- whole-body gestures take over the legs while their line lasts
+    for ln in lines:
+        if ln.gesture not in BODY_GESTURES:
+            continue
+        sb = int(round(float(plan.beat_phase(ln.start)) / tick))
+        eb = min(int(round(float(plan.beat_phase(ln.end)) / tick)), nt)
+        if eb <= sb:
+            continue
+        jit = rng.uniform(-1, 1, size=6)
+        seq = _body_steps(ln.gesture, eb - sb, sb + 1, st, plan.tempo, jit, tick)
+        start_off, end_off = home_off[sb].copy(), home_off[sb].copy()
+        if ln.gesture in ("step", "jump"):
+            # Travelling steps (and jumps): cross to the next quarter of the stage.
+            end_off = _stage_spot(n_spots, rng)
+            n_spots += 1
+        for q, s in enumerate(seq):
+            steps[sb + 1 + q] = s
+            home_off[sb + 1 + q] = start_off + (end_off - start_off) * min(
+                1.0, (q + 1) / max(1, len(seq) - 1)
+            )
+    # ---- feet and pelvis key states per tick
+    start_tick = first_bar * tpb
     home_l, home_r = np.array([st.stance, 0.0]), np.array([-st.stance, 0.0])
-    pos = {"L": np.zeros((nb + 1, 2)), "R": np.zeros((nb + 1, 2))}
-    air = {"L": np.zeros(nb + 1), "R": np.zeros(nb + 1)}
-    arc = {"L": np.zeros(nb + 1), "R": np.zeros(nb + 1)}
-    yaw = {"L": np.zeros(nb + 1), "R": np.zeros(nb + 1)}
-    weight = np.full(nb + 1, 0.5)
-    bounce = np.ones(nb + 1)
-    heading = np.zeros(nb + 1)
-    flight = np.zeros(nb + 1)  # jump height of the interval ending on each beat
+    pos = {"L": np.zeros((nt + 1, 2)), "R": np.zeros((nt + 1, 2))}
+    air = {"L": np.zeros(nt + 1), "R": np.zeros(nt + 1)}
+    arc = {"L": np.zeros(nt + 1), "R": np.zeros(nt + 1)}
+    fwd = {"L": np.zeros(nt + 1), "R": np.zeros(nt + 1)}
+    yaw = {"L": np.zeros(nt + 1), "R": np.zeros(nt + 1)}
+    weight = np.full(nt + 1, 0.5)
+    bounce = np.ones(nt + 1)
+    heading = np.zeros(nt + 1)
+    flight = np.zeros(nt + 1)  # jump height of the interval ending on each tick
     cur = {"L": home_l.copy(), "R": home_r.copy()}
     cur_yaw = {"L": math.radians(st.turn_out), "R": -math.radians(st.turn_out)}
     psi = 0.0
-    for k in range(nb + 1):
-        s = steps[k] if k > start_beat else Step()
+    for k in range(nt + 1):
+        s = steps[k] if k > start_tick else Step()
         psi_new = psi + math.radians(s.turn)
-        flight[k] = 0.0
         if s.foot == "B":
             for f, target in (("L", s.to), ("R", s.to_r)):
                 cur[f] = np.array(target, dtype=np.float64) + home_off[k]
-                arc[f][k] = s.arc
             flight[k] = s.arc
         elif s.foot is not None:
             to = np.array(s.to, dtype=np.float64) + home_off[k]
+            out = math.radians(st.turn_out) * (1 if s.foot == "L" else -1)
             if s.turn != 0.0:
                 # Stepping turn: the foot lands at its home spot around the turned heading and
-                # points half a step ahead, so the hip twists by at most half a step while planted.
+                # points ahead by ``lead`` of a step, so the hip twists little while planted;
+                # the last two steps of a turn close onto the final heading.
                 home = home_l if s.foot == "L" else home_r
                 c, sn = math.cos(psi_new), math.sin(psi_new)
                 to = np.array([c * home[0] + sn * home[1], -sn * home[0] + c * home[1]]) + home_off[k]
-                out = math.radians(st.turn_out) * (1 if s.foot == "L" else -1)
-                cur_yaw[s.foot] = psi_new + math.radians(s.turn) / 2 + out
-            elif abs(psi % (2 * math.pi)) < 1e-6 or abs(psi % (2 * math.pi) - 2 * math.pi) < 1e-6:
-                cur_yaw[s.foot] = math.radians(st.turn_out) * (1 if s.foot == "L" else -1) + psi
+                nxt = [steps[q].turn if q <= nt else 0.0 for q in (k + 1, k + 2)]
+                lead = 0.0 if nxt[0] == 0.0 else (0.75 if nxt[1] == 0.0 else s.lead)
+                cur_yaw[s.foot] = psi_new + math.radians(s.turn) * lead + out
+            elif abs(math.remainder(psi, 2 * math.pi)) < 1e-6:
+                cur_yaw[s.foot] = out + psi
             cur[s.foot] = to
             air[s.foot][k] = s.air
             arc[s.foot][k] = s.arc
+            fwd[s.foot][k] = s.fwd
         for f in ("L", "R"):
             pos[f][k] = cur[f]
             yaw[f][k] = cur_yaw[f]
         weight[k] = s.weight
-        bounce[k] = s.bounce
+        bounce[k] = s.bounce * gain_tick[k]
         heading[k] = psi_new
         psi = psi_new
     # ---- per-frame feet
-    k0 = np.clip(beat_idx, 0, nb - 1)
+    k0 = np.clip(t_idx, 0, nt - 1)
     k1 = k0 + 1
-    e_feet = _smooth(frac)
+    e_feet = _smooth(_smooth(t_frac)) if plan.tempo > SHARP_BPM else _smooth(t_frac)
+    # Jumps are airborne around the middle of the tick: take off after the knee bend on one
+    # beat, land before the next, whose knee bend (the motion beat) absorbs the landing.
+    air_share = np.clip(JUMP_AIR_S / np.maximum(tick_s[np.clip(k0, 0, len(tick_s) - 1)], 1e-3), 0.0, 0.7)
+    s_air = np.clip((t_frac - 0.5 * (1.0 - air_share)) / air_share, 0.0, 1.0)
+    jump_prof = 4.0 * s_air * (1.0 - s_air)
+    is_jump = flight[k1] > 0
+    psi_f = heading[k0] + (heading[k1] - heading[k0]) * e_feet
+    fwd_dir = np.stack([np.sin(psi_f), np.cos(psi_f)], -1)
     ankle_t = {}
     foot_rot = {}
     planted = np.zeros((num_frames, 2), dtype=bool)
     for i, f in enumerate(("L", "R")):
         p0, p1 = pos[f][k0], pos[f][k1]
-        xz = p0 + (p1 - p0) * e_feet[:, None]
+        u = np.where(is_jump, _smooth(s_air), e_feet)  # jumping feet travel only in the air
+        xz = p0 + (p1 - p0) * u[:, None]
         h0, h1 = air[f][k0], air[f][k1]
-        moving = np.linalg.norm(p1 - p0, axis=-1) > 1e-9
-        lift = (
-            h0
-            + (h1 - h0) * e_feet
-            + np.where(moving & (h1 == 0) & (h0 == 0), arc[f][k1], 0.0) * np.sin(math.pi * e_feet)
-        )
+        bump = np.sin(math.pi * e_feet)
+        stepping = (arc[f][k1] > 0) & (h0 == 0) & (h1 == 0) & ~is_jump
+        lift = h0 + (h1 - h0) * e_feet + np.where(stepping, arc[f][k1], 0.0) * bump
+        lift = lift + np.where(is_jump, flight[k1] * jump_prof, 0.0)
+        xz = xz + (np.where(stepping, fwd[f][k1], 0.0) * bump)[:, None] * fwd_dir
         # Lifted feet point the toes down a little; planted feet are flat.
         y = ANKLE_HEIGHT + lift
         ankle_t[f] = np.stack([xz[:, 0], y, xz[:, 1]], -1)
         yw = yaw[f][k0] + (yaw[f][k1] - yaw[f][k0]) * e_feet
         pitch = np.clip(lift / 0.25, 0, 1) * math.radians(25)
         foot_rot[f] = _ry_batch(yw) @ _rx_batch(pitch)
-        planted[:, i] = (~moving) & (h0 == 0) & (h1 == 0) & (np.abs(yaw[f][k1] - yaw[f][k0]) < 1e-12)
-    gest_aa, gest_w, gesture_label, hip_flex = _gesture_track(
-        lines, plan, times, phi_w, t0, fps, rng, st.arm_amp
+        # Planted: on the floor and not moving to the next frame nor from the previous one.
+        still = np.ones(num_frames, dtype=bool)
+        if num_frames > 1:
+            same = (np.abs(np.diff(ankle_t[f], axis=0)).max(axis=1) < 1e-12) & (np.abs(np.diff(yw)) < 1e-12)
+            still[:-1] &= same
+            still[1:] &= same
+        planted[:, i] = (lift <= 1e-12) & still
+    gest_aa, gest_w, gesture_label, hip_flex, body_w = _gesture_track(
+        lines, plan, times, phi_w, t0, fps, rng, st.arm_amp, beats_per_key=cycle
     )
+    w_drop, w_back, w_shake = body_w["drop"], body_w["back"], body_w["shake"]
     # ---- pelvis
     w = weight[k0] + (weight[k1] - weight[k0]) * e_feet
     mid = 0.5 * (ankle_t["L"][:, [0, 2]] + ankle_t["R"][:, [0, 2]])
     span = ankle_t["L"][:, [0, 2]] - ankle_t["R"][:, [0, 2]]
     pel_xz = mid + span * (w[:, None] - 0.5) * 0.75
-    psi_f = heading[k0] + (heading[k1] - heading[k0]) * e_feet
+    # Squat: the hips sit back; lean back: the hips push forward.
+    pel_xz = pel_xz + fwd_dir * (0.05 * w_back - 0.08 * w_drop)[:, None]
     sway = (w - 0.5) * 2.0  # -1 on the right foot .. +1 on the left foot
-    pel_yaw = psi_f + math.radians(4.0) * sway * st.arm_amp
+    n_shim = max(2, int(round(6.0 * 60.0 / plan.tempo)))  # shimmy twists per beat, ~6 Hz
+    shim = math.radians(SHIMMY_DEG) * w_shake * np.sin(2 * math.pi * n_shim * phi)
+    pel_yaw = psi_f + math.radians(4.0) * sway * st.arm_amp - 0.4 * shim
     pel_roll = -math.radians(3.5) * sway
     pel_pitch = math.radians(st.lean)
-    pel_rot = _ry_batch(pel_yaw) @ _rx_batch(pel_pitch + hip_flex) @ _rz_batch(pel_roll)
-    # Knees dip on every beat: bottom exactly on the beat.
-    dip_depth = st.bounce * (bounce[k0] + (bounce[k1] - bounce[k0]) * frac)
-    dip = dip_depth * 0.5 * (1.0 + np.cos(2 * math.pi * phi_w))
+    extra_pitch = hip_flex + math.radians(16.0) * w_drop - math.radians(6.0) * w_back
+    pel_rot = _ry_batch(pel_yaw) @ _rx_batch(pel_pitch + extra_pitch) @ _rz_batch(pel_roll)
+    # Knees dip on every beat: bottom exactly on the beat. In half time the dip is deeper and
+    # runs on the 2-beat warp (slow into the even beats, a quick bounce through the odd ones),
+    # which measured a clearly better beat lock at 165-200 BPM than a 2-beat dip.
+    dip_depth = st.bounce * (bounce[k0] + (bounce[k1] - bounce[k0]) * e_feet)
+    dip = dip_depth * (0.6 if half_time else 0.5) * (1.0 + np.cos(2 * math.pi * phi_w))
     straight = ANKLE_HEIGHT + 0.88
     # Jumps: the body flies as high as the feet lift (feet and pelvis leave and land together).
-    want_y = straight - st.stand - dip + flight[k1] * np.sin(math.pi * e_feet)
+    want_y = straight - st.stand - dip + np.where(is_jump, flight[k1] * jump_prof, 0.0) - SQUAT_DEPTH * w_drop
     # Reach limit: each hip must stay within reach of its ankle target.
     limit = np.full(num_frames, np.inf)
     for f, hip, table in (("L", L_HIP, _KNEE_DL), ("R", R_HIP, _KNEE_DR)):
         hoff = np.einsum("tij,j->ti", pel_rot, _OFF[hip])
         horiz = np.linalg.norm(np.stack([pel_xz[:, 0] + hoff[:, 0], pel_xz[:, 1] + hoff[:, 2]], -1)
                                - ankle_t[f][:, [0, 2]], axis=-1)  # fmt: skip
-        reach = table[0] * 0.985
-        vert = np.sqrt(np.maximum(reach**2 - horiz**2, 0.0))
+        reach_d = table[0] * 0.985
+        vert = np.sqrt(np.maximum(reach_d**2 - horiz**2, 0.0))
         limit = np.minimum(limit, ankle_t[f][:, 1] + vert - hoff[:, 1])
     k_soft = 0.015
     pel_y = -k_soft * np.logaddexp(-want_y / k_soft, -limit / k_soft)
@@ -918,6 +1188,11 @@ def choreograph(
 
     # ---- upper body: base pattern track
     upper = _catmull_rom(_fill_keys(arm_keys), 2.0 * phi_w)  # (T, 24, 3)
+    # Loudness: quieter passages pull the base pattern toward the rest pose (louder ones already
+    # drew bigger patterns; no extrapolation past them, which would leave the joint ranges).
+    g_frame = np.minimum(gain_tick[k0] + (gain_tick[k1] - gain_tick[k0]) * e_feet, 1.0)
+    rest = np.repeat(_to_aa(upper_pose_matrices(UpperPose(REST_L, REST_R)))[None], len(upper), axis=0)
+    upper = _slerp_aa(rest, upper, g_frame)
 
     upper = _slerp_aa(upper, gest_aa, gest_w)
 
@@ -925,13 +1200,15 @@ def choreograph(
     drift = _smooth_noise(rng, num_frames, (len(UPPER_JOINTS), 3), st.noise, fps)
     up_m = _to_mat(upper[:, list(UPPER_JOINTS)]) @ _to_mat(drift)
     rots[:, list(UPPER_JOINTS)] = up_m
-    # The spine counters most of the pelvis's sway so the chest faces the heading.
+    # The spine counters most of the pelvis's sway so the chest faces the heading; a squat keeps
+    # half of its forward tip, "shake" twists the chest against the hips.
     counter = (
         _rz_batch(-pel_roll * 0.8)
-        @ _ry_batch(-(pel_yaw - psi_f) * 0.7)
-        @ _rx_batch(np.full(num_frames, -pel_pitch * 0.6))
+        @ _ry_batch(-(pel_yaw - psi_f) * 0.7 + 0.6 * shim)
+        @ _rx_batch(-pel_pitch * 0.6 - math.radians(12.0) * w_drop)
     )
     rots[:, SPINE1] = counter @ rots[:, SPINE1]
+    rots[:, SPINE3] = _ry_batch(0.4 * shim) @ rots[:, SPINE3]
 
     poses = _to_aa(rots).reshape(num_frames, NUM_JOINTS * 3)
     return DanceResult(
@@ -941,19 +1218,20 @@ def choreograph(
 
 def _gesture_track(
     lines: list[SynthLine], plan: SongPlan, times: np.ndarray, phi_w: np.ndarray, t0: float, fps: int,
-    rng: np.random.Generator, amp: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Per keyword line a key track of its gesture, blended in and out around the line's
-    boundaries (``BLEND_FRAMES`` frames centred on each). Returns (gesture pose (T, 24, 3)
+    rng: np.random.Generator, amp: float, beats_per_key: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
+    """Per keyword line a key track of its gesture (one key every ``beats_per_key`` beats; claps
+    every beat), blended in over the ``beats_per_key`` beats before the line and out over its
+    last ones. Returns (gesture pose (T, 24, 3)
     axis-angle, its weight (T,), the gesture index per frame inside lines (T,) or -1, the extra
-    hip flexion (T,) radians of the "down" gesture)."""
+    hip flexion (T,) radians of the "down" gesture, and per whole-body gesture its weight (T,))."""
     from .lyrics import KEYWORDS
 
     num_frames = len(times)
-    spb = plan.seconds_per_beat
     gest_aa = np.zeros((num_frames, NUM_JOINTS, 3))
     hip_flex = np.zeros(num_frames)
     gest_w = np.zeros(num_frames)
+    body_w = {g: np.zeros(num_frames) for g in BODY_GESTURES}
     gesture_label = np.full(num_frames, -1, dtype=np.int64)
     for ln in lines:
         if ln.gesture is None:
@@ -961,23 +1239,26 @@ def _gesture_track(
         jitter = rng.uniform(-1, 1, size=6)
         keys = gesture_keys(ln.gesture, jitter, amp)
         # One key per beat: every stroke of the gesture starts and ends on a beat.
-        start_key = int(round((ln.start - plan.lead_in) / spb))
-        end_key = int(round((ln.end - plan.lead_in) / spb))
-        n = end_key - start_key
+        start_key = int(round(float(plan.beat_phase(ln.start))))
+        end_key = int(round(float(plan.beat_phase(ln.end))))
+        # Claps keep one key per beat in half time too (a clap every other beat, as listeners
+        # clap): with a key every 2 beats the hands would meet only every 4 beats.
+        kb = 1 if ln.gesture == "clap" else beats_per_key
+        n = -(-(end_key - start_key) // kb)
         track = np.stack([_to_aa(upper_pose_matrices(keys[q % len(keys)])) for q in range(len(keys))])
         idx = np.arange(-2, n + 3)
         track = _unwrap_aa(track[np.clip(idx, 0, None) % len(keys)])
-        f_lo = max(0, int(math.floor((ln.start - t0) * fps)) - BLEND_FRAMES)
-        f_hi = min(num_frames, int(math.ceil((ln.end - t0) * fps)) + BLEND_FRAMES)
-        if f_hi <= f_lo:
+        # Blend in over the ``beats_per_key`` beats before the line and out over its last ones,
+        # in the warped phase: the blend is fastest between beats and still on them.
+        sel = (phi_w >= start_key - beats_per_key - 1e-9) & (phi_w <= end_key + 1e-9)
+        fr = np.nonzero(sel)[0]
+        if len(fr) == 0:
             continue
-        fr = np.arange(f_lo, f_hi)
-        pk = np.clip(phi_w[fr] - start_key, -2.0, n + 2.0) + 2.0
+        pk = np.clip((phi_w[fr] - start_key) / kb, -2.0, n + 2.0) + 2.0
         g = _catmull_rom(track, pk)
         tf = times[fr]
-        half = BLEND_FRAMES / (2.0 * fps)
-        wi = np.clip((tf - (ln.start - half)) / (2 * half), 0, 1) * np.clip(
-            ((ln.end + half) - tf) / (2 * half), 0, 1
+        wi = np.clip((phi_w[fr] - (start_key - beats_per_key)) / beats_per_key, 0, 1) * np.clip(
+            (end_key - phi_w[fr]) / beats_per_key, 0, 1
         )
         wi = _smooth(wi)
         prev = gest_w[fr]
@@ -987,15 +1268,18 @@ def _gesture_track(
         gest_w[fr] = np.minimum(1.0, prev + wi)
         if ln.gesture == "down":
             hip_flex[fr] += wi * math.radians(HIP_FLEX_DOWN)
+        if ln.gesture in body_w:
+            body_w[ln.gesture][fr] = np.minimum(1.0, body_w[ln.gesture][fr] + wi)
         inside = (tf >= ln.start - 1e-9) & (tf < ln.end - 1e-9)
         gesture_label[fr[inside]] = KEYWORDS.index(ln.gesture)
-    return gest_aa, gest_w, gesture_label, hip_flex
+    return gest_aa, gest_w, gesture_label, hip_flex, body_w
 
 
 def _fill_keys(keys: list[UpperPose | None]) -> np.ndarray:
-    """Axis-angle key array (K, 24, 3) from key poses on the half-beat grid. Beat-grid patterns
-    leave odd keys empty: those get the Catmull-Rom midpoint of their neighbours (so the spline
-    is the pattern's own beat-grid spline); keys before the first / after the last are held."""
+    """Axis-angle key array (K, 24, 3) from key poses on the half-beat grid. Beat-grid (or
+    2-beat) patterns leave keys empty: those get the Catmull-Rom spline of their filled
+    neighbours at their place (so the spline is the pattern's own spline); keys before the
+    first / after the last are held."""
     filled = [k for k, p in enumerate(keys) if p is not None]
     out = np.zeros((len(keys), NUM_JOINTS, 3))
     if not filled:
@@ -1015,7 +1299,9 @@ def _fill_keys(keys: list[UpperPose | None]) -> np.ndarray:
         else:
             p0, p1 = vals[max(i - 2, 0)], vals[i - 1]
             p2, p3 = vals[i], vals[min(i + 1, len(vals) - 1)]
-            out[k] = (-p0 + 9 * p1 + 9 * p2 - p3) / 16.0
+            tau = (k - filled[i - 1]) / (filled[i] - filled[i - 1])
+            out[k] = 0.5 * (2 * p1 + (p2 - p0) * tau + (2 * p0 - 5 * p1 + 4 * p2 - p3) * tau**2
+                            + (3 * p1 - p0 - 3 * p2 + p3) * tau**3)  # fmt: skip
     return out
 
 
@@ -1032,7 +1318,7 @@ def _smooth_noise(
 
 
 __all__ = [
-    "ARM_PATTERNS", "BLEND_FRAMES", "LEG_MOVES", "Arm", "DanceResult", "DanceStyle", "Step", "UpperPose",
+    "ARM_PATTERNS", "BODY_GESTURES", "LEG_MOVES", "Arm", "DanceResult", "DanceStyle", "Step", "UpperPose",
     "arm_pattern", "choreograph", "draw_style", "gesture_keys", "leg_move", "mirror_move", "mirror_pose",
     "reach", "solve_leg", "upper_pose_matrices",
 ]  # fmt: skip

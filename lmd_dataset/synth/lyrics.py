@@ -1,12 +1,15 @@
 """LMD-Synth lyrics: lines on the bar grid, some calling for a gesture by one keyword.
 
-Gesture keywords (one per line at most; ``keyword_of`` finds it). The gesture the dancer
-performs for the whole line, and what the detector in ``lmd_dataset.synth.gestures`` looks for:
+Gesture keywords (one per line at most; ``keyword_of`` finds it; synonyms in
+:data:`KEYWORD_FORMS` map to one class). The gesture the dancer performs for the whole line, and
+what the detector in ``lmd_dataset.synth.gestures`` looks for (whole-body gestures move the legs
+and the root too):
 
 =========  ====================================================  ==============================================
-keyword    gesture (upper body, held for the line's duration)    detector (body frame: x left, y up, z fwd)
+keyword    gesture (held for the line's duration)                 detector (body frame: x left, y up, z fwd)
 =========  ====================================================  ==============================================
 up         both arms raised overhead, pumping on the beat         both wrists above the head
+(high)
 down       torso and hips bent forward, hands reaching to knees   shoulders sunk toward the pelvis, wrists low
 clap       hands clap in front of the chest every other beat      wrists meet (within 0.3 s) in front of chest
 wave       right arm raised, forearm waving side to side          one wrist well above the head, the other low
@@ -15,12 +18,28 @@ no         forearms crossed in an X in front of the chest,        wrists crossed
            head shaking                                           the chest
 fly        both arms spread wide like wings, flapping             both wrists far out to the sides
 left       left arm extended out to the side, right arm down      left wrist far out, right wrist not
+jump       jumps between the beats, both feet off the floor       both feet off the floor (within 0.4 s)
+turn       full stepping spins, a quarter turn per step           the heading turns faster than 55-80 deg/s
+(spin,
+around)
+drop       deep squat toward the floor, hands on the knees        the pelvis low over the floor
+(floor)
+step       high-knee steps travelling across the stage            each foot lifted high in turn (within 0.9 s)
+(run,
+walk)
+shake      fast (~6 Hz) shimmy of the chest against the hips      fast shoulder-vs-hip twist (2nd difference)
+stop       freeze, both hands pushed forward, palms out           both wrists far forward at shoulder height,
+                                                                  apart
+heart      both hands held on the heart (left chest)              both wrists at the left chest
+(love)
+back       step back, upper body leaning back                     shoulders behind the pelvis
+right      right arm extended out to the side, left arm down      right wrist far out, left wrist not
 =========  ====================================================  ==============================================
 
 Exact thresholds: ``lmd_dataset.synth.gestures``.
 
-Lines without a keyword use filler vocabulary that shares no word form with the keywords
-(checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;
+Lines without a keyword use filler vocabulary that shares no word form with the keywords or
+their synonyms (checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;
 the lines of a repeated chorus are reused from the first chorus only sometimes, so the same
 music phrase carries different words (and gestures) across repeats.
 """
@@ -34,12 +53,16 @@ import numpy as np
 
 from .music import SongPlan
 
-#: The gesture keywords, in a fixed order (class index = position).
-KEYWORDS: tuple[str, ...] = ("up", "down", "clap", "wave", "point", "no", "fly", "left")
+#: The gesture keywords, in a fixed order (class index = position): the original eight first,
+#: then the whole-body actions real lyrics sing most (issue 13's count over 92 JustLMD LRCs).
+KEYWORDS: tuple[str, ...] = (
+    "up", "down", "clap", "wave", "point", "no", "fly", "left",
+    "jump", "turn", "drop", "step", "shake", "stop", "heart", "back", "right",
+)  # fmt: skip
 
-#: Word forms that count as each keyword in ``keyword_of``.
+#: Word forms that count as each keyword in ``keyword_of`` (synonyms map to one gesture class).
 KEYWORD_FORMS: dict[str, str] = {
-    "up": "up",
+    "up": "up", "high": "up", "higher": "up",
     "down": "down",
     "clap": "clap", "claps": "clap", "clapping": "clap",
     "wave": "wave", "waves": "wave", "waving": "wave",
@@ -47,6 +70,17 @@ KEYWORD_FORMS: dict[str, str] = {
     "no": "no",
     "fly": "fly", "flies": "fly", "flying": "fly",
     "left": "left",
+    "jump": "jump", "jumps": "jump", "jumping": "jump",
+    "turn": "turn", "turns": "turn", "turning": "turn", "spin": "turn", "spins": "turn",
+    "spinning": "turn", "around": "turn",
+    "drop": "drop", "drops": "drop", "dropping": "drop", "floor": "drop",
+    "step": "step", "steps": "step", "stepping": "step", "run": "step", "runs": "step",
+    "running": "step", "walk": "step", "walks": "step", "walking": "step",
+    "shake": "shake", "shakes": "shake", "shaking": "shake",
+    "stop": "stop", "stops": "stop", "stopping": "stop",
+    "heart": "heart", "hearts": "heart", "love": "heart", "loves": "heart", "loving": "heart",
+    "back": "back",
+    "right": "right",
 }  # fmt: skip
 
 GESTURE_DESCRIPTIONS: dict[str, str] = {
@@ -58,31 +92,58 @@ GESTURE_DESCRIPTIONS: dict[str, str] = {
     "no": "forearms crossed in an X in front of the chest, head shaking",
     "fly": "both arms spread wide to the sides like wings, flapping",
     "left": "left arm extended out to the side, right arm down",
+    "jump": "jumps with both feet off the floor between the beats, landing into the knee bend on the beat",
+    "turn": "full stepping spins on the spot, a quarter turn per step (every beat; every other above 125 BPM)",
+    "drop": "a deep squat toward the floor, hands forward, bouncing on the beat",
+    "step": "high-knee steps travelling across the stage, one foot up per step, arms swinging",
+    "shake": "a fast shimmy of the shoulders and hips",
+    "stop": "freeze with both hands pushed forward, palms out",
+    "heart": "both hands held on the heart (left chest), pulsing on the beat",
+    "back": "a step back, leaning the upper body back, arms low",
+    "right": "right arm extended out to the side, left arm down",
 }
 
 # Keyword lines: templates with the keyword built in; {a} {b} are filled from short fillers.
 KEYWORD_TEMPLATES: dict[str, tuple[str, ...]] = {
-    "up": ("put your hands up {a}", "hands up {a}", "lift it up {b}", "we are going up {a}", "turn it up {b}",
-           "up to the sky {a}", "get up {b}"),
+    "up": ("put your hands up {a}", "hands up {a}", "lift it up {b}", "we are going up {a}", "get up {b}",
+           "up to the sky {a}", "hands up high {a}", "reach up {b}"),
     "down": ("get down {a}", "bring it down {b}", "get down low {a}", "going down {b}", "slow it down {a}",
-             "all the way down {b}", "down to the floor {a}"),
+             "all the way down {b}", "sit down {a}"),
     "clap": ("clap your hands {a}", "everybody clap {b}", "clap along {a}", "clap to the beat {b}",
              "make them clap {a}", "clap clap {b}", "we clap {a}"),
-    "wave": ("wave your hand {a}", "wave to the crowd {b}", "say hello and wave {a}", "wave it high {b}",
+    "wave": ("wave your hand {a}", "wave to the crowd {b}", "say hello and wave {a}", "wave it {b}",
              "wave at me {a}", "wave goodbye {b}", "we wave {a}"),
     "point": ("point at the stars {a}", "point it out {b}", "I point at you {a}", "point the way {b}",
               "point to the light {a}", "point at me {b}", "point ahead {a}"),
     "no": ("no no no {a}", "I said no {b}", "oh no {a}", "no way {b}", "tell them no {a}",
            "no more {b}", "say no {a}"),
     "fly": ("spread your wings and fly {a}", "we can fly {b}", "fly away {a}", "let me fly {b}",
-            "fly so high {a}", "like a bird we fly {b}", "fly with me {a}"),
-    "left": ("to the left {a}", "step to the left {b}", "left side {a}", "look to the left {b}",
-             "move it left {a}", "left and around {b}", "to the left now {a}"),
+            "fly to the moon {a}", "like a bird we fly {b}", "fly with me {a}"),
+    "left": ("to the left {a}", "over to the left {b}", "left side {a}", "look to the left {b}",
+             "move it left {a}", "left hand out {b}", "to the left now {a}"),
+    "jump": ("jump jump {a}", "everybody jump {b}", "jump to the beat {a}", "make me jump {b}",
+             "we jumping {a}", "jump in the air {a}", "jump with me {b}"),
+    "turn": ("turn around {a}", "spin me {b}", "turn it {a}", "spinning {b}", "we turn {a}",
+             "spin spin spin {a}", "turn with me {b}"),
+    "drop": ("drop it {a}", "drop it low {b}", "on the floor {a}", "hit the floor {a}", "drop to the beat {b}",
+             "we drop {a}", "dropping {b}"),
+    "step": ("step by step {a}", "run run run {b}", "walk with me {a}", "keep on running {b}",
+             "step to the beat {a}", "we walk {b}", "step it {a}"),
+    "shake": ("shake it {a}", "shake shake {b}", "shake your body {a}", "shake it off {b}",
+              "we shake {a}", "shaking {b}", "shake it out {a}"),
+    "stop": ("stop {a}", "stop it now", "don't stop {b}", "stop the music {a}",
+             "we never stop {b}", "stop stop {a}", "make it stop {b}"),
+    "heart": ("my heart {a}", "I love you {b}", "love me {a}", "in my heart {b}", "you got my heart {a}",
+              "love is all {b}", "heart to heart {a}"),
+    "back": ("come back {a}", "go back {b}", "bring it back {a}", "lean back {b}",
+             "take me back {a}", "back to you {b}", "never look back {a}"),
+    "right": ("to the right {a}", "over to the right {b}", "right side {a}", "look to the right {b}",
+              "move it right {a}", "right hand out {b}", "to the right now {a}"),
 }  # fmt: skip
 
 # Filler vocabulary (no keyword forms). Subjects carry whether the verb takes an -s.
 SUBJECTS = (("we", False), ("you", False), ("I", False), ("they", False), ("everybody", True),
-            ("baby", True), ("the city", True), ("my heart", True), ("the crowd", True))  # fmt: skip
+            ("baby", True), ("the city", True), ("my soul", True), ("the crowd", True))  # fmt: skip
 # verb: (third person singular, gerund)
 VERBS = {
     "dance": ("dances", "dancing"),
@@ -91,28 +152,28 @@ VERBS = {
     "sing": ("sings", "singing"),
     "feel": ("feels", "feeling"),
     "burn": ("burns", "burning"),
-    "run": ("runs", "running"),
+    "rise": ("rises", "rising"),
     "dream": ("dreams", "dreaming"),
     "glow": ("glows", "glowing"),
     "ride": ("rides", "riding"),
     "sway": ("sways", "swaying"),
     "groove": ("grooves", "grooving"),
     "bounce": ("bounces", "bouncing"),
-    "spin": ("spins", "spinning"),
+    "glide": ("glides", "gliding"),
     "swing": ("swings", "swinging"),
-    "shake": ("shakes", "shaking"),
-    "jump": ("jumps", "jumping"),
+    "smile": ("smiles", "smiling"),
+    "float": ("floats", "floating"),
     "roll": ("rolls", "rolling"),
     "call": ("calls", "calling"),
     "stay": ("stays", "staying"),
 }
 _KEEP = {"keep": ("keeps", "keeping")}  # fmt: skip
-PLACES = ("tonight", "all night", "in the light", "on the floor", "with me", "forever", "in the city",
+PLACES = ("tonight", "all night", "in the light", "on the stage", "with me", "forever", "in the city",
           "to the rhythm", "to the music", "in the summer", "with the beat", "like a star", "again",
-          "in the dark", "till the morning", "so bright", "together", "right now", "for you",
+          "in the dark", "till the morning", "so bright", "together", "just now", "for you",
           "in the rain", "like fire", "on the radio", "all the time", "in my mind")  # fmt: skip
 SHORT_FILL = ("tonight", "now", "yeah", "oh", "baby", "again", "with me", "all night", "for you",
-              "right now", "together", "so high", "hey", "oh oh", "")  # fmt: skip
+              "just now", "together", "so fine", "hey", "oh oh", "")  # fmt: skip
 # {v}/{v2}: verbs agreeing with {s}; {g}: a gerund; {b}: a bare verb.
 FILLER_TEMPLATES = (
     "{s} {v} {p}",
