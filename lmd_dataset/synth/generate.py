@@ -414,7 +414,12 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
         pk: dict[str, str] = {}
         for s in recs:
             name = s.get("source_package") or s.get("package") or "unknown package"
-            pk[name] = str(s.get("licence") or s.get("license") or "see the package's copyright file")
+            lic = s.get("licence") or s.get("license") or "see the package's copyright file"
+            if isinstance(lic, dict):  # scripts/fetch_music.sh: {"name", "copyright_file", ...}
+                lic = lic.get("name", "?") + (
+                    f" (`{lic['copyright_file']}`)" if lic.get("copyright_file") else ""
+                )
+            pk[name] = str(lic)
         prov = "\n".join(f"  - `{k}`: {v}" for k, v in sorted(pk.items()))
         music_txt = (
             f"the music of {len(songs) - len(recs)} songs is MIDI written by a program and rendered with the "
