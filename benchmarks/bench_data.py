@@ -37,6 +37,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
+
 SAMPLE = REPO.parent / "shared" / "justlmd_sample"
 AUDIO_NOTE = (
     "STAND-IN audio: generated tone + click track (stereo, 18 kHz, 16-bit) in place of the songs' "
@@ -122,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_data: the sample {args.sample} is not present (pass --sample)", file=sys.stderr)
         return 2
     # The machine may be shared: record its load so the figures can be read with it.
-    load_start = list(os.getloadavg())
+    probe = MachineProbe()
     work = Path(tempfile.mkdtemp(prefix="justlmd-bench-data-"))
     if not args.keep_numba_cache:
         # Before librosa/numba are imported: "cold" then includes compiling librosa's kernels.
@@ -225,16 +227,11 @@ def main(argv: list[str] | None = None) -> int:
     payload = {
         "benchmark": "data",
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "datasets": ds_mod.__version__,
-            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-            "load_average_start": load_start,
-            "load_average_end": list(os.getloadavg()),
-        },
+        "machine": probe.info(
+            processor=platform.processor() or platform.machine(),
+            datasets=ds_mod.__version__,
+            omp_num_threads=os.environ.get("OMP_NUM_THREADS"),
+        ),
         "audio": AUDIO_NOTE,
         "songs": facts,
         "motion_minutes": minutes,
@@ -249,9 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as tmp:
         tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    print(
-        f"\nload average at start {load_start[0]:.2f}, at end {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)"
-    )
+    print(f"\n{probe.summary()}")
     print(f"wrote {args.out}")
     return 0
 

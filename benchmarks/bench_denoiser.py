@@ -36,7 +36,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -48,6 +47,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
 BUNDLED_CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
@@ -89,22 +90,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.min_repeats = args.max_repeats = 2
         args.seconds_per_mode = 0.0
     return args
-
-
-def cpu_ticks() -> tuple[int, int]:
-    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
-    CPUs that went to other guests, which no load average shows."""
-    try:
-        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
-
-
-def steal_share(start: tuple[int, int]) -> float | None:
-    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
-    total, steal = cpu_ticks()
-    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
 
 
 # ------------------------------------------------------------------------------------ model + inputs
@@ -184,8 +169,10 @@ def make_steps(model, x, cond):
         for dm, dl in flags
     ]
 
+    rows = dict(guided.rows)  # not ``guided`` itself: the separate steps must not keep its cache alive
+
     def combine(preds: list) -> torch.Tensor:
-        x_ = {name: preds[j].float() for name, j in guided.rows.items()}
+        x_ = {name: preds[j].float() for name, j in rows.items()}
         out = x_["uncond"] + GUIDANCE * (x_["full"] - x_["uncond"])
         return out + LYRICS_GUIDANCE * (x_["full"] - x_["music"])
 
@@ -416,8 +403,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.memory_worker:
         return memory_worker(args.memory_worker)
-    load_start = list(os.getloadavg())
-    ticks_start = cpu_ticks()
+    probe = MachineProbe()  # load average and CPU ticks at the start
     import torch
 
     torch.set_num_threads(args.threads)
@@ -493,17 +479,9 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "denoiser",
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "quick": args.quick,
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "bf16_matmul_hw": _cpu_flags(),
-            "load_average_start": load_start,
-            "load_average_end": list(os.getloadavg()),
-            "cpu_steal_share": steal_share(ticks_start),
-        },
+        "machine": probe.info(
+            torch=torch.__version__, torch_threads=torch.get_num_threads(), bf16_matmul_hw=_cpu_flags()
+        ),
         "settings": {
             "guidance_scale": GUIDANCE,
             "lyrics_guidance_scale": LYRICS_GUIDANCE,
@@ -534,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
             f"\ntarget: reference batched/separate <= {TARGET_RATIO}: measured {target['best']:.2f} .. "
             f"{target['worst']:.2f} -> {'met' if target['met_all'] else 'MISSED'}"
         )
-    print(f"load average at start {load_start[0]:.2f}, at end {os.getloadavg()[0]:.2f}; wrote {args.out}")
+    print(f"{probe.summary()}; wrote {args.out}")
     return 0
 
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import statistics
 import sys
@@ -47,6 +46,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
 BUNDLED_CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
@@ -106,22 +107,6 @@ def parse_samplers(spec: str) -> list[tuple[str, int]]:
             )
         rows.append((name.lower(), int(steps)))
     return rows
-
-
-def cpu_ticks() -> tuple[int, int]:
-    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
-    CPUs that went to other guests, which no load average shows."""
-    try:
-        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
-
-
-def steal_share(start: tuple[int, int]) -> float | None:
-    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
-    total, steal = cpu_ticks()
-    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
 
 
 class ForwardTimer:
@@ -301,8 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     samplers = parse_samplers(args.samplers)
     seconds = [float(s) for s in args.seconds.split(",") if s.strip()]
-    load_start = list(os.getloadavg())
-    ticks_start = cpu_ticks()
+    probe = MachineProbe()  # load average and CPU ticks at the start
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
@@ -477,16 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "generate",
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "quick": args.quick,
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "load_average_start": load_start,
-            "load_average_end": list(os.getloadavg()),
-            "cpu_steal_share": steal_share(ticks_start),
-        },
+        "machine": probe.info(torch=torch.__version__, torch_threads=torch.get_num_threads()),
         "model": {
             "source": source,
             "random_weights": args.random_weights,
@@ -530,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
             f"target: DDIM 50 on the 30 s song >= {TARGET_REALTIME:.0f}x real time: measured "
             f"{target['measured_realtime_x']:.2f}x -> {'met' if target['met'] else 'MISSED'}"
         )
-    print(f"load average at start {load_start[0]:.2f}, at end {os.getloadavg()[0]:.2f}; wrote {args.out}")
+    print(f"{probe.summary()}; wrote {args.out}")
     return 0
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -35,6 +34,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 # Run in a fresh interpreter: measures one cold start. Prints one JSON line.
 _WORKER = r"""
@@ -75,22 +76,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.quick:
         args.seconds, args.cold_repeats, args.repeats = 20.0, 1, 2
     return args
-
-
-def cpu_ticks() -> tuple[int, int]:
-    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
-    CPUs that went to other guests, which no load average shows."""
-    try:
-        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
-
-
-def steal_share(start: tuple[int, int]) -> float | None:
-    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
-    total, steal = cpu_ticks()
-    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
 
 
 def run_worker(audio: Path, numba_dir: Path, warm_calls: int, threads: int) -> dict:
@@ -137,8 +122,7 @@ def markdown_table(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    load_start = list(os.getloadavg())
-    ticks_start = cpu_ticks()
+    probe = MachineProbe()  # load average and CPU ticks at the start
     with tempfile.TemporaryDirectory(prefix="justlmd-bench-music-") as tmp:
         tmp = Path(tmp)
         if args.audio is not None:
@@ -175,15 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         "audio_seconds": cold[0]["audio_seconds"],
         "sample_rate": cold[0]["sr"],
         "frames": cold[0]["frames"],
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "threads": args.threads,
-            "load_average_start": load_start,
-            "load_average_end": list(os.getloadavg()),
-            "cpu_steal_share": steal_share(ticks_start),
-        },
+        "machine": probe.info(threads=args.threads),
         "cold": {k: med(cold, k) for k in ("import_s", "load_audio_s", "first_call_s", "process_wall_s")},
         "cold_numba_cached": {
             k: med(cached, k) for k in ("import_s", "load_audio_s", "first_call_s", "process_wall_s")
@@ -203,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         f"load_audio {result['cold']['load_audio_s']:.2f} s\n"
     )
     print(markdown_table(result))
-    print(f"load average at start {load_start[0]:.2f}, at end {os.getloadavg()[0]:.2f}; wrote {args.out}")
+    print(f"{probe.summary()}; wrote {args.out}")
     return 0
 
 

@@ -27,7 +27,6 @@ import argparse
 import csv
 import json
 import os
-import platform
 import socket
 import statistics
 import subprocess
@@ -40,6 +39,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
 VARIANTS = {
@@ -85,22 +86,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.skip >= args.steps - 1:
         p.error("--skip must leave at least two timed steps")
     return args
-
-
-def cpu_ticks() -> tuple[int, int]:
-    """(all ticks, stolen ticks) of the machine from /proc/stat: the hypervisor's share of a VM's
-    CPUs that went to other guests, which no load average shows."""
-    try:
-        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return sum(vals[:8]), vals[7] if len(vals) > 7 else 0
-
-
-def steal_share(start: tuple[int, int]) -> float | None:
-    """Share of CPU time stolen by the hypervisor since ``start`` (from :func:`cpu_ticks`)."""
-    total, steal = cpu_ticks()
-    return (steal - start[1]) / (total - start[0]) if total > start[0] else None
 
 
 def _free_port() -> int:
@@ -201,8 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     for n in names:
         if n not in VARIANTS:
             raise SystemExit(f"unknown variant {n!r}; choose from {list(VARIANTS)}")
-    load_start = list(os.getloadavg())
-    ticks_start = cpu_ticks()
+    probe = MachineProbe()  # load average and CPU ticks at the start
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from pipelines.training import DataConfig, load_config
 
@@ -262,14 +246,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "train",
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "quick": args.quick,
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_average_start": load_start,
-            "load_average_end": list(os.getloadavg()),
-            "cpu_steal_share": steal_share(ticks_start),
-        },
+        "machine": probe.info(),
         "settings": {
             "config": str(args.config),
             "model": {"preset": cfg.model.preset, "overrides": cfg.model.overrides},
@@ -307,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, v in result["ratios"].items():
         if v is not None:
             print(f"{k}: {v:.2f}")
-    print(f"load average at start {load_start[0]:.2f}, at end {os.getloadavg()[0]:.2f}; wrote {args.out}")
+    print(f"{probe.summary()}; wrote {args.out}")
     return 0
 
 

@@ -146,7 +146,9 @@ def _loads(d: dict) -> str:
     if not a:
         return ""
     end = f", end {b[0]:.2f}" if b else ""
-    return f"load average (1 min) at start {a[0]:.2f}{end}"
+    steal = m.get("cpu_steal_share")
+    stolen = f"; {steal:.1%} of CPU time stolen by the hypervisor" if steal is not None else ""
+    return f"load average (1 min) at start {a[0]:.2f}{end}{stolen}"
 
 
 def data_tables(d: dict) -> str:
@@ -243,25 +245,57 @@ def denoiser_verdict(d: dict) -> str:
                 )
             )
     missed = [(c, k) for c in ref for k in ("cache", "nocache") if c[k]["ratio_batched_over_separate"] > 0.6]
+    if missed:
+        lines.append(
+            "Why: the batched pass does exactly the arithmetic of the three separate passes (same GFLOP); it can "
+            "only save what each avoided call costs beyond its arithmetic (Python and module dispatch, per-call "
+            "set-up, re-reading the weights) plus what larger matrices gain in efficiency. With separate time S "
+            "and batched time B the saving per avoided call is (S - B) / 2, and B <= 0.6 S needs it to be >= 60% "
+            "of one separate pass (S / 3). Measured:"
+        )
     ceiling = d.get("matmul_gflops_1024") or {}
     for c, k in missed:
         r = c[k]
-        peak = ceiling.get(c["dtype"])
-        if not peak:
-            continue
-        sep, bat = r["gflops_per_s"]["separate"] / peak, r["gflops_per_s"]["batched"] / peak
-        why = (
-            "the separate passes are already close to the machine's matmul throughput, so stacking the 3 rows "
-            "can only save per-call overhead (Python, kernel set-up, weight re-reads), and at this size the "
-            "arithmetic dominates"
-            if sep >= 0.5
-            else "neither pass gets near the matmul ceiling: the time goes to work that does not shrink with "
-            "batching (memory-bound element-wise ops, attention, layer norms), which stacking rows does not remove"
+        s_ms, b_ms = r["separate_ms"], r["batched_ms"]
+        saving = (s_ms - b_ms) / 2
+        line = (
+            f"- B={c['batch']} {c['dtype']} {'cached' if k == 'cache' else 'uncached'}: saving per call "
+            f"{saving:.1f} ms = {saving / (s_ms / 3):.0%} of one separate pass ({s_ms / 3:.1f} ms); the rest "
+            f"is {r['gflop_per_step']['batched']:.1f} GFLOP per step that grows with the rows"
         )
+        peak = ceiling.get(c["dtype"])
+        if peak:
+            line += (
+                f", run at {r['gflops_per_s']['separate'] / peak:.0%} (separate) and "
+                f"{r['gflops_per_s']['batched'] / peak:.0%} (batched) of a plain 1024^3 {c['dtype']} matmul "
+                f"({peak:.0f} GFLOP/s)"
+            )
+        lines.append(line + ".")
+    if missed and ceiling:
+        for dt in sorted({c["dtype"] for c, _ in missed}):
+            share = [
+                c[k]["gflops_per_s"][m] / ceiling[dt]
+                for c, k in missed
+                if c["dtype"] == dt and dt in ceiling
+                for m in ("separate", "batched")
+            ]
+            if not share:
+                continue
+            lines.append(
+                f"In {dt} these passes run at {min(share):.0%}..{max(share):.0%} of the plain matmul rate"
+                + (
+                    ": the matrix products already keep the 2 cores busy, and that work grows with the rows."
+                    if min(share) >= 0.45
+                    else ": far below it, so much of a pass goes to work outside the large matrix products (layer "
+                    "norms, softmax, rotary embeddings, element-wise FiLM) or to products too small for the matrix "
+                    "units; that work also grows with the rows."
+                )
+            )
         lines.append(
-            f"- why (B={c['batch']} {c['dtype']} {'cached' if k == 'cache' else 'uncached'}): both do the same "
-            f"{r['gflop_per_step']['batched']:.1f} GFLOP; the separate passes reach {sep:.0%} of a plain "
-            f"1024^3 {c['dtype']} matmul on this machine ({peak:.0f} GFLOP/s), the batched pass {bat:.0%}: {why}."
+            "So at the reference size most of a pass scales with the number of rows and batching the three "
+            "guidance rows cannot reach 0.6x on this CPU; at the bundled size, where a pass is small and its "
+            "fixed cost weighs more, it reaches the ratios in its rows above. On a GPU small passes are bound "
+            "by kernel launches and batching should matter more (not measured: no GPU was lent)."
         )
     return "\n".join(lines)
 
@@ -281,8 +315,10 @@ def write_summary(results: Path, machine: dict, runs: list[dict]) -> Path:
         f"summary written {machine['date']}. "
         + (f"GPU: {machine['gpu']}." if machine["gpu"] else "No GPU: every figure is CPU only."),
         "",
-        "The machine is shared (other jobs ran on the same 2 cores); each section gives the load average "
-        "at its start and end. Comparisons are ratios measured side by side in one run.",
+        "The machine is a shared 2-vCPU virtual machine whose speed drifts with its host's load: the same "
+        "work can cost 1.5x the CPU seconds from one run to the next, which neither the load average nor "
+        "the stolen time fully shows. Each section gives both, for its own run. Comparisons are therefore "
+        "ratios measured side by side in one run; absolute times are this machine's at that moment.",
         "",
     ]
     if runs:
@@ -321,6 +357,17 @@ def write_summary(results: Path, machine: dict, runs: list[dict]) -> Path:
                 f"{g['settings']['repeats']}), after the per-song warm-up."
             )
         parts += ["", generate_verdict(g), ""]
+        again = _load(results, "generate_rerun")
+        if again:
+            parts += [
+                f"Rerun ({again['date']}; {_loads(again)}; `generate_rerun.json`, with the time inside the "
+                "denoiser): same seeds and dances, this machine's speed at that moment:",
+                "",
+                bench_generate.markdown_table({"rows": again["rows"]}),
+                "",
+                generate_verdict(again),
+                "",
+            ]
     d = _load(results, "denoiser")
     if d:
         parts += [

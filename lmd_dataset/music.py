@@ -95,8 +95,12 @@ __all__ = [
     "music_dim",
     "load_audio",
     "music_features",
+    "music_features_at",
     "beat_frames",
     "num_music_frames",
+    "load_audio_span",
+    "audio_duration",
+    "EXCERPT_CONTEXT_S",
 ]
 
 FPS = 30
@@ -532,20 +536,130 @@ def beat_frames(
     return beats[beats < total]
 
 
-def music_features_at(audio: np.ndarray, sr: int, start: float, num_frames: int, **kwargs) -> np.ndarray:
+#: Seconds analysed on each side of an excerpt by ``music_features_at(..., context=...)`` and
+#: decoded around it by :func:`load_audio_span` (what the pipeline uses).
+EXCERPT_CONTEXT_S = 10.0
+
+
+def music_features_at(
+    audio: np.ndarray, sr: int, start: float, num_frames: int, context: float | None = None, **kwargs
+) -> np.ndarray:
     """``(num_frames, D)`` music features (``recipe=`` in ``kwargs``, default ``edge35``) whose row ``f`` is centred at ``start + f / 30`` s.
 
     The one place where music is aligned to motion (the dataset builder and the pipeline both
-    call it): features are computed on the whole track, after dropping its first
-    ``start mod 1/30`` s so that frame ``floor(start * 30)`` falls exactly on ``start``, then
-    sliced. The beat tracker therefore sees the whole song, not just the excerpt. Frames past the
-    end of the audio are padded as in :func:`music_features`. ``kwargs`` go to it.
+    call it).
+
+    ``context=None`` (the default; what the dataset builder uses): features are computed on the
+    whole track, after dropping its first ``start mod 1/30`` s so that frame ``floor(start * 30)``
+    falls exactly on ``start``, then sliced. The beat tracker therefore sees the whole song.
+
+    ``context=c`` seconds (the pipeline passes :data:`EXCERPT_CONTEXT_S` = 10 s): only
+    ``[start - c, start + num_frames / 30 + c]`` of the audio (cut at its ends) is analysed,
+    on the same frame grid, and the span is sliced out of that, so the cost follows the excerpt,
+    not the song. 10 s covers what reaches across frames: the STFT and CQT windows and the
+    chroma smoothing (under 1 s), the tempo estimate's 8 s autocorrelation window, and a few
+    beats for the beat tracker's dynamic programme to settle at both ends. Inside the span the
+    frame-local quantities equal the whole-track features (float round-off); what the recipes
+    compute once per analysed signal is then computed on the analysed window instead: the tempo
+    the beat trackers lock to, the onset envelope's scale (beat tracker, onset-peak threshold),
+    the log-mel floor 80 dB under its loudest bin (onset envelope, MFCC), chroma's tuning and
+    ``beat41``'s downbeat phase. Where those agree with the whole song's (steady music), the
+    features agree; where a song changes tempo, feel or loudness, the excerpt's beats and onset
+    peaks follow the excerpt (measured agreement: tests/test_music.py, benchmarks/bench_excerpt.py).
+    ``context=None`` reproduces whole-track features exactly.
+
+    Frames past the end of the audio are padded as in :func:`music_features`. ``kwargs`` go to it.
     """
     if start < 0:
         raise ValueError(f"start must be >= 0 s, got {start}")
     if num_frames < 0:
         raise ValueError(f"num_frames must be >= 0, got {num_frames}")
     k = int(math.floor(start * FPS + 1e-9))
-    lead = int(round((start - k / FPS) * sr))
-    feats = music_features(np.asarray(audio)[..., lead:], sr, num_frames=k + int(num_frames), **kwargs)
-    return np.ascontiguousarray(feats[k : k + int(num_frames)])
+    if context is None:
+        lead = int(round((start - k / FPS) * sr))
+        feats = music_features(np.asarray(audio)[..., lead:], sr, num_frames=k + int(num_frames), **kwargs)
+        return np.ascontiguousarray(feats[k : k + int(num_frames)])
+    if not (math.isfinite(context) and context >= 0):
+        raise ValueError(f"context must be a finite number of seconds >= 0 (or None), got {context}")
+    y = np.asarray(audio)
+    pad = int(math.ceil(context * FPS - 1e-9))
+    before = min(pad, k)  # context frames before the span, on the same frame grid
+    first = int(round((start - before / FPS) * sr))
+    last = int(round((start + (int(num_frames) + pad) / FPS) * sr)) + 1
+    feats = music_features(
+        y[..., first : min(last, y.shape[-1])], sr, num_frames=before + int(num_frames), **kwargs
+    )
+    return np.ascontiguousarray(feats[before : before + int(num_frames)])
+
+
+#: Containers whose decoders seek to an exact sample (libsndfile), so a span decodes alone.
+_SEEKABLE_FORMATS = frozenset({"WAV", "WAVEX", "W64", "RF64", "AIFF", "CAF", "FLAC", "OGG"})
+
+
+def audio_duration(path: str | os.PathLike) -> float:
+    """Length of an audio file in seconds, from its header where libsndfile reads it (no
+    decoding), else by decoding it with :func:`load_audio` (which names the file on errors)."""
+    try:
+        import soundfile
+
+        info = soundfile.info(str(path))
+        if info.frames > 0 and info.samplerate > 0:
+            return info.frames / info.samplerate
+    except Exception:  # missing, unreadable or not libsndfile's: the general loader says which
+        pass
+    y, sr = load_audio(path)
+    return y.shape[-1] / sr
+
+
+def load_audio_span(
+    path: str | os.PathLike, start: float, end: float, mono: bool = True
+) -> tuple[np.ndarray, int, float, float]:
+    """Decode only ``[start, end)`` seconds of an audio file where its container allows it.
+
+    WAV/AIFF/CAF, FLAC and Ogg (Vorbis, Opus) seek to an exact sample through libsndfile, so
+    only the span is decoded; anything else (mp3, m4a, ...) is decoded whole by
+    :func:`load_audio` and cut. Times are clipped to the file.
+
+    Args:
+        path: audio file.
+        start, end: the span in seconds (file time).
+        mono: average the channels.
+
+    Returns:
+        ``(audio, sr, offset, duration)``: ``audio`` as :func:`load_audio` returns it (float32,
+        ``(N,)`` mono or ``(C, N)``) for the span, ``offset`` the file time of its first sample
+        (seconds, a whole number of samples), ``duration`` the whole file's length (seconds).
+
+    Raises:
+        FileNotFoundError, ValueError: as :func:`load_audio`.
+    """
+    path = Path(path)
+    info = None
+    try:
+        import soundfile
+
+        if path.is_file() and path.stat().st_size > 0:
+            info = soundfile.info(str(path))
+    except Exception:  # not something libsndfile reads: the general loader names the problem
+        info = None
+    if info is None or info.format not in _SEEKABLE_FORMATS or info.frames <= 0 or info.samplerate <= 0:
+        y, sr = load_audio(path, sr=None, mono=mono)
+        n = y.shape[-1]
+        a = min(max(int(math.floor(start * sr)), 0), n)
+        b = min(max(int(math.ceil(end * sr)), a), n)
+        return np.ascontiguousarray(y[..., a:b]), sr, a / sr, n / sr
+    import soundfile
+
+    sr, n = int(info.samplerate), int(info.frames)
+    a = min(max(int(math.floor(start * sr)), 0), n)
+    b = min(max(int(math.ceil(end * sr)), a), n)
+    with soundfile.SoundFile(str(path)) as fh:
+        fh.seek(a)
+        data = fh.read(b - a, dtype="float32", always_2d=True)
+    y = np.ascontiguousarray(data.T)  # (C, N)
+    if y.shape[-1] == 0:
+        raise ValueError(f"{path}: no audio between {start:.2f} and {end:.2f} s (the file is {n / sr:.2f} s)")
+    _check_samples(y, str(path))
+    if mono:
+        y = y.mean(axis=0)
+    return np.ascontiguousarray(y, dtype=np.float32), sr, a / sr, n / sr

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from lmd_dataset.lyrics import lyrics_from_any
-    from lmd_dataset.music import load_audio
+    from lmd_dataset.music import audio_duration
     from lmd_dataset.skeleton import FPS
 
     from ._inputs import check_lyric_times, check_number, check_whole, resolve_device
@@ -103,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
             f"--model {model}: no model_index.json there; pass a folder written by "
             "LMDPipeline.save_pretrained or justlmd train"
         )
-    y, sr = load_audio(args.song)  # names the file when it is missing or undecodable
-    audio_seconds = y.shape[-1] / sr
+    # The header's length (names the file when it is missing or undecodable); the pipeline then
+    # decodes only the excerpt and the music context around it where the container allows it.
+    audio_seconds = audio_duration(args.song)
     if start >= audio_seconds:
         raise ValueError(f"--start {start:g} s is at or after the end of {args.song} ({audio_seconds:.2f} s)")
     available = audio_seconds - start if duration is None else min(duration, audio_seconds - start)
@@ -135,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         pipe.scheduler = make_scheduler(args.scheduler, **schedule)
     t0 = time.time()
     result = pipe(
-        {"array": y, "sampling_rate": sr, "path": args.song},  # as the path would give, read once
+        args.song,
         args.lyrics,
         start=start,
         duration=duration,

@@ -31,7 +31,14 @@ import models.denoiser  # noqa: F401
 from lmd_dataset.foot_lock import lock_features
 from lmd_dataset.lyrics import LyricLine, lyrics_from_any
 from lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
-from lmd_dataset.music import MUSIC_DIM, load_audio, music_features_at
+from lmd_dataset.music import (
+    EXCERPT_CONTEXT_S,
+    MUSIC_DIM,
+    audio_duration,
+    load_audio,
+    load_audio_span,
+    music_features_at,
+)
 from lmd_dataset.skeleton import FPS
 from models.sampling import Conditioning, predict_x0_guided, prepare_guidance
 
@@ -262,22 +269,64 @@ class LMDPipeline(DiffusionPipeline):
             )
         return y, sr, name
 
+    def _audio_around(
+        self, audio, sampling_rate: int | None, start: float, duration: float | None
+    ) -> tuple[np.ndarray, int, str, float, float]:
+        """The audio the call needs: ``(mono samples, sr, description, song time of the first
+        sample (s), whole length (s))``.
+
+        A path decodes only ``[start - c, start + duration + c]`` (``c`` =
+        :data:`lmd_dataset.music.EXCERPT_CONTEXT_S`, what the music features analyse) where the
+        container seeks exactly (wav, flac, ogg; :func:`lmd_dataset.music.load_audio_span`),
+        else the whole file; arrays are used whole (:meth:`prepare_audio`).
+        """
+        if not isinstance(audio, str | os.PathLike):
+            y, sr, name = self.prepare_audio(audio, sampling_rate)
+            return y, sr, name, 0.0, y.shape[-1] / sr
+        total = audio_duration(audio)  # names the file when it is missing or undecodable
+        name = str(audio)
+        if total < MIN_AUDIO_SECONDS:
+            raise ValueError(
+                f"{name} is {total:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed"
+            )
+        lo = max(0.0, min(start, total) - EXCERPT_CONTEXT_S)  # a start past the end is reported later
+        hi = total if duration is None else min(total, start + duration + EXCERPT_CONTEXT_S)
+        if hi <= lo:
+            lo, hi = 0.0, total
+        y, sr, offset, total = load_audio_span(audio, lo, hi)
+        return y, sr, name, offset, total
+
     @property
     def music_recipe(self) -> str:
         """The music-feature recipe of the denoiser (``lmd_dataset.music.MUSIC_RECIPES``)."""
         return str(getattr(self.denoiser.config, "music_recipe", None) or "edge35")
 
     def encode_conditions(
-        self, audio: np.ndarray, sr: int, lines: list[LyricLine], start: float, num_frames: int
+        self,
+        audio: np.ndarray,
+        sr: int,
+        lines: list[LyricLine],
+        start: float,
+        num_frames: int,
+        audio_start: float = 0.0,
+        context: float | None = EXCERPT_CONTEXT_S,
     ) -> Conditioning:
         """Music features and frame-aligned lyric embeddings for frames ``[start, start + T/fps)``.
 
-        Music features come from :func:`lmd_dataset.music.music_features_at` (whole track, then
-        sliced), exactly as the dataset builder computes them for training, with the recipe
+        Music features come from :func:`lmd_dataset.music.music_features_at` with the recipe
         the denoiser was trained on (``denoiser.config.music_recipe``; ``edge35`` for models
-        saved before recipes existed).
+        saved before recipes existed), analysing the excerpt plus ``context`` seconds on each
+        side (default :data:`lmd_dataset.music.EXCERPT_CONTEXT_S`; ``None``: the whole track,
+        then sliced, exactly as the dataset builder computes them for training).
+
+        Args:
+            audio: mono samples whose first one is at song time ``audio_start`` (seconds; a
+                decoded span of a longer file), ``sr`` Hz.
+            start: song time (seconds) of frame 0; lyric times are song times too.
         """
-        music = music_features_at(audio, sr, start, num_frames, recipe=self.music_recipe)
+        music = music_features_at(
+            audio, sr, start - audio_start, num_frames, context=context, recipe=self.music_recipe
+        )
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
         music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
@@ -390,8 +439,7 @@ class LMDPipeline(DiffusionPipeline):
             if name not in self._callback_tensor_inputs:
                 raise ValueError(f"callback tensor {name!r} not in {self._callback_tensor_inputs}")
 
-        y, sr, name = self.prepare_audio(audio, sampling_rate)
-        audio_seconds = y.shape[-1] / sr
+        y, sr, name, audio_start, audio_seconds = self._audio_around(audio, sampling_rate, start, duration)
         if not (0.0 <= start < audio_seconds):
             raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
         if duration is None:
@@ -415,7 +463,7 @@ class LMDPipeline(DiffusionPipeline):
         )
         if note:
             _warn(note)
-        excerpt = y[..., int(start * sr) : int(math.ceil(end * sr))]
+        excerpt = y[..., int((start - audio_start) * sr) : int(math.ceil((end - audio_start) * sr))]
         if float(np.abs(excerpt).max(initial=0.0)) < 1e-4:
             if lyrics is None:
                 what = " and no lyrics were given: the dance follows neither music nor words"
@@ -425,7 +473,7 @@ class LMDPipeline(DiffusionPipeline):
                 what = ": the dance will follow the lyrics only"
             _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
 
-        cond = self.encode_conditions(y, sr, lines, start, num_frames)
+        cond = self.encode_conditions(y, sr, lines, start, num_frames, audio_start=audio_start)
         x = self._denoise(
             cond,
             num_frames,

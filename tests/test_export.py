@@ -490,10 +490,10 @@ def test_video_errors_leave_nothing_behind(tmp_path: Path, monkeypatch: pytest.M
     # a failure half-way through rendering removes the partial mp4 and kills ffmpeg
     original = video._Renderer.frame
 
-    def failing(self, k):
+    def failing(self, k, *args):
         if k == 20:
             raise RuntimeError("boom")
-        return original(self, k)
+        return original(self, k, *args)
 
     monkeypatch.setattr(video._Renderer, "frame", failing)
     with pytest.raises(RuntimeError, match="boom"):
@@ -654,6 +654,101 @@ def test_cli_mp4_plays_the_excerpt_recorded_in_the_npz(tmp_path: Path, capsys, m
     assert _cli(str(src), "--to", "npz", "--out", "/proc/x.npz") == 2  # refused up front, by its name
     err = capsys.readouterr().err
     assert "cannot write /proc/x.npz" in err and ".x." not in err
+
+
+REFERENCE_FRAMES = Path(__file__).parent / "data" / "render_reference"
+
+
+def _reference_scene() -> tuple[Motion, list[LyricLine]]:
+    """The dance and lyrics the reference frames in tests/data/render_reference show."""
+    lyrics = [LyricLine("we keep on dancing through the night", 0.3, 1.2), LyricLine("second line", 1.4, 2.0)]
+    return make_dance(60, amplitude=0.8), lyrics
+
+
+@pytest.mark.parametrize("style", ["stick", "mannequin"])
+@pytest.mark.parametrize("k", [15, 50])
+def test_video_frames_match_the_pil_reference(style: str, k: int) -> None:
+    """Frames of the numba rasteriser against frames the PIL renderer drew (commit fef435d).
+
+    The reference PNGs (320x240, supersample 2, caption and counter on) were rendered by
+    ``render_frame`` before the rasteriser replaced PIL's drawing. Tolerance, on 0-255 levels:
+    mean |difference| < 2 (2/255) and 99th percentile < 16 (16/255). Measured when they were
+    made: mean 0.003-0.018, 99th percentile 0, at most 105 of 76 800 pixels differing at all
+    (edge pixels of ellipses and triangle corners, where the two rasterisers round differently).
+    """
+    if style == "mannequin":
+        pytest.importorskip("mannequin")
+    from PIL import Image
+
+    from pipelines.export.video import render_frame
+
+    motion, lyrics = _reference_scene()
+    ref = np.asarray(Image.open(REFERENCE_FRAMES / f"{style}_320x240_f{k}.png").convert("RGB"), np.int16)
+    new = np.asarray(render_frame(motion, k, lyrics=lyrics, width=320, height=240, style=style), np.int16)
+    assert new.shape == ref.shape == (240, 320, 3)
+    diff = np.abs(new - ref)
+    assert diff.mean() < 2.0, diff.mean()
+    assert np.percentile(diff, 99) < 16.0, np.percentile(diff, 99)
+
+
+def test_video_yuv_matches_ffmpeg_conversion() -> None:
+    """The renderer's own RGB -> YUV 4:2:0 (what it pipes to libx264) agrees with ffmpeg's rgb24 ->
+    yuv420p on a rendered frame: luma within 1 level; chroma, which ffmpeg filters with a wider kernel
+    than the 2 x 2 mean, differs only along edges (99th percentile <= 3 levels, mean < 0.5). Flat
+    colours convert identically."""
+    if shutil.which("ffmpeg") is None:
+        pytest.skip("no ffmpeg")
+    from pipelines.export import _raster
+    from pipelines.export.video import render_frame
+
+    motion, lyrics = _reference_scene()
+    rgb = np.asarray(render_frame(motion, 15, lyrics=lyrics, width=320, height=240))
+    mine = np.empty(320 * 240 * 3 // 2, np.uint8)
+    _raster.rgb_to_yuv420(rgb, mine, 0, 240)
+    ref = np.frombuffer(
+        subprocess.run(
+            ["ffmpeg", "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", "320x240", "-i", "pipe:0",
+             "-pix_fmt", "yuv420p", "-f", "rawvideo", "pipe:1"],
+            input=rgb.tobytes(), capture_output=True, check=True,
+        ).stdout,
+        np.uint8,
+    )  # fmt: skip
+    diff = np.abs(mine.astype(np.int16) - ref)
+    n = 320 * 240
+    assert diff[:n].max() <= 1
+    assert np.percentile(diff[n:], 99) <= 3 and diff[n:].mean() < 0.5
+
+
+def test_video_yuv_rows_of_the_fused_pass_equal_the_plain_conversion() -> None:
+    from pipelines.export import video
+
+    motion, lyrics = _reference_scene()
+    r = video._make_renderer(motion, 160, 120, lyrics, 0.0, "stick", 2, None)
+    yuv = np.empty(160 * 120 * 3 // 2, np.uint8)
+    rgb = r.frame(20, yuv)
+    ref = np.empty_like(yuv)
+    video._raster.rgb_to_yuv420(rgb, ref, 0, 120)
+    assert np.array_equal(yuv, ref)
+    assert np.array_equal(rgb, r.frame(20))
+
+
+@pytest.mark.parametrize("style", ["stick", "mannequin"])
+def test_video_sky_rows_are_skipped_exactly(style: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rows above the floor hold only the gradient and the dancer: the renderer draws and filters
+    them only where the dancer is. The frames are the same as with every row processed."""
+    if style == "mannequin":
+        pytest.importorskip("mannequin")
+    from pipelines.export import video
+
+    motion = make_dance(90, amplitude=0.8)
+    r = video._make_renderer(motion, 320, 240, None, 0.0, style, 2, None)
+    yuv = np.empty(320 * 240 * 3 // 2, np.uint8)
+    frames = [(r.frame(k, yuv).copy(), yuv.copy()) for k in range(0, 90, 7)]
+    assert any(r._sky(k, r._floor_polygon(k), [])[0] > 0 for k in range(0, 90, 7))
+    monkeypatch.setattr(video._Renderer, "_sky", lambda self, *a: (0, 0, -1))
+    for (rgb, planes), k in zip(frames, range(0, 90, 7)):
+        assert np.array_equal(r.frame(k, yuv), rgb), k
+        assert np.array_equal(yuv, planes), k
 
 
 @needs_ffmpeg

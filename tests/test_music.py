@@ -214,3 +214,143 @@ def test_load_audio_falls_back_to_audioread(tmp_path):
         sf.read(m4a)
     y, sr = load_audio(m4a)
     assert sr == 11025 and y.ndim == 1 and abs(y.shape[0] - 11025) < 3000 and np.abs(y).max() > 0.1
+
+
+# ------------------------------------------------------------------------------------------------
+# excerpts: music_features_at(..., context=seconds)
+
+
+def click_track_tempo_change(
+    sr: int = 22050, seconds: float = 120.0, change: float = 60.0, bpm: tuple[float, float] = (100.0, 128.0)
+) -> tuple[np.ndarray, np.ndarray]:
+    """1 kHz clicks (50 ms) at ``bpm[0]`` until ``change`` seconds, then at ``bpm[1]``, over a quiet
+    chord; returns (samples, click times in seconds)."""
+    t = np.arange(int(seconds * sr)) / sr
+    y = sum(0.03 * np.sin(2 * np.pi * f * t) for f in (220.0, 277.2, 329.6))
+    clicks = list(np.arange(0.25, change, 60.0 / bpm[0]))
+    clicks += list(np.arange(clicks[-1] + 60.0 / bpm[1], seconds - 0.1, 60.0 / bpm[1]))
+    n = int(0.05 * sr)
+    click = 0.5 * np.exp(-np.arange(n) / sr * 80) * np.sin(2 * np.pi * 1000 * np.arange(n) / sr)
+    for c in clicks:
+        i = int(c * sr)
+        y[i : i + n] += click[: len(y) - i]
+    return y.astype(np.float32), np.asarray(clicks)
+
+
+@pytest.fixture(scope="module")
+def synth_song(tmp_path_factory):
+    """A rendered 75 s LMD-Synth song (MIDI through fluidsynth), stereo (C, N), and its rate."""
+    if shutil.which("fluidsynth") is None:
+        pytest.skip("fluidsynth is not installed")
+    from lmd_dataset.synth import music as synth_music
+    from lmd_dataset.synth.generate import synthesize
+
+    path = tmp_path_factory.mktemp("excerpt") / "song.wav"
+    synth_music.render_song(synthesize(1, 75).plan, path)
+    return load_audio(path, mono=False)
+
+
+def test_excerpt_window_covering_the_whole_track_is_the_whole_track(clicks_120):
+    from lmd_dataset.music import music_features_at
+
+    y = clicks_120[0]
+    for recipe in ("edge35", "beat41"):
+        whole = music_features_at(y, 22050, 1.0, 90, recipe=recipe)
+        assert np.array_equal(music_features_at(y, 22050, 1.0, 90, recipe=recipe, context=10.0), whole)
+    with pytest.raises(ValueError, match="context must be"):
+        music_features_at(y, 22050, 1.0, 90, context=-1.0)
+
+
+def _peak_agreement(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of the frames with an onset peak in either column that have one in both."""
+    both, either = np.sum((a > 0.5) & (b > 0.5)), np.sum((a > 0.5) | (b > 0.5))
+    return float(both / either) if either else 1.0
+
+
+@pytest.mark.parametrize("recipe", ["edge35", "beat41"])
+def test_excerpt_features_equal_the_whole_song_inside_the_span(synth_song, recipe):
+    """A 20 s excerpt with the default ±10 s context against the same frames of the whole song.
+
+    Tolerances (feature units): ONSET_ENV 0.02 and MFCC 0.25 (the log-mel floor, 80 dB under the
+    loudest bin of the analysed audio, moves with it), CHROMA 1e-3, BEAT identical, ONSET_PEAK at
+    least 60 % of the peaks shared (their threshold scales with the envelope's maximum over the
+    analysed audio); beat41's phases and tempo 1e-6, its smoothed envelope 0.02. Measured on this
+    song: ONSET_ENV <= 0.009, MFCC <= 0.14, CHROMA 0, 91-100 % of the onset peaks shared, beats,
+    phases and tempo identical.
+    """
+    from lmd_dataset.music import (
+        BAR_PHASE,
+        BEAT_PHASE,
+        EXCERPT_CONTEXT_S,
+        ONSET_SMOOTH,
+        TEMPO,
+        music_features_at,
+    )
+
+    y, sr = synth_song
+    whole = music_features_at(y, sr, 0.0, num_music_frames(y.shape[-1], sr), recipe=recipe)
+    for start in (20.0, 45.0):
+        k, n = int(round(start * FPS)), 20 * FPS
+        ref = whole[k : k + n]
+        got = music_features_at(y, sr, start, n, recipe=recipe, context=EXCERPT_CONTEXT_S)
+        d = np.abs(got - ref)
+        assert d[:, ONSET_ENV].max() <= 0.02, (start, d[:, ONSET_ENV].max())
+        assert d[:, MFCC].max() <= 0.25, (start, d[:, MFCC].max())
+        assert d[:, CHROMA].max() <= 1e-3, (start, d[:, CHROMA].max())
+        np.testing.assert_array_equal(got[:, BEAT], ref[:, BEAT])
+        assert _peak_agreement(got[:, ONSET_PEAK], ref[:, ONSET_PEAK]) >= 0.6
+        if recipe == "beat41":
+            for cols in (BEAT_PHASE, BAR_PHASE, TEMPO):
+                assert d[:, cols].max() <= 1e-6, (start, cols, d[:, cols].max())
+            assert d[:, ONSET_SMOOTH].max() <= 0.02
+
+
+@pytest.mark.parametrize("recipe", ["edge35", "beat41"])
+def test_excerpt_beats_through_a_tempo_change(recipe):
+    """100 BPM clicks for 60 s, then 128 BPM. The song-level tempo estimate is 128 BPM, so the whole
+    song's beats follow the clicks only in the second half; an excerpt's tempo is its own.
+
+    In the second half (an excerpt at 80-100 s with its ±10 s of context) the excerpt's beats are
+    the whole song's, frame for frame. In the first half (20-40 s) they follow the 100 BPM clicks
+    (within 2 frames: the envelope's onset latency) where the whole song's drift off them."""
+    from lmd_dataset.music import EXCERPT_CONTEXT_S, music_features_at
+
+    sr = 22050
+    y, clicks = click_track_tempo_change(sr)
+    whole = music_features_at(y, sr, 0.0, num_music_frames(len(y), sr), recipe=recipe)
+    n = 20 * FPS
+    late = music_features_at(y, sr, 80.0, n, recipe=recipe, context=EXCERPT_CONTEXT_S)
+    np.testing.assert_array_equal(late[:, BEAT], whole[80 * FPS : 80 * FPS + n, BEAT])
+    early = music_features_at(y, sr, 20.0, n, recipe=recipe, context=EXCERPT_CONTEXT_S)
+    beats = 20.0 + np.flatnonzero(early[:, BEAT.start]) / FPS
+    in_span = clicks[(clicks >= 20.2) & (clicks < 39.8)]
+    assert np.abs(beats[:, None] - clicks[None]).min(1).max() <= 2 / FPS
+    assert np.abs(in_span[:, None] - beats[None]).min(1).max() <= 2 / FPS
+    whole_beats = np.flatnonzero(whole[20 * FPS : 20 * FPS + n, BEAT.start]) / FPS + 20.0
+    assert np.abs(whole_beats[:, None] - clicks[None]).min(1).max() > 4 / FPS
+
+
+def test_load_audio_span_decodes_only_the_span(tmp_path):
+    from lmd_dataset.music import audio_duration, load_audio_span
+
+    sr = 22050
+    y = (0.3 * np.sin(2 * np.pi * 220 * np.arange(10 * sr) / sr)).astype(np.float32)
+    stereo = np.stack([y, -0.5 * y], 1)
+    for name, subtype in (("a.wav", "FLOAT"), ("a.flac", "PCM_24"), ("a.ogg", "VORBIS")):
+        path = tmp_path / name
+        sf.write(path, stereo, sr, subtype=subtype)
+        full, _ = load_audio(path)
+        span, rate, offset, total = load_audio_span(path, 3.25, 5.5)
+        a = int(np.floor(3.25 * sr))
+        assert rate == sr and total == pytest.approx(10.0) and offset == a / sr
+        assert audio_duration(path) == pytest.approx(10.0)
+        np.testing.assert_array_equal(span, full[a : int(np.ceil(5.5 * sr))])
+        stereo_span, *_ = load_audio_span(path, 0.0, 1.0, mono=False)
+        assert stereo_span.shape == (2, sr)
+    # clipped to the file; asking past its end is an error naming it
+    span, _, offset, _ = load_audio_span(tmp_path / "a.wav", -2.0, 99.0)
+    assert offset == 0.0 and span.shape == (10 * sr,)
+    with pytest.raises(ValueError, match=r"a\.wav: no audio between"):
+        load_audio_span(tmp_path / "a.wav", 12.0, 13.0)
+    with pytest.raises(FileNotFoundError, match="nope.ogg"):
+        load_audio_span(tmp_path / "nope.ogg", 0.0, 1.0)

@@ -351,6 +351,45 @@ def test_music_features_are_sliced_from_the_whole_track(pipe, audio4, normalizer
     assert not torch.equal(cond.lyrics[0, 29], cond.lyrics[0, 30])
 
 
+def test_an_audio_path_decodes_only_the_excerpt_and_its_music_context(pipe, tmp_path, monkeypatch):
+    """A 4 s excerpt from 20 s of a 40 s file: the pipeline reads [10, 34) s (the excerpt and
+    EXCERPT_CONTEXT_S = 10 s each side), and its music features are those of the whole array
+    analysed with the same context (and of whole-track features where the window is the track)."""
+    import lmd_dataset.music as music_mod
+    import pipelines.pipeline_lmd as pl
+
+    y = song(40.0, seed=3)
+    path = tmp_path / "long.wav"
+    soundfile.write(path, y, SR, subtype="FLOAT")
+    spans = []
+    real = music_mod.load_audio_span
+
+    def spy(p, a, b, mono=True):
+        spans.append((a, b))
+        return real(p, a, b, mono=mono)
+
+    monkeypatch.setattr(pl, "load_audio_span", spy)
+    seen = []
+    original = LMDPipeline.encode_conditions
+
+    def capture(self, *a, **k):
+        cond = original(self, *a, **k)
+        seen.append(cond.music)
+        return cond
+
+    monkeypatch.setattr(LMDPipeline, "encode_conditions", capture)
+    out = run(pipe, str(path), None, start=20.0, duration=4.0, output_type="features")
+    assert out.features.shape[1] == 120 and out.start == 20.0
+    assert spans == [(10.0, 34.0)]
+    whole = original(pipe, y, SR, [], 20.0, 120)  # the whole array, same context
+    torch.testing.assert_close(seen[0], whole.music)
+    # too short a file is named with its length, from the header alone
+    short = tmp_path / "short.wav"
+    soundfile.write(short, y[: SR // 2], SR)
+    with pytest.raises(ValueError, match=r"short\.wav is 0\.50 s long"):
+        run(pipe, str(short), None)
+
+
 # ----------------------------------------------------------------------------- lyrics inputs
 
 

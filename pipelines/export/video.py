@@ -1,13 +1,20 @@
 """Render a dance to an MP4 (H.264 + AAC, yuv420p) with the song muxed in sync and lyric captions.
 
-The renderer is a small software rasteriser on PIL: joints from forward kinematics are projected
-through a perspective camera that follows the dancer, bones are drawn as thick strokes (style
-``"stick"``) or the ``mannequin-x`` convex body is drawn as flat-shaded triangles in depth order
-(style ``"mannequin"``), over a ground grid and the dancer's shadow. Everything is drawn at
-``supersample`` x the output size and box-filtered down (anti-aliasing); captions and the
-counter are drawn at the output size. Feet in contact (``lmd_dataset.motion.foot_contacts``) are
-marked by green rings on the floor. Frames are piped as raw RGB into the system ``ffmpeg``, which encodes
-on the other core while Python draws the next frame.
+The renderer is a small software rasteriser (:mod:`pipelines.export._raster`, compiled with numba):
+joints from forward kinematics are projected through a perspective camera that follows the dancer,
+bones are drawn as thick strokes (style ``"stick"``) or the ``mannequin-x`` convex body is drawn as
+flat-shaded triangles in depth order (style ``"mannequin"``), over a ground grid and the dancer's
+shadow. Everything is drawn at ``supersample`` x the output size and box-filtered down
+(anti-aliasing); captions and the counter are drawn with PIL at the output size. Feet in contact
+(``lmd_dataset.motion.foot_contacts``) are marked by green rings on the floor. Each primitive kind
+is one batched call per frame, and the rasteriser follows ``PIL.ImageDraw``'s pixel conventions,
+so frames match the PIL renderer this replaced to within edge pixels (tests/test_export.py holds
+reference frames it drew). The box filter and the conversion to planar YUV 4:2:0 are one pass, and
+frames are piped to the system ``ffmpeg`` as yuv420p (half the bytes of RGB, no conversion there),
+which encodes on the other core while Python draws the next frame.
+
+The first use on a machine compiles the rasteriser (several seconds; cached in
+``NUMBA_CACHE_DIR``, by default ``~/.cache/justlmd/numba``, like librosa's kernels).
 
 Timing contract: output frame ``k`` shows motion frame ``k`` at time ``k / fps``; the audio
 is cut to ``[audio_offset, audio_offset + T / fps)`` seconds of the song so that song time
@@ -18,6 +25,7 @@ World frame: y-up, metres, ground at y = 0; the dancer faces +z and the camera l
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -35,6 +43,7 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from lmd_dataset.io_utils import atomic_path
 from lmd_dataset.skeleton import BONES, FOOT_JOINTS, HEAD, JOINT_NAMES, NUM_JOINTS
 
+from . import _raster
 from ._common import check_destination
 
 if TYPE_CHECKING:
@@ -47,6 +56,7 @@ AudioLike = str | os.PathLike | tuple[np.ndarray, int]
 STYLES = ("stick", "mannequin")
 
 _NECK = JOINT_NAMES.index("neck")
+_PIL_WRAP = Image.new("L", (1, 1))  # ``_PIL_WRAP._new(core)`` wraps a PIL core image (a glyph mask)
 
 
 @dataclass(frozen=True)
@@ -137,18 +147,6 @@ def _camera_path(joints: np.ndarray, fps: float, width: int, height: int, style:
 # drawing helpers
 
 _NEAR = 0.1
-
-
-def _clip_segments(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Clip camera-space segments (N, 3) against the near plane; returns (a, b, keep)."""
-    za, zb = a[:, 2], b[:, 2]
-    keep = (za > _NEAR) | (zb > _NEAR)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = ((_NEAR - za) / (zb - za))[:, None]
-        cut = a + t * (b - a)
-    a = np.where((keep & (za <= _NEAR))[:, None], cut, a)
-    b = np.where((keep & (zb <= _NEAR))[:, None], cut, b)
-    return a, b, keep
 
 
 def _clip_polygon(poly: np.ndarray) -> np.ndarray:
@@ -252,13 +250,31 @@ class _Renderer:
         self.contacts = np.asarray(foot_contacts(joints)) > 0.5 if self.T > 1 else np.zeros((self.T, 4), bool)
         self.captions = captions or []
         self.caption_index = caption_index
-        self._caption_cache: dict[int, Image.Image] = {}
+        self._caption_cache: dict[int, np.ndarray] = {}
         self.hud_font = _font(max(10, height // 32))
 
         grad = np.linspace(0.0, 1.0, self.sh)[:, None]
         top, bot = np.array(style.background_top, float), np.array(style.background_bottom, float)
         col = (top + (bot - top) * grad).astype(np.uint8)
-        self.background = Image.fromarray(np.repeat(col[:, None, :], self.sw, axis=1), "RGB")
+        self._c_background = _raster.pack_rgb(col)  # (sh,) packed colour of each canvas row
+        self._canvas = np.empty((self.sh, self.sw), dtype=np.uint32)  # drawn at the supersampled size
+        # the gradient at the output size, as RGB rows and, per chroma row, (Y, Y, U, V)
+        strip = np.repeat(self._c_background[:, None], 2 * supersample, axis=1)
+        self._bg_rgb = np.empty((height, 2, 3), dtype=np.uint8)
+        _raster.reduce_rgb(strip, supersample, self._bg_rgb, 0, 0, -1, np.zeros((height, 3), np.uint8))
+        planes = np.empty(height * 2 * 3 // 2, dtype=np.uint8)
+        _raster.rgb_to_yuv420(self._bg_rgb, planes, 0, height)
+        luma = planes[: 2 * height].reshape(height, 2)[:, 0]
+        self._bg_yuv = np.stack(
+            [
+                luma[0::2],
+                luma[1::2],
+                planes[2 * height : 2 * height + height // 2],
+                planes[2 * height + height // 2 :],
+            ],
+            1,
+        ).astype(np.uint8)
+        self._bg_rgb = np.ascontiguousarray(self._bg_rgb[:, 0])
 
         side = []
         for _, c in BONES:
@@ -276,6 +292,18 @@ class _Renderer:
             for n in JOINT_NAMES
         ]
         self.bone_idx = np.array(BONES)
+        pack = _raster.pack_rgb
+        self._c_bones, self._c_joints = pack(np.array(side)), pack(np.array(self.joint_colours))
+        self._c_floor, self._c_shadow, self._c_contact = (
+            pack(style.floor),
+            pack(style.shadow),
+            pack(style.contact),
+        )
+        self._c_centre, self._c_head_outline, self._c_nose = (
+            pack(style.centre),
+            pack((150, 150, 160)),
+            pack((60, 60, 72)),
+        )
         self.body = body
         if body == "mannequin":
             from ._mannequin import mannequin_parts
@@ -324,9 +352,9 @@ class _Renderer:
         return np.stack([u, v], -1)
 
     # -- layers ---------------------------------------------------------------------------
-    def _draw_floor(self, k: int, draw: ImageDraw.ImageDraw) -> None:
-        st = self.style
-        ext = st.grid_extent
+    def _floor_polygon(self, k: int) -> np.ndarray:
+        """The floor square (metres) around the camera, clipped and projected: (N, 2) pixels."""
+        ext = self.style.grid_extent
         # centre the floor a little beyond the target so more of it lies in front of the camera;
         # not snapped to the grid, so its far edge (the horizon) glides instead of jumping
         cx, cz = self.cam.eye[k, 0], self.cam.eye[k, 2] - ext * 0.6
@@ -339,58 +367,62 @@ class _Renderer:
             ]
         )
         poly = _clip_polygon(self._to_cam(k, quad))
-        if len(poly) >= 3:
-            draw.polygon([tuple(p) for p in self._project(poly)], fill=st.floor)
+        return self._project(poly) if len(poly) >= 3 else np.zeros((0, 2))
 
-        # Grid lines cut into 1 m pieces so each piece can fade into the floor with distance.
-        pa, pb, depth = self._grid_segments(k)
-        fade = np.clip((depth - 3.0) / (ext * 1.4), 0.0, 1.0)[:, None]
-        colours = np.rint(np.array(st.grid) + (np.array(st.floor) - np.array(st.grid)) * fade).astype(int)
-        # Off-screen pieces cost a PIL call each; cull them by their bounding box.
-        lo, hi = np.minimum(pa, pb), np.maximum(pa, pb)
-        vis = (
-            (hi[:, 0] >= 0) & (lo[:, 0] < self.sw) & (hi[:, 1] >= 0) & (lo[:, 1] < self.sh) & (fade[:, 0] < 1)
-        )
-        width = max(1, self.ss)
-        for i in np.flatnonzero(vis):
-            draw.line([tuple(pa[i]), tuple(pb[i])], fill=tuple(colours[i]), width=width)
-
-    def _grid_segments(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Projected grid pieces (N, 2) start/end pixels and their mean camera depth (N,)."""
-        step, ext = self.style.grid_step, self.style.grid_extent
+    def _draw_grid(self, k: int, canvas: np.ndarray) -> None:
+        """Grid lines cut into 1 m pieces so each piece fades into the floor with its depth."""
+        st = self.style
+        step, ext = st.grid_step, st.grid_extent
+        # snapped to the grid step, so the lines stay put on the floor as the camera moves
         cx = round(self.cam.eye[k, 0] / step) * step
         cz = round((self.cam.eye[k, 2] - ext * 0.6) / step) * step
-        a, b = self._grid_local
         shift = np.array([cx, 0.0, cz])
-        ac, bc, keep = _clip_segments(self._to_cam(k, a + shift), self._to_cam(k, b + shift))
-        ac, bc = ac[keep], bc[keep]
-        return self._project(ac), self._project(bc), 0.5 * (ac[:, 2] + bc[:, 2])
+        a, b = self._grid_local
+        _raster.draw_grid(
+            canvas,
+            a + shift,
+            b + shift,
+            self.cam.eye[k],
+            self.cam.rotation,
+            self.cam.focal,
+            self.sw / 2,
+            self.cam.cy,
+            _NEAR,
+            np.asarray(st.grid, dtype=np.float64),
+            np.asarray(st.floor, dtype=np.float64),
+            3.0,
+            ext * 1.4,
+            max(1, self.ss),
+        )
 
-    def _draw_shadow(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+    def _shadow(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The dancer's shadow: bones flattened onto the floor, (N, 4) pixel segments and widths."""
         flat = self.joints[k].copy()
         flat[:, 1] = 0.002
         pc = self._to_cam(k, flat)
         p = self._project(pc)
-        f = self.cam.focal
-        for a, b in BONES:
-            z = max(0.5 * (pc[a, 2] + pc[b, 2]), _NEAR)
-            w = max(1, int(f * self.style.bone_width * 1.3 / z))
-            draw.line([tuple(p[a]), tuple(p[b])], fill=self.style.shadow, width=w)
+        a, b = self.bone_idx[:, 0], self.bone_idx[:, 1]
+        z = np.maximum(0.5 * (pc[a, 2] + pc[b, 2]), _NEAR)
+        widths = np.maximum(1, (self.cam.focal * self.style.bone_width * 1.3 / z).astype(np.int64))
+        return np.concatenate([p[a], p[b]], 1), widths
 
-    def _draw_contacts(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+    def _contact_rings(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rings on the floor under the feet in contact: (M, 2) pixel vertices and (R + 1,) starts."""
+        rings = []
         for c, j in enumerate(FOOT_JOINTS):
             if not self.contacts[k, c]:
                 continue
             centre = self.joints[k, j].copy()
             centre[1] = 0.0
-            ring = centre + 0.07 * self.ring
-            pc = self._to_cam(k, ring)
+            pc = self._to_cam(k, centre + 0.07 * self.ring)
             if (pc[:, 2] <= _NEAR).any():
                 continue
-            pts = [tuple(q) for q in self._project(pc)]
-            draw.polygon(pts, outline=self.style.contact, width=max(1, self.ss * 2))
+            rings.append(self._project(pc))
+        starts = np.arange(len(rings) + 1, dtype=np.int64) * len(self.ring)
+        return (np.concatenate(rings) if rings else np.zeros((0, 2))), starts
 
-    def _draw_body(self, k: int, draw: ImageDraw.ImageDraw) -> None:
+    def _body_items(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The stick figure as :func:`_raster.draw_items` items, far to near: kinds, geometry, widths, colours."""
         st = self.style
         J = self.joints[k]
         pc = self._to_cam(k, J)
@@ -404,67 +436,115 @@ class _Renderer:
         facing = np.cross(J[13] - J[14], J[HEAD] - J[_NECK])
         facing /= max(float(np.linalg.norm(facing)), 1e-9)
         nose = self._to_cam(k, (head_c + 0.85 * st.head_radius * facing)[None])[0]
-        items: list[tuple[float, int, int]] = []  # (depth, kind, index): far first
-        for i, (a, b) in enumerate(BONES):
-            items.append((0.5 * (z[a] + z[b]), 0, i))
-        for j in range(NUM_JOINTS):
-            items.append((z[j] - 1e-3, 1, j))
-        items.append((hc[2], 2, 0))
-        items.sort(key=lambda t: -t[0])
-        contact_joint = {j: bool(self.contacts[k, c]) for c, j in enumerate(FOOT_JOINTS)}
-        for depth, kind, idx in items:
-            if depth <= _NEAR:
-                continue
-            if kind == 0:
-                a, b = BONES[idx]
-                w = max(1, int(f * st.bone_width / depth))
-                draw.line([tuple(p[a]), tuple(p[b])], fill=self.bone_colours[idx], width=w)
-            elif kind == 1:
-                r = f * st.joint_radius / depth
-                if contact_joint.get(idx):
-                    colour, r = st.contact, r * 1.35
-                else:
-                    colour = self.joint_colours[idx]
-                u, v = p[idx]
-                draw.ellipse([u - r, v - r, u + r, v + r], fill=colour)
-            else:
-                r = f * st.head_radius / depth
-                u, v = self._project(hc)
-                draw.ellipse(
-                    [u - r, v - r, u + r, v + r], fill=st.centre, outline=(150, 150, 160), width=self.ss
-                )
-                if nose[2] < hc[2] and nose[2] > _NEAR:  # only when the face is toward the camera
-                    u, v = self._project(nose)
-                    rn = 0.25 * r
-                    draw.ellipse([u - rn, v - rn, u + rn, v + rn], fill=(60, 60, 72))
 
-    def _draw_mannequin(self, k: int, draw: ImageDraw.ImageDraw) -> None:
-        parts = self.parts
-        world = self.joints[k, parts.joint] + np.einsum(
-            "vab,vb->va", self.global_rot[k, parts.joint], parts.local
+        # Items far to near: bones at their mid depth, joints just in front of their depth, the
+        # head; equal depths keep that order (a stable sort).
+        a, b = self.bone_idx[:, 0], self.bone_idx[:, 1]
+        nb, nj = len(a), NUM_JOINTS
+        depth = np.concatenate([0.5 * (z[a] + z[b]), z - 1e-3, hc[2:3]])
+        kinds = np.concatenate([np.full(nb, _raster.LINE), np.full(nj + 1, _raster.ELLIPSE)])
+        geometry = np.zeros((nb + nj + 1, 4))
+        widths = np.zeros(nb + nj + 1, dtype=np.int64)
+        colours = np.concatenate([self._c_bones, self._c_joints, self._c_centre])
+        d = np.maximum(depth, _NEAR)
+        geometry[:nb] = np.concatenate([p[a], p[b]], 1)
+        widths[:nb] = np.maximum(1, (f * st.bone_width / d[:nb]).astype(np.int64))
+        r = f * st.joint_radius / d[nb : nb + nj]
+        touching = np.zeros(nj, dtype=bool)
+        touching[list(FOOT_JOINTS)] = self.contacts[k]
+        r = np.where(touching, r * 1.35, r)
+        colours[nb : nb + nj] = np.where(touching, self._c_contact[0], self._c_joints)
+        geometry[nb : nb + nj] = np.concatenate([p - r[:, None], p + r[:, None]], 1)
+        rh = f * st.head_radius / d[-1]
+        uh, vh = self._project(hc)
+        geometry[-1] = [uh - rh, vh - rh, uh + rh, vh + rh]
+        order = np.argsort(-depth, kind="stable")
+        order = order[depth[order] > _NEAR]
+        # the head is three items: its disc, its outline and (facing the camera) the nose dot
+        head = np.flatnonzero(order == nb + nj)
+        if len(head):
+            at = int(head[0]) + 1
+            extra = [len(kinds)]  # the outline
+            kinds = np.append(kinds, _raster.ELLIPSE_OUTLINE)
+            geometry = np.vstack([geometry, geometry[-1]])
+            widths = np.append(widths, self.ss)
+            colours = np.append(colours, self._c_head_outline)
+            if nose[2] < hc[2] and nose[2] > _NEAR:  # only when the face is toward the camera
+                un, vn = self._project(nose)
+                rn = 0.25 * rh
+                extra.append(len(kinds))
+                kinds = np.append(kinds, _raster.ELLIPSE)
+                geometry = np.vstack([geometry, [un - rn, vn - rn, un + rn, vn + rn]])
+                widths = np.append(widths, 0)
+                colours = np.append(colours, self._c_nose)
+            order = np.concatenate([order[:at], extra, order[at:]])
+        return kinds[order], geometry[order], widths[order], colours[order]
+
+    def _mannequin(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The mannequin's visible triangles, far to near: (3 N, 2) pixel vertices, starts, colours."""
+        xy, colours = _raster.mannequin_triangles(
+            self.joints[k],
+            self.global_rot[k],
+            self.parts.local,
+            self.parts.joint,
+            self.parts.faces,
+            self.part_colour,
+            self.cam.rotation,
+            self.cam.eye[k],
+            self.cam.focal,
+            self.sw / 2,
+            self.cam.cy,
+            self.light,
+            _NEAR,
         )
-        pc = self._to_cam(k, world)
-        tri = pc[parts.faces]  # (F, 3, 3) camera space
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        centre = tri.mean(1)
-        # camera at the origin looking down +z: a face is visible when it points back at the eye
-        visible = ((normal * centre).sum(-1) < 0) & (tri[..., 2].min(1) > _NEAR)
-        if not visible.any():
-            return
-        idx = np.flatnonzero(visible)
-        n_world = normal[idx] @ self.cam.rotation  # camera -> world (rotation is orthonormal)
-        n_world /= np.maximum(np.linalg.norm(n_world, axis=1, keepdims=True), 1e-12)
-        shade = 0.42 + 0.58 * np.clip(n_world @ self.light, 0.0, 1.0)
-        colours = np.clip(self.part_colour[idx] * shade[:, None], 0, 255).astype(np.int64)
-        order = np.argsort(-centre[idx, 2], kind="stable")  # far first (painter's algorithm)
-        # flat [x0, y0, x1, y1, x2, y2] lists and colour tuples: PIL takes them without conversion
-        flat = self._project(tri[idx[order]]).reshape(-1, 6).tolist()
-        cols = [tuple(c) for c in colours[order].tolist()]
-        polygon = draw.polygon
-        for pts, c in zip(flat, cols):
-            polygon(pts, fill=c)
+        return xy, np.arange(0, len(xy) + 1, 3, dtype=np.int64), colours
 
-    def _caption_image(self, idx: int) -> Image.Image:
+    def _sky(self, k: int, floor: np.ndarray, boxes: list[np.ndarray]) -> tuple[int, int, int]:
+        """``(sky, x0, x1)`` for :func:`_raster.fill_background`: canvas rows above ``sky`` hold
+        only the gradient and, in columns ``x0..x1``, the primitives whose bounding boxes (rows of
+        ``boxes``, (N, 4) pixels: x0, y0, x1, y1, one per line, ellipse or polygon) reach up there;
+        the floor and the grid are all below ``sky``. Supersample 2 only (else no sky)."""
+        if self.ss != 2:
+            return 0, 0, -1
+        st = self.style
+        ext, step = st.grid_extent, st.grid_step
+        # the far edge of the grid square (it may lie beyond the floor's by half a step)
+        cx = round(self.cam.eye[k, 0] / step) * step
+        cz = round((self.cam.eye[k, 2] - ext * 0.6) / step) * step
+        far = self._to_cam(k, np.array([[cx - ext, 0.0, cz - ext], [cx + ext, 0.0, cz - ext]]))
+        if (far[:, 2] <= _NEAR).any():
+            return 0, 0, -1
+        top = float(self._project(far)[:, 1].min())
+        if len(floor) >= 3:
+            top = min(top, float(floor[:, 1].min()))
+        block = 2 * self.ss  # one chroma sample: 2 x 2 output pixels
+        sky = int(min(self.sh, max(0.0, math.floor(top) - 3))) // block * block
+        lo, hi = math.inf, -math.inf
+        for box in boxes:
+            above = box[box[:, 1] < sky]
+            if len(above):
+                lo, hi = min(lo, float(above[:, 0].min())), max(hi, float(above[:, 2].max()))
+        if lo > hi:
+            return sky, 0, -1
+        x0 = max(0, int(math.floor(lo - 3)) // block * block)
+        x1 = min(self.sw - 1, -(-int(math.ceil(hi + 3)) // block) * block + block - 1)
+        return sky, x0, x1
+
+    @staticmethod
+    def _polygon_boxes(polygons: np.ndarray) -> np.ndarray:
+        """Bounding boxes (N, 4), 2 pixels wider, of polygons (N, V, 2) pixel vertices."""
+        return np.concatenate([polygons.min(1) - 2, polygons.max(1) + 2], 1)
+
+    @staticmethod
+    def _line_boxes(segments: np.ndarray, widths: np.ndarray) -> np.ndarray:
+        """Bounding boxes (N, 4) of lines ``segments`` (N, 4) ``widths`` pixels wide."""
+        half = widths[:, None] / 2 + 2
+        lo = np.minimum(segments[:, :2], segments[:, 2:]) - half
+        hi = np.maximum(segments[:, :2], segments[:, 2:]) + half
+        return np.concatenate([lo, hi], 1)
+
+    def _caption_image(self, idx: int) -> np.ndarray:
+        """Caption ``idx`` as an RGBA image (h, w, 4) uint8: the wrapped line(s) on a rounded box."""
         img = self._caption_cache.get(idx)
         if img is not None:
             return img
@@ -477,47 +557,92 @@ class _Renderer:
         text_w = max(int(probe.textlength(s, font=font)) for s in lines)
         pad = size // 2
         w, h = text_w + 2 * pad, line_h * len(lines) + pad
-        img = Image.new("RGBA", (w, h), (0, 0, 0, 0))
-        d = ImageDraw.Draw(img)
+        cap = Image.new("RGBA", (w, h), (0, 0, 0, 0))
+        d = ImageDraw.Draw(cap)
         d.rounded_rectangle([0, 0, w - 1, h - 1], radius=pad, fill=(0, 0, 0, 150))
         for i, s in enumerate(lines):
             tw = d.textlength(s, font=font)
             d.text(((w - tw) / 2, pad // 2 + i * line_h), s, font=font, fill=(255, 244, 190, 255))
+        img = np.ascontiguousarray(np.asarray(cap))
         self._caption_cache[idx] = img
         return img
 
-    def _draw_hud(self, k: int, img: Image.Image) -> None:
-        draw = ImageDraw.Draw(img)
+    def _draw_hud(self, k: int, rgb: np.ndarray) -> list[tuple[int, int]]:
+        """Draw the counter, the progress bar and the caption into ``rgb`` (the output size).
+
+        The glyphs come from PIL (``FreeTypeFont.getmask2``) and are blended, like the caption,
+        with PIL's own rounding (``ImageDraw.text``, ``Image.paste``), so the pixels are those PIL
+        would draw; no frame-sized image goes through PIL. Returns the row ranges ``[y0, y1)``
+        drawn on.
+        """
         t = k / self.fps
         text = f"{int(t // 60):02d}:{t % 60:05.2f}   frame {k + 1}/{self.T}"
         m = max(4, self.H // 60)
-        draw.text((m, m), text, font=self.hud_font, fill=(200, 204, 214))
-        # a thin progress bar along the top edge
+        mask, (ox, oy) = self.hud_font.getmask2(text, "L", start=(0.0, 0.0))
+        glyphs = (
+            np.asarray(_PIL_WRAP._new(mask)) if mask.size[0] and mask.size[1] else np.zeros((0, 0), np.uint8)
+        )
+        _raster.blend_mask(rgb, glyphs, m + ox, m + oy, 200, 204, 214)
+        # a thin progress bar along the top edge: PIL's 2-px line from (0, 0) to (x, 0)
         if self.T > 1:
-            draw.line([(0, 0), (int(self.W * k / (self.T - 1)), 0)], fill=(120, 160, 255), width=2)
+            x = int(self.W * k / (self.T - 1))
+            if x > 0:
+                rgb[0:2, 0 : x + 1] = (120, 160, 255)
+            else:
+                rgb[0, 0] = (120, 160, 255)
+        rows = [(0, min(self.H, max(2, m + oy + glyphs.shape[0])))]
         if self.caption_index is not None and self.captions:
             idx = int(self.caption_index[k])
             if idx >= 0:
                 cap = self._caption_image(idx)
-                x = (self.W - cap.width) // 2
-                y = self.H - cap.height - max(6, self.H // 24)
-                img.paste(cap, (x, y), cap)
+                x = (self.W - cap.shape[1]) // 2
+                y = self.H - cap.shape[0] - max(6, self.H // 24)
+                _raster.blend_rgba(rgb, cap, x, y)
+                rows.append((max(0, y), min(self.H, y + cap.shape[0])))
+        return rows
 
-    def frame(self, k: int) -> Image.Image:
-        """The rendered frame ``k`` as an RGB image of the output size."""
-        img = self.background.copy()
-        draw = ImageDraw.Draw(img)
-        self._draw_floor(k, draw)
-        self._draw_shadow(k, draw)
-        self._draw_contacts(k, draw)
+    def frame(self, k: int, yuv: np.ndarray | None = None) -> np.ndarray:
+        """The rendered frame ``k``: (height, width, 3) uint8 RGB at the output size.
+
+        With ``yuv`` ((height * width * 3 // 2,) uint8), the frame's planar YUV 4:2:0 (I420, BT.601
+        limited range) is written there too, computed in the same pass as the RGB.
+        """
+        canvas = self._canvas
+        floor = self._floor_polygon(k)
+        shadow, shadow_w = self._shadow(k)
+        ring_xy, ring_starts = self._contact_rings(k)
+        boxes = [self._line_boxes(shadow, shadow_w)]
+        if len(ring_xy):
+            boxes.append(self._polygon_boxes(ring_xy.reshape(len(ring_starts) - 1, -1, 2)))
         if self.body == "mannequin":
-            self._draw_mannequin(k, draw)
+            body = self._mannequin(k)
+            if len(body[0]):
+                boxes.append(self._polygon_boxes(body[0].reshape(-1, 3, 2)))
         else:
-            self._draw_body(k, draw)
-        if self.ss > 1:
-            img = img.reduce(self.ss)
-        self._draw_hud(k, img)
-        return img
+            body = self._body_items(k)
+            kinds, geometry, widths, _ = body
+            lines = kinds == _raster.LINE
+            boxes.append(self._line_boxes(geometry[lines], widths[lines]))
+            boxes.append(np.concatenate([geometry[~lines, :2] - 2, geometry[~lines, 2:] + 2], 1))
+        sky, x0, x1 = self._sky(k, floor, boxes)
+        _raster.fill_background(canvas, self._c_background, floor, self._c_floor[0], sky, x0, x1)
+        self._draw_grid(k, canvas)
+        _raster.draw_lines(canvas, shadow, shadow_w, np.repeat(self._c_shadow, len(shadow)))
+        if len(ring_xy):
+            _raster.draw_rings(canvas, ring_xy, ring_starts, max(1, self.ss * 2), self._c_contact[0])
+        if self.body == "mannequin":
+            _raster.fill_polygons(canvas, *body)
+        else:
+            _raster.draw_items(canvas, *body)
+        rgb = np.empty((self.H, self.W, 3), dtype=np.uint8)
+        if yuv is None:
+            _raster.reduce_rgb(canvas, self.ss, rgb, sky, x0, x1, self._bg_rgb)
+            self._draw_hud(k, rgb)
+        else:
+            _raster.reduce_rgb_yuv420(canvas, self.ss, rgb, yuv, sky, x0, x1, self._bg_rgb, self._bg_yuv)
+            for y0, y1 in self._draw_hud(k, rgb):  # the rows the HUD drew on, again
+                _raster.rgb_to_yuv420(rgb, yuv, y0 - y0 % 2, y1 + y1 % 2)
+        return rgb
 
 
 def _make_renderer(
@@ -587,7 +712,7 @@ def render_frames(
     """Yield the frames (height, width, 3) uint8 RGB, one per motion frame."""
     r = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
     for k in range(r.T):
-        yield np.asarray(r.frame(k))
+        yield r.frame(k)
 
 
 def render_frame(
@@ -609,12 +734,17 @@ def render_frame(
     r = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
     if not 0 <= k < r.T:
         raise ValueError(f"frame {k} is out of range for a motion of {r.T} frames")
-    return r.frame(k)
+    return Image.fromarray(r.frame(k))
 
 
 # --------------------------------------------------------------------------------------------
 # audio + ffmpeg
 
+
+# libx264's "ultrafast" with CABAC and three fixed B-frames back: about a third of "veryfast"'s
+# encoding time on these frames; at CRF 25 the PSNR against the rendered frames is at least what
+# "veryfast" at CRF 20 gave (the defaults before), for about 1.7x the bytes (benchmarks/bench_render.py).
+_X264_PARAMS = "cabac=1:bframes=3:b-adapt=0"
 
 _AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000)
 
@@ -685,8 +815,9 @@ def render_video(
     style: str = "stick",
     *,
     supersample: int = 2,
-    crf: int = 20,
-    preset: str = "veryfast",
+    crf: int = 25,
+    preset: str = "ultrafast",
+    x264_params: str | None = _X264_PARAMS,
     render_style: RenderStyle | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
@@ -704,7 +835,10 @@ def render_video(
         style: ``"stick"`` (a stick figure with a head, coloured left = blue, right = orange) or
             ``"mannequin"`` (the convex ``mannequin-x`` body, flat shaded, sides lightly tinted).
         supersample: drawing scale for anti-aliasing (2 draws at 2x and box-filters down).
-        crf, preset: libx264 quality and speed.
+        crf, preset, x264_params: libx264 quality, speed preset and extra ``-x264-params``. The
+            defaults (CRF 25, ``ultrafast`` with CABAC and 3 B-frames back) encode in about a
+            third of the time of ``veryfast`` at CRF 20 (the defaults before), with at least its
+            PSNR against the rendered frames, for about 1.5-1.7x the file size.
         progress: called as ``progress(done, total)`` after each frame is handed to the encoder
             (``done`` = 1 .. T frames of ``total`` = T), e.g. to show per-frame progress.
 
@@ -730,7 +864,7 @@ def render_video(
     with tempfile.TemporaryDirectory(prefix="justlmd-render-") as tmpdir, atomic_path(path) as tmp:
         cmd = [
             ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
-            "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
+            "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
             "-i", "pipe:0",
         ]  # fmt: skip
         if seg is not None:
@@ -756,6 +890,7 @@ def render_video(
             ]
         cmd += [
             "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+            *(["-x264-params", x264_params] if x264_params else []),
             "-r", f"{fps:g}", "-movflags", "+faststart", "-f", "mp4", str(tmp),
         ]  # fmt: skip
         err_path = Path(tmpdir) / "ffmpeg.log"
@@ -763,8 +898,12 @@ def render_video(
             proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
             try:
                 assert proc.stdin is not None
+                yuv = np.empty(width * height * 3 // 2, dtype=np.uint8)
                 for k in range(T):
-                    proc.stdin.write(renderer.frame(k).tobytes())
+                    # planar YUV 4:2:0, what libx264 encodes: half the bytes of RGB and no
+                    # conversion inside ffmpeg
+                    renderer.frame(k, yuv)
+                    proc.stdin.write(yuv)
                     if progress is not None:
                         progress(k + 1, T)
                 proc.stdin.close()
