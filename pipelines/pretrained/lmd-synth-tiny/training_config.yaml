@@ -1,6 +1,6 @@
-output_dir: runs/lmd-synth-tiny
+output_dir: runs/lmd-synth2-tiny
 seed: 0
-max_steps: 3600
+max_steps: 12000
 batch_size: 32
 gradient_accumulation_steps: 1
 learning_rate: 0.0004
@@ -18,23 +18,26 @@ loss_weights:
   fk: 0.646
   foot_skate: 10.942
 log_every: 50
-val_every: 1000
-val_batches: 4
+val_every: 500
+val_batches: 8
 sample_every: 0
 sample_windows: 8
 sample_steps: 20
-checkpoint_every: 1000
-keep_checkpoints: 2
-resume: null
-time_limit_minutes: 56
+checkpoint_every: 500
+keep_checkpoints: 30
+resume: runs/lmd-synth2-tiny/checkpoints/step-0005000
+time_limit_minutes: 70
+early_stopping_patience: 4
+early_stopping_min_delta: 0.005
 num_workers_threads: null
 data:
-  data_dir: data/lmd-synth
+  data_dir: data/lmd-synth2
   config: clips
   clip_frames: 150
   stride_frames: 15
   validation_fraction: 0.1
   cache_dir: null
+  music_recipe: beat41
 model:
   preset: tiny
   overrides:
