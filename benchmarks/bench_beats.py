@@ -32,20 +32,9 @@ LATENCY = 1.0 / 30  # seconds: onset-envelope latency of both trackers (tests/te
 
 
 def f_measure(est: np.ndarray, ref: np.ndarray, tol: float = 0.07) -> float:
-    """Beat F-measure with one-to-one matching inside ±tol seconds (mir_eval's definition)."""
-    if len(est) == 0 or len(ref) == 0:
-        return 0.0
-    used = np.zeros(len(est), bool)
-    hits = 0
-    for r in ref:
-        d = np.abs(est - r)
-        d[used] = np.inf
-        j = int(np.argmin(d))
-        if d[j] <= tol:
-            used[j] = True
-            hits += 1
-    p, q = hits / len(est), hits / len(ref)
-    return 0.0 if hits == 0 else 2 * p * q / (p + q)
+    from lmd_dataset.metrics import beat_f_measure
+
+    return beat_f_measure(est, ref, tol)
 
 
 def any_level(est: np.ndarray, ref: np.ndarray) -> float:
@@ -57,12 +46,9 @@ def any_level(est: np.ndarray, ref: np.ndarray) -> float:
 
 
 def plv(est: np.ndarray, ref: np.ndarray) -> float:
-    est = est[(est >= ref[0]) & (est < ref[-1])]
-    if est.size < 4:
-        return float("nan")
-    k = np.searchsorted(ref, est, side="right") - 1
-    ph = (est - ref[k]) / (ref[k + 1] - ref[k])
-    return float(np.abs(np.mean(np.exp(2j * np.pi * ph))))
+    from lmd_dataset.metrics import phase_locking
+
+    return phase_locking(est, ref)
 
 
 def score(y: np.ndarray, sr: int, beats: np.ndarray, downbeats: np.ndarray | None, tempo: float) -> dict:

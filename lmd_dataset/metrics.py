@@ -72,8 +72,10 @@ __all__ = [
     "GEOMETRIC_FEATURE_NAMES",
     "METRIC_KEYS",
     "beat_align_score",
+    "beat_f_measure",
     "beat_lock",
     "diversity",
+    "phase_locking",
     "evaluate_motion_set",
     "fid_g",
     "fid_k",
@@ -552,13 +554,43 @@ def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4) -> float:
         raise MetricInputError("music beat frames are not finite")
     if beats.size < 2 or np.any(np.diff(beats) <= 0):
         raise MetricInputError("music beat frames must be at least two increasing positions")
-    m = motion_beat_frames(p).astype(np.float64)
-    m = m[(m >= beats[0]) & (m < beats[-1])]
-    if m.size < min_motion_beats:
+    return phase_locking(motion_beat_frames(p).astype(np.float64), beats, min_motion_beats)
+
+
+def phase_locking(events, grid, min_events: int = 4) -> float:
+    """PLV of event positions (any unit) in a beat grid of the same unit: ``|mean exp(2πiφ)|``
+    over the events inside the grid's span, ``φ`` each event's phase in its grid interval; NaN
+    with fewer than ``min_events`` events inside. The core of :func:`beat_lock`."""
+    g = np.asarray(grid, dtype=np.float64).reshape(-1)
+    e = np.asarray(events, dtype=np.float64).reshape(-1)
+    e = e[(e >= g[0]) & (e < g[-1])]
+    if e.size < min_events:
         return float("nan")
-    k = np.searchsorted(beats, m, side="right") - 1
-    phase = (m - beats[k]) / (beats[k + 1] - beats[k])
+    k = np.searchsorted(g, e, side="right") - 1
+    phase = (e - g[k]) / (g[k + 1] - g[k])
     return float(np.abs(np.mean(np.exp(2j * np.pi * phase))))
+
+
+def beat_f_measure(estimated, reference, window: float = 0.07) -> float:
+    """Beat F-measure: one-to-one matches of estimated to reference beats within ``±window``
+    (seconds, or whatever unit both are in), as mir_eval defines it; 0 when either is empty."""
+    est = np.asarray(estimated, dtype=np.float64).reshape(-1)
+    ref = np.asarray(reference, dtype=np.float64).reshape(-1)
+    if est.size == 0 or ref.size == 0:
+        return 0.0
+    used = np.zeros(est.size, bool)
+    hits = 0
+    for r in ref:
+        d = np.abs(est - r)
+        d[used] = np.inf
+        j = int(np.argmin(d))
+        if d[j] <= window:
+            used[j] = True
+            hits += 1
+    if hits == 0:
+        return 0.0
+    p, q = hits / est.size, hits / ref.size
+    return 2 * p * q / (p + q)
 
 
 # --------------------------------------------------------------------------------------------

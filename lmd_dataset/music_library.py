@@ -297,21 +297,9 @@ def chart_beat_grid(
 
 def _f_measure(ref: np.ndarray, est: np.ndarray, window: float = 0.07, skip: float = 5.0) -> float:
     """Beat F-measure (one-to-one matches within ±window), ignoring the first ``skip`` s."""
-    ref = ref[ref >= skip]
-    est = est[est >= skip]
-    if len(ref) == 0 or len(est) == 0:
-        return 0.0
-    used = np.zeros(len(est), bool)
-    hit = 0
-    for r in ref:
-        d = np.abs(est - r)
-        d[used] = np.inf
-        i = int(np.argmin(d))
-        if d[i] <= window:
-            used[i] = True
-            hit += 1
-    p, rc = hit / len(est), hit / len(ref)
-    return 0.0 if hit == 0 else 2 * p * rc / (p + rc)
+    from .metrics import beat_f_measure
+
+    return beat_f_measure(est[est >= skip], ref[ref >= skip], window)
 
 
 def verify_beat_grid(

@@ -332,3 +332,16 @@ def test_metric_docs_say_what_is_computed():
     assert "6e-5" in doc and "the raw kinetic features differ" in doc
     assert "not the reference's 1/60 s" in words(M.kinetic_features.__doc__)
     assert "``std + 1e-10`` and its FID_g / Div_g explode" in doc
+
+
+def test_beat_f_measure_and_phase_locking():
+    from lmd_dataset.metrics import beat_f_measure, phase_locking
+
+    ref = np.arange(0.0, 10.0, 0.5)
+    assert beat_f_measure(ref + 0.03, ref) == 1.0
+    assert beat_f_measure(ref + 0.1, ref) == 0.0
+    # one-to-one: doubling the estimates halves the precision
+    assert beat_f_measure(np.sort(np.concatenate([ref, ref + 0.02])), ref) == pytest.approx(2 / 3)
+    assert phase_locking(ref[1:-1] + 0.125, ref) == pytest.approx(1.0)
+    assert phase_locking(np.sort(np.concatenate([ref[1:-1], ref[1:-1] + 0.25])), ref) < 1e-9
+    assert np.isnan(phase_locking(ref[:2], ref))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from lmd_dataset.metrics import beat_lock
+from lmd_dataset.metrics import beat_f_measure, beat_lock
 from lmd_dataset.synth import music as sm
 from lmd_dataset.synth.recording import (
     UnusableRecording,
@@ -40,12 +40,6 @@ def recording(tmp_path_factory) -> tuple[Path, sm.SongPlan]:
     return ogg, plan
 
 
-def _f_measure(est: np.ndarray, ref: np.ndarray, tol: float = 0.07) -> float:
-    hits = sum(np.min(np.abs(est - r)) <= tol for r in ref)
-    p, r = hits / max(len(est), 1), hits / max(len(ref), 1)
-    return 2 * p * r / max(p + r, 1e-9)
-
-
 def test_analysis_finds_the_beats_bars_sections_and_loudness(recording):
     path, truth = recording
     a = analyse_recording(path)
@@ -53,7 +47,7 @@ def test_analysis_finds_the_beats_bars_sections_and_loudness(recording):
     # The tracker marks beats one frame late (onset envelope latency, lmd_dataset.music).
     ref = truth.beat_times()
     ref = ref[(ref > a.beats[0] - 0.1) & (ref < a.beats[-1] + 0.1)]
-    assert _f_measure(a.beats - 1 / 30, ref) > 0.9
+    assert beat_f_measure(a.beats - 1 / 30, ref) > 0.9
     d = np.min(np.abs(a.downbeats[:, None] - 1 / 30 - truth.downbeat_times()[None]), axis=1)
     assert np.mean(d < 0.07) > 0.8
     # Sections tile the bars in order.
