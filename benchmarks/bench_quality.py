@@ -244,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
         "--synth-data", action="append", default=[], help="LMD-Synth folder(s) to evaluate (test split)"
     )
     p.add_argument("--synth-max-seconds", type=float, default=60.0)
-    p.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    p.add_argument(
+        "--steps", type=int, default=None,
+        help="sampler steps (default: each model's own: 50 DDIM, or a distilled student's step count)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)

@@ -353,6 +353,11 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         music_recipe: the music-feature recipe the model was trained on
             (``lmd_dataset.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
             Configs saved before recipes existed load as ``"edge35"``.
+        distillation: None for a diffusion model (the teacher). For a few-step student distilled
+            from one (``pipelines.distillation``): ``{"method", "guidance_scale",
+            "lyrics_guidance_scale", "num_inference_steps", "teacher"}`` -- the guidance weights
+            folded into its weights (one forward pass per step instead of up to three) and the
+            step count it was trained for. The pipeline reads it for its defaults.
     """
 
     _supports_gradient_checkpointing = True
@@ -372,6 +377,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         rotary_base: float = 10000.0,
         patch_size: int = 1,
         music_recipe: str = "edge35",
+        distillation: dict | None = None,
     ):
         super().__init__()
         from lmd_dataset.music import music_dim as recipe_dim

@@ -33,6 +33,7 @@ from diffusers import (
     DDPMScheduler,
     DPMSolverMultistepScheduler,
     EulerDiscreteScheduler,
+    LCMScheduler,
     UniPCMultistepScheduler,
 )
 from diffusers.schedulers.scheduling_utils import SchedulerMixin
@@ -45,6 +46,7 @@ SCHEDULERS: dict[str, type[SchedulerMixin]] = {
     "dpmsolver": DPMSolverMultistepScheduler,
     "unipc": UniPCMultistepScheduler,
     "euler": EulerDiscreteScheduler,
+    "lcm": LCMScheduler,
 }
 
 # Per-scheduler settings on top of the common ones. Each key is a real ``__init__`` argument of
@@ -57,6 +59,13 @@ _SPECIFIC: dict[str, dict[str, Any]] = {
     "dpmsolver": dict(thresholding=False, algorithm_type="dpmsolver++", solver_order=2),
     "unipc": dict(thresholding=False, predict_x0=True, solver_order=2),
     "euler": dict(),
+    # Multistep consistency sampling for a distilled student (pipelines.distillation): its grid is
+    # the 50-step trailing grid 999, 979, ..., 19 the student was distilled on; the boundary
+    # scalings (c_skip, c_out at timestep_scaling 10) are those the distillation trains with.
+    "lcm": dict(
+        clip_sample=False, thresholding=False, set_alpha_to_one=True, original_inference_steps=50,
+        timestep_scaling=10.0,
+    ),
 }
 
 
@@ -65,6 +74,7 @@ def make_scheduler(name: str = "ddim", num_train_timesteps: int = 1000, **kw: An
 
     Args:
         name: ``"ddpm"``, ``"ddim"``, ``"dpmsolver"`` (DPMSolverMultistepScheduler, dpmsolver++),
+            ``"lcm"`` (LCMScheduler, for distilled students),
             ``"unipc"`` or ``"euler"`` (EulerDiscreteScheduler). Case-insensitive.
         num_train_timesteps: diffusion steps the model is trained with (1000).
         **kw: further scheduler config (overrides the defaults here), e.g. ``timestep_spacing``.

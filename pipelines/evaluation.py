@@ -89,9 +89,9 @@ def evaluate(
     split: str = "test",
     max_songs: int | None = None,
     max_seconds: float | None = 60.0,
-    num_inference_steps: int = 50,
-    guidance_scale: float = 2.0,
-    lyrics_guidance_scale: float = 1.0,
+    num_inference_steps: int | None = None,
+    guidance_scale: float | None = None,
+    lyrics_guidance_scale: float | None = None,
     seed: int = 0,
     faithful: bool = False,
     show_progress: bool = True,
@@ -150,9 +150,8 @@ def evaluate(
             **kw,
         ).joints[0]
         gen_seconds += time.time() - t0
-        music_only = pipe(
-            y, None, lyrics_guidance_scale=0.0, generator=torch.Generator().manual_seed(seed + i), **kw
-        ).joints[0]
+        # No lyrics: the full and music-only guidance rows coincide, so g_l has no effect here.
+        music_only = pipe(y, None, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
         other = gt_joints[(i + 1) % len(songs)]
         if other.shape[0] < n:  # tile the other song's motion to this length
             other = np.concatenate([other] * (n // other.shape[0] + 1))[:n]
@@ -205,9 +204,11 @@ def evaluate(
         "segments": len(real),
         "synthetic": synthetic,
         "settings": {
-            "num_inference_steps": num_inference_steps,
+            "num_inference_steps": num_inference_steps
+            or (getattr(pipe, "distillation", None) or {}).get("num_inference_steps", 50),
             "guidance_scale": guidance_scale,
             "lyrics_guidance_scale": lyrics_guidance_scale,
+            "distillation": getattr(pipe, "distillation", None),
             "seed": seed,
             "max_seconds": max_seconds,
             "faithful": faithful,
@@ -227,11 +228,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", dest="json_out", help="write the figures to this JSON file")
     p.add_argument("--max-songs", type=int, default=None, help="only the first N songs")
     p.add_argument("--max-seconds", type=float, default=60.0, help="seconds per song (default: %(default)s)")
-    p.add_argument("--steps", type=int, default=50, help="inference steps (default: %(default)s)")
-    p.add_argument("--guidance", type=float, default=2.0, help="guidance scale (default: %(default)s)")
     p.add_argument(
-        "--lyrics-guidance", type=float, default=1.0, help="lyrics guidance scale (default: %(default)s)"
+        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
     )
+    p.add_argument("--guidance", type=float, default=None, help="guidance scale (default: 2)")
+    p.add_argument("--lyrics-guidance", type=float, default=None, help="lyrics guidance scale (default: 1)")
     p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )

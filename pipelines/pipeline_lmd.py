@@ -350,9 +350,9 @@ class LMDPipeline(DiffusionPipeline):
         sampling_rate: int | None = None,
         start: float = 0.0,
         duration: float | None = None,
-        num_inference_steps: int = 50,
-        guidance_scale: float = 2.0,
-        lyrics_guidance_scale: float = 1.0,
+        num_inference_steps: int | None = None,
+        guidance_scale: float | None = None,
+        lyrics_guidance_scale: float | None = None,
         num_dances_per_prompt: int = 1,
         generator: torch.Generator | list[torch.Generator] | None = None,
         eta: float = 1.0,
@@ -373,9 +373,13 @@ class LMDPipeline(DiffusionPipeline):
                 seconds on the audio's clock.
             start: audio time (s) of the first generated frame.
             duration: seconds to generate (default: to the end of the audio).
-            num_inference_steps: scheduler steps.
-            guidance_scale: g in ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)``.
-            lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none).
+            num_inference_steps: scheduler steps (default: 50, or the step count a distilled
+                student was trained for, see :attr:`distillation`).
+            guidance_scale: g in ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)``
+                (default 2, EDGE's). A distilled student has its guidance folded into its weights
+                (one forward pass per step): it runs the weights it was distilled with, and any
+                other value warns and is ignored.
+            lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none; default 1).
             num_dances_per_prompt: N dances for the same inputs.
             generator: torch generator(s) for reproducibility.
             eta: DDIM stochasticity (1 as in EDGE); ignored by other schedulers.
@@ -407,11 +411,11 @@ class LMDPipeline(DiffusionPipeline):
             raise ValueError(f"output_type must be one of {OUTPUT_TYPES}, got {output_type!r}")
         # Every number is checked before any work: a NaN guidance would otherwise run the whole
         # sampling and return NaN motion.
-        num_inference_steps = check_whole("num_inference_steps", num_inference_steps)
+        num_inference_steps, guidance_scale, lyrics_guidance_scale = self._sampler_settings(
+            num_inference_steps, guidance_scale, lyrics_guidance_scale
+        )
         num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
         window_batch_size = check_whole("window_batch_size", window_batch_size)
-        guidance_scale = check_number("guidance_scale", guidance_scale)
-        lyrics_guidance_scale = check_number("lyrics_guidance_scale", lyrics_guidance_scale)
         eta = check_number("eta", eta, minimum=0.0)
         start = check_number("start", start, unit=" of seconds")
         if duration is not None:
@@ -497,6 +501,37 @@ class LMDPipeline(DiffusionPipeline):
         if not return_dict:
             return (out.poses, out.trans, out.joints, out.features)
         return out
+
+    @property
+    def distillation(self) -> dict | None:
+        """None for a diffusion model; for a distilled few-step student the settings it was
+        distilled with (``method``, ``guidance_scale``, ``lyrics_guidance_scale``,
+        ``num_inference_steps``, ``teacher``), from ``denoiser.config.distillation``."""
+        d = getattr(self.denoiser.config, "distillation", None)
+        return dict(d) if d else None
+
+    def _sampler_settings(self, steps, g, g_l) -> tuple[int, float, float]:
+        """Checked ``(steps, g, g_l)`` to sample with: defaults filled in; for a distilled student
+        the guidance is already in its weights, so the forward pass runs unguided (g=1, g_l=0)."""
+        d = self.distillation
+        if steps is None:
+            steps = int(d.get("num_inference_steps", 4)) if d else 50
+        steps = check_whole("num_inference_steps", steps)
+        if g is not None:
+            g = check_number("guidance_scale", g)
+        if g_l is not None:
+            g_l = check_number("lyrics_guidance_scale", g_l)
+        if not d:
+            return steps, 2.0 if g is None else g, 1.0 if g_l is None else g_l
+        folded = (float(d.get("guidance_scale", 1.0)), float(d.get("lyrics_guidance_scale", 0.0)))
+        for name, given, own in (("guidance_scale", g, folded[0]), ("lyrics_guidance_scale", g_l, folded[1])):
+            if given is not None and abs(given - own) > 1e-9:
+                _warn(
+                    f"{name}={given} is ignored: this model is a distilled student with guidance "
+                    f"{folded[0]:g} / lyrics guidance {folded[1]:g} folded into its weights; use the "
+                    "teacher pipeline for other guidance settings"
+                )
+        return steps, 1.0, 0.0
 
     def _denoise(
         self, cond, num_frames, n, steps, g, g_l, generator, eta, window_batch_size, callback, tensor_inputs
