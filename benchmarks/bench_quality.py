@@ -245,7 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--synth-max-seconds", type=float, default=60.0)
     p.add_argument(
-        "--steps", type=int, default=None,
+        "--steps",
+        type=int,
+        default=None,
         help="sampler steps (default: each model's own: 50 DDIM, or a distilled student's step count)",
     )
     p.add_argument("--seed", type=int, default=0)

@@ -63,7 +63,10 @@ _SPECIFIC: dict[str, dict[str, Any]] = {
     # the 50-step trailing grid 999, 979, ..., 19 the student was distilled on; the boundary
     # scalings (c_skip, c_out at timestep_scaling 10) are those the distillation trains with.
     "lcm": dict(
-        clip_sample=False, thresholding=False, set_alpha_to_one=True, original_inference_steps=50,
+        clip_sample=False,
+        thresholding=False,
+        set_alpha_to_one=True,
+        original_inference_steps=50,
         timestep_scaling=10.0,
     ),
 }
