@@ -54,7 +54,24 @@ class ModelConfig:
 
 
 @dataclass
+class DistillConfig:
+    """``mode: distill``: a few-step student from a trained pipeline (``pipelines.distillation``)."""
+
+    teacher: str = "pipelines/pretrained/lmd-synth-tiny"  # pipeline folder of the teacher
+    # "consistency": LCM-style consistency distillation on the teacher's DDIM grid (LCMScheduler);
+    # "guidance": the teacher's guided x0 regressed at every noise level (guidance folded in,
+    # sampled by DDIM with few steps).
+    method: str = "consistency"
+    guidance_scale: float = 2.0  # the teacher's guidance folded into the student
+    lyrics_guidance_scale: float = 1.0
+    num_inference_steps: int = 4  # the student's default step count
+    original_steps: int = 50  # teacher DDIM grid (trailing: 999, 979, ..., 19)
+    target_ema_decay: float = 0.95  # consistency target network
+
+
+@dataclass
 class TrainConfig:
+    mode: str = "train"  # "train" (diffusion) | "distill" (few-step student, see `distill`)
     output_dir: str = "runs/lmd-synth-tiny"
     seed: int = 0
     max_steps: int = 10000
@@ -91,6 +108,7 @@ class TrainConfig:
     num_workers_threads: int | None = None
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
     export_dir: str | None = None  # pipeline folder written at the end (default: <output_dir>/pipeline)
 
 
@@ -121,6 +139,8 @@ def _from_dict(cls, data: dict, where: str):
             v = _from_dict(DataConfig, v, f"{where}.data")
         elif k == "model":
             v = _from_dict(ModelConfig, v, f"{where}.model")
+        elif k == "distill":
+            v = _from_dict(DistillConfig, v, f"{where}.distill")
         kwargs[k] = v
     return cls(**kwargs)
 
@@ -276,15 +296,23 @@ class Trainer:
 
     # -------------------------------------------------------------- setup
     def setup(self) -> None:
-        from diffusers.optimization import get_cosine_schedule_with_warmup
-        from diffusers.training_utils import EMAModel
-
         from lmd_dataset.normalizer import MotionNormalizer
-        from lmd_dataset.text_encoder import LyricsEncoder
         from models.diffusion import make_scheduler
 
         cfg = self.cfg
         torch.manual_seed(cfg.seed)
+        self._load_data()
+        self.normalizer = MotionNormalizer(MOTION_DIM).fit(self.train_set.motion)
+        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1]).fit(self.train_set.music)
+        self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
+        self.scheduler = make_scheduler("ddpm")
+        self._setup_optimisation()
+
+    def _load_data(self) -> None:
+        """Training/validation windows and the lyric-line embedding table."""
+        from lmd_dataset.text_encoder import LyricsEncoder
+
+        cfg = self.cfg
         self.texts: dict[str, int] = {}
         with self.accelerator.main_process_first():
             self.train_set = load_windows(cfg.data, self.texts, "train", self.show_progress)
@@ -302,10 +330,12 @@ class Trainer:
         self.lyrics_dim = encoder.dim
         del encoder
 
-        self.normalizer = MotionNormalizer(MOTION_DIM).fit(self.train_set.motion)
-        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1]).fit(self.train_set.music)
-        self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
-        self.scheduler = make_scheduler("ddpm")
+    def _setup_optimisation(self) -> None:
+        """Optimiser, LR schedule, EMA, run counters for ``self.model``; resume when asked."""
+        from diffusers.optimization import get_cosine_schedule_with_warmup
+        from diffusers.training_utils import EMAModel
+
+        cfg = self.cfg
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay
         )
@@ -437,6 +467,10 @@ class Trainer:
         self.model.train()
         return {f"val_{k}": v / n for k, v in totals.items()}
 
+    def sampler_settings(self) -> tuple[str, int, float, float]:
+        """(scheduler name, steps, guidance, lyrics guidance) of the sample metrics and the export."""
+        return "ddim", self.cfg.sample_steps, 2.0, 1.0
+
     @torch.no_grad()
     def sample_metrics(self, model=None, num_windows: int | None = None) -> dict[str, float | None]:
         """Generate validation windows and score them: BAS against the music-feature beats and
@@ -456,15 +490,16 @@ class Trainer:
         batch = self._tensors(ws, idx)
         cond = Conditioning(music=batch["music"], lyrics=batch["lyrics"], lyrics_active=batch["active"])
         gen = torch.Generator().manual_seed(777)
+        scheduler_name, steps, g, g_l = self.sampler_settings()
         x = sample(
             model,
-            make_scheduler("ddim"),
+            make_scheduler(scheduler_name),
             tuple(batch["x0"].shape),
             cond,
-            self.cfg.sample_steps,
+            steps,
             gen,
-            guidance_scale=2.0,
-            lyrics_guidance_scale=1.0,
+            guidance_scale=g,
+            lyrics_guidance_scale=g_l,
         )
         joints = features_to_joints(self.normalizer.denormalize(x.float()).double()).cpu().numpy()
         if was_training:
@@ -533,6 +568,7 @@ class Trainer:
                 for k2, v in losses.items():
                     logs[k2] = logs.get(k2, 0.0) + float(v.detach()) / len(mine)
             self.ema.step(acc.unwrap_model(self.model).parameters())
+            self._after_optimiser_step()
             self.step += 1
             now = time.time()
             self.train_seconds += now - t_last
@@ -605,6 +641,9 @@ class Trainer:
             "last": history[-1] if history else {},
         }
 
+    def _after_optimiser_step(self) -> None:
+        """Hook after each optimiser + EMA step (the distillation updates its target network)."""
+
     def _early_stop(self, val: float) -> bool:
         """Record a validation loss; True when patience is exhausted. Keeps the best EMA weights."""
         if self.best_val is None or val < self.best_val * (1.0 - self.cfg.early_stopping_min_delta):
@@ -635,7 +674,9 @@ class Trainer:
         from lmd_dataset.io_utils import atomic_dir
 
         path = Path(path or self.cfg.export_dir or self.out / "pipeline")
-        pipe = make_pipeline(self.ema_model(), self.normalizer.cpu(), self.music_normalizer.cpu())
+        pipe = make_pipeline(
+            self.ema_model(), self.normalizer.cpu(), self.music_normalizer.cpu(), self.sampler_settings()[0]
+        )
         with atomic_dir(path, overwrite=True) as tmp:
             pipe.save_pretrained(tmp)
             (tmp / "training_config.yaml").write_text(yaml.safe_dump(asdict(self.cfg), sort_keys=False))
@@ -721,7 +762,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.overrides)
-    trainer = Trainer(cfg, show_progress=not args.no_progress)
+    if cfg.mode not in ("train", "distill"):
+        raise ValueError(f"mode must be 'train' or 'distill', got {cfg.mode!r}")
+    if cfg.mode == "distill":
+        from .distillation import DistillTrainer
+
+        trainer: Trainer = DistillTrainer(cfg, show_progress=not args.no_progress)
+    else:
+        trainer = Trainer(cfg, show_progress=not args.no_progress)
     trainer.setup()
     summary = trainer.train()
     summary["command"] = " ".join(["justlmd train --config", str(args.config), *args.overrides])

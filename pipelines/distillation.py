@@ -1,0 +1,215 @@
+"""Few-step students distilled from a trained ``LMDPipeline`` (``justlmd train`` with ``mode: distill``).
+
+The teacher is an x0-predicting diffusion denoiser sampled with guided DDIM, 50 steps, up to three
+forward rows per step (``models.sampling``). The student starts as a copy of the teacher and is
+trained on the same windows to reproduce the teacher's *guided* sampler with its guidance weights
+``(g, g_l)`` folded in: one forward row per window and step. Two methods (``distill.method``):
+
+``"consistency"`` (LCM-style consistency distillation, Song et al. 2023 / Luo et al. 2023)
+    On the teacher's trailing DDIM grid ``tau = 19, 39, ..., 999`` (``original_steps`` = 50), for a
+    random grid index ``n`` and ``x_t = add_noise(x0, eps, tau_n)``::
+
+        x0_T   = teacher guided x0 at (x_t, tau_n)                 (3 rows: full, music, uncond)
+        x_prev = DDIM step of x0_T from tau_n to tau_{n-1}           (deterministic, eta = 0)
+        target = f_target(x_prev, tau_{n-1})   (n > 0),   x0_T   (n = 0: the last step is x0 itself)
+        loss   = EDGE losses(f_student(x_t, tau_n), target)
+
+    with ``f(x, t) = c_skip(t) x + c_out(t) F(x, t)``, the boundary scalings of diffusers'
+    ``LCMScheduler`` (``timestep_scaling`` 10, sigma_data 0.5), so the student's output is exactly
+    what ``LCMScheduler.step`` uses, and ``f_target`` an EMA of the student (``target_ema_decay``).
+    Sampled by ``LCMScheduler`` (multistep consistency sampling: predict x0, re-noise to the next
+    grid time with fresh noise) in ``num_inference_steps`` (1-4) steps.
+
+``"guidance"`` (guidance distillation only, the first stage of Meng et al. 2023)
+    ``t`` uniform in ``[0, 1000)``, target = the teacher's guided x0 at ``(x_t, t)``. The student
+    folds the guidance in but is still an ordinary x0 model, sampled by DDIM with few steps.
+
+Both keep the teacher's normalisers and music recipe, and use the training run's machinery
+(accelerate, checkpoints, ``resume=latest``, EMA, time limit). Condition dropout is applied to the
+teacher and the student alike, so the student also learns the music-only and lyrics-only rows the
+pipeline uses when an input is missing. The exported pipeline records the settings in
+``denoiser.config.distillation``; ``LMDPipeline`` then defaults to the student's step count and
+runs unguided (its guidance is in its weights).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch
+
+from .training import Trainer
+
+__all__ = ["DISTILL_METHODS", "DistillTrainer", "teacher_guided_x0"]
+
+DISTILL_METHODS = ("consistency", "guidance")
+
+
+@torch.no_grad()
+def teacher_guided_x0(
+    teacher: torch.nn.Module,
+    x_t: torch.Tensor,
+    t: torch.Tensor,
+    batch: dict[str, torch.Tensor],
+    drop_music: torch.Tensor,
+    drop_lyrics: torch.Tensor,
+    g: float,
+    g_l: float,
+) -> torch.Tensor:
+    """The teacher's guided x0 ``x_u + g (x_full - x_u) + g_l (x_full - x_music)`` with per-sample
+    condition drops (one batched forward of ``3 B`` rows).
+
+    Args:
+        teacher: x0 denoiser.
+        x_t: ``(B, T, 151)`` noisy normalised motion; ``t``: ``(B,)`` time steps.
+        batch: ``music (B, T, Dm)``, ``lyrics (B, T, Dl)``, ``active (B, T)``.
+        drop_music, drop_lyrics: ``(B,)`` bool: the sample's "full" condition lacks that input
+            (the music-only row then equals the full row and the lyrics term vanishes, exactly
+            as in ``models.sampling`` when an input is missing).
+    """
+    b = x_t.shape[0]
+    ones = torch.ones_like(drop_music)
+    dm = torch.cat([drop_music, drop_music, ones])
+    dl = torch.cat([drop_lyrics, ones, ones])
+    out = teacher(
+        torch.cat([x_t] * 3),
+        torch.cat([t] * 3),
+        music=torch.cat([batch["music"]] * 3),
+        lyrics=torch.cat([batch["lyrics"]] * 3),
+        lyrics_active=torch.cat([batch["active"]] * 3),
+        drop_music=dm,
+        drop_lyrics=dl,
+    ).sample.float()
+    full, music, uncond = out[:b], out[b : 2 * b], out[2 * b :]
+    return uncond + g * (full - uncond) + g_l * (full - music)
+
+
+class DistillTrainer(Trainer):
+    """A :class:`~pipelines.training.Trainer` whose model is a student of ``cfg.distill.teacher``."""
+
+    def setup(self) -> None:
+        from models.diffusion import make_scheduler
+
+        from .pipeline_lmd import load_pipeline
+
+        cfg = self.cfg
+        dc = cfg.distill
+        if dc.method not in DISTILL_METHODS:
+            raise ValueError(f"distill.method must be one of {DISTILL_METHODS}, got {dc.method!r}")
+        if dc.num_inference_steps < 1 or dc.original_steps < 2:
+            raise ValueError("distill.num_inference_steps must be >= 1 and distill.original_steps >= 2")
+        torch.manual_seed(cfg.seed)
+        teacher = load_pipeline(dc.teacher)
+        if teacher.distillation:
+            raise ValueError(
+                f"{dc.teacher}: the teacher is itself a distilled student; distil a diffusion model"
+            )
+        # The student sees exactly the teacher's inputs: its music recipe and normalisers.
+        cfg.data.music_recipe = teacher.music_recipe
+        self._load_data()
+        if self.lyrics_dim != teacher.denoiser.config.lyrics_dim:
+            raise ValueError(
+                f"the lyrics encoder gives {self.lyrics_dim}-d embeddings, the teacher expects "
+                f"{teacher.denoiser.config.lyrics_dim}"
+            )
+        self.normalizer = teacher.normalizer.float()
+        self.music_normalizer = teacher.music_normalizer.float()
+        device = self.accelerator.device
+        self.teacher = teacher.denoiser.float().to(device).eval().requires_grad_(False)
+        student = copy.deepcopy(self.teacher).train().requires_grad_(True)
+        student.register_to_config(
+            distillation={
+                "method": dc.method,
+                "guidance_scale": float(dc.guidance_scale),
+                "lyrics_guidance_scale": float(dc.lyrics_guidance_scale),
+                "num_inference_steps": int(dc.num_inference_steps),
+                "teacher": str(dc.teacher),
+            }
+        )
+        self.model = student
+        self.scheduler = make_scheduler("ddpm")  # alphas_cumprod of the shared cosine schedule
+        self.lcm = make_scheduler("lcm", original_inference_steps=dc.original_steps)
+        n_train = self.scheduler.config.num_train_timesteps
+        k = n_train // dc.original_steps
+        self.grid = torch.arange(1, dc.original_steps + 1) * k - 1  # 19, 39, ..., 999
+        if dc.method == "consistency":
+            self.target = copy.deepcopy(student).eval().requires_grad_(False).to(device)
+            # Saved with the run state (before the optimiser's EMA), so resume restores it.
+            self.accelerator.register_for_checkpointing(self.target)
+        self._setup_optimisation()
+
+    # -------------------------------------------------------------- sampling settings
+    def sampler_settings(self) -> tuple[str, int, float, float]:
+        dc = self.cfg.distill
+        return ("lcm" if dc.method == "consistency" else "ddim"), dc.num_inference_steps, 1.0, 0.0
+
+    # -------------------------------------------------------------- the loss
+    def _boundary(self, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        c_skip, c_out = self.lcm.get_scalings_for_boundary_condition_discrete(t.float().clamp(min=0))
+        return c_skip.view(-1, 1, 1), c_out.view(-1, 1, 1)
+
+    def _student(self, model, x_t, t, batch, drop_m, drop_l) -> torch.Tensor:
+        out = model(
+            x_t,
+            t,
+            music=batch["music"],
+            lyrics=batch["lyrics"],
+            lyrics_active=batch["active"],
+            drop_music=drop_m,
+            drop_lyrics=drop_l,
+        ).sample.float()
+        if self.cfg.distill.method != "consistency":
+            return out
+        c_skip, c_out = self._boundary(t)
+        return c_skip * x_t + c_out * out
+
+    def _loss(self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool) -> dict[str, Any]:
+        from models.diffusion import add_noise
+        from models.losses import diffusion_losses
+
+        dc = self.cfg.distill
+        x0 = batch["x0"]
+        b, dev = x0.shape[0], x0.device
+        if train:
+            drop_m = (torch.rand(b, generator=gen) < self.cfg.drop_music_prob).to(dev)
+            drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(dev)
+        else:
+            drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=dev)
+        noise = torch.randn(x0.shape, generator=gen).to(dev)
+        abar = self.scheduler.alphas_cumprod.to(dev, torch.float32)
+        if dc.method == "consistency":
+            n = torch.randint(0, dc.original_steps, (b,), generator=gen)
+            t = self.grid[n].to(dev)
+            t_prev = torch.where(n > 0, self.grid[(n - 1).clamp(min=0)], torch.full_like(n, -1)).to(dev)
+        else:
+            t = torch.randint(0, self.scheduler.config.num_train_timesteps, (b,), generator=gen).to(dev)
+        x_t = add_noise(self.scheduler, x0, noise, t)
+        x0_teacher = teacher_guided_x0(
+            self.teacher, x_t, t, batch, drop_m, drop_l, dc.guidance_scale, dc.lyrics_guidance_scale
+        )
+        if dc.method == "consistency":
+            with torch.no_grad():
+                a_t = abar[t].view(-1, 1, 1)
+                a_p = torch.where(t_prev >= 0, abar[t_prev.clamp(min=0)], torch.ones_like(abar[t])).view(
+                    -1, 1, 1
+                )
+                eps = (x_t - a_t.sqrt() * x0_teacher) / (1.0 - a_t).sqrt()
+                x_prev = a_p.sqrt() * x0_teacher + (1.0 - a_p).sqrt() * eps
+                f_target = self._student(self.target, x_prev, t_prev.clamp(min=0), batch, drop_m, drop_l)
+                last = (t_prev < 0).view(-1, 1, 1)
+                target = torch.where(last, x0_teacher, f_target)
+        else:
+            target = x0_teacher
+        pred = self._student(self.model, x_t, t, batch, drop_m, drop_l)
+        return diffusion_losses(pred, target.detach(), self.normalizer, weights=self.cfg.loss_weights)
+
+    # -------------------------------------------------------------- EMA of the target network
+    @torch.no_grad()
+    def _after_optimiser_step(self) -> None:
+        if self.cfg.distill.method != "consistency":
+            return
+        decay = float(self.cfg.distill.target_ema_decay)
+        student = self.accelerator.unwrap_model(self.model).parameters()
+        for p_t, p_s in zip(self.target.parameters(), student):
+            p_t.mul_(decay).add_(p_s.detach(), alpha=1.0 - decay)
