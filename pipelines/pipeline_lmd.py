@@ -40,6 +40,7 @@ from lmd_dataset.music import (
     music_features_at,
 )
 from lmd_dataset.skeleton import FPS
+from models.diffusion import add_noise
 from models.sampling import Conditioning, predict_x0_guided, prepare_guidance
 
 from ._inputs import (
@@ -53,6 +54,7 @@ from ._inputs import (
     resolve_device,
 )
 from ._inputs import warn as _warn
+from .editing import BORDER_FRAMES, border_fade, load_known_motion, resolve_mask, stitch_borders
 
 OUTPUT_TYPES = ("smpl", "np", "pt", "joints", "features")
 MIN_AUDIO_SECONDS = 1.0
@@ -362,6 +364,10 @@ class LMDPipeline(DiffusionPipeline):
         callback_on_step_end: Callable | None = None,
         callback_on_step_end_tensor_inputs: list[str] | None = None,
         foot_lock: bool = True,
+        motion=None,
+        motion_mask=None,
+        continue_from=None,
+        context_seconds: float = 2.0,
     ) -> LMDPipelineOutput | tuple:
         """Generate dances for ``audio`` (and optional timed ``lyrics``).
 
@@ -396,6 +402,27 @@ class LMDPipeline(DiffusionPipeline):
                 ``features`` field holds the locked motion, contact channels as predicted);
                 output_type "features" always returns the raw model output, unlocked. False
                 gives exactly the output of the pipeline without the lock.
+            motion: a known motion to edit (in-betweening, body-part conditioning, re-dancing a
+                span; :func:`pipelines.editing.load_known_motion`: a ``Motion``, ``(poses,
+                trans)``, ``(T, 151)`` features, an ``LMDPipelineOutput``, or a ``.npz``/``.bvh``
+                path). Its frame 0 is at ``start``; it must cover the requested span exactly
+                (``duration`` defaults to its length). Needs ``motion_mask``.
+            motion_mask: what to keep of ``motion``: an :class:`pipelines.editing.EditMask`
+                (``keep_frames``, ``keep_joints("upper_body")``, ``keep_root_path()``,
+                ``redance(t0, t1)``, combined with ``|``/``&``/``~``) or a bool array ``(T, 151)``
+                / ``(T,)``. Inpainting: at every step the kept entries of the x0 prediction are
+                replaced by the known motion, so every scheduler moves the kept entries of its
+                latent along the known motion's own noising path (with guidance, long-form
+                windows and ``num_dances_per_prompt``); the output keeps them exactly (also
+                after the foot lock, which then only changes generated values).
+            continue_from: an earlier dance to continue (same kinds as ``motion``). Its last
+                ``context_seconds`` are placed just before ``start`` and kept; the output starts
+                at ``start`` and holds only the new frames, so ``earlier + output`` (frames
+                concatenated) has no seam. ``start`` defaults (when left at 0) to where the
+                earlier dance ended on the song's clock, when that is known (a pipeline output,
+                an npz written by ``justlmd generate``); otherwise pass it.
+            context_seconds: how much of ``continue_from`` the new piece sees (default 2 s, at
+                most the earlier dance's length).
 
         Raises:
             ValueError: naming the argument, before any work, for a number that is not finite
@@ -443,6 +470,47 @@ class LMDPipeline(DiffusionPipeline):
             if name not in self._callback_tensor_inputs:
                 raise ValueError(f"callback tensor {name!r} not in {self._callback_tensor_inputs}")
 
+        # Editing inputs are read and checked before the audio is (a bad file is a quick error).
+        known, context, ctx_frames = None, None, 0
+        if motion is None and motion_mask is not None:
+            raise ValueError("motion_mask= needs motion= (the known motion whose masked part is kept)")
+        if motion is not None:
+            if continue_from is not None:
+                raise ValueError(
+                    "give either motion= (edit a dance) or continue_from= (continue one), not both"
+                )
+            if motion_mask is None:
+                raise ValueError(
+                    "motion= needs motion_mask= (what to keep), e.g. pipelines.editing.keep_joints('upper_body')"
+                )
+            known = load_known_motion(motion, "motion")
+            if duration is None:
+                duration = known.num_frames / FPS
+        if continue_from is not None:
+            context_seconds = check_number(
+                "context_seconds", context_seconds, positive=True, unit=" (seconds)"
+            )
+            prev = load_known_motion(continue_from, "continue_from")
+            ctx_frames = min(prev.num_frames, max(1, int(round(context_seconds * FPS))))
+            if prev.end is not None:
+                if start == 0.0:
+                    start = prev.end
+                elif abs(start - prev.end) > 0.5 / FPS:
+                    raise ValueError(
+                        f"start={start:g} s but continue_from ends at {prev.end:.3f} s of the song: leave start "
+                        "out (or pass that time) to continue it without a seam"
+                    )
+            if start - ctx_frames / FPS < -1e-6:
+                raise ValueError(
+                    f"continue_from: start={start:g} s leaves no room for its last {ctx_frames / FPS:.2f} s before "
+                    "it; pass start= (song time) where the earlier dance ended"
+                )
+            context = prev.features[-ctx_frames:]
+            # Generate [start - context, start + duration); the context frames are dropped at the end.
+            start = max(0.0, start - ctx_frames / FPS)
+            if duration is not None:
+                duration = duration + ctx_frames / FPS
+
         y, sr, name, audio_start, audio_seconds = self._audio_around(audio, sampling_rate, start, duration)
         if not (0.0 <= start < audio_seconds):
             raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
@@ -477,6 +545,32 @@ class LMDPipeline(DiffusionPipeline):
                 what = ": the dance will follow the lyrics only"
             _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
 
+        known_np = keep_np = None
+        if known is not None:
+            if known.num_frames != num_frames:
+                raise ValueError(
+                    f"motion has {known.num_frames} frames ({known.num_frames / FPS:.2f} s at {FPS} fps) but the "
+                    f"requested span from start={start:g} s has {num_frames} ({num_frames / FPS:.2f} s): give a "
+                    "motion that covers the span exactly, or leave duration out to use the motion's length"
+                )
+            known_np, keep_np = known.features, resolve_mask(motion_mask, num_frames)
+        elif context is not None:
+            if num_frames <= ctx_frames:
+                raise ValueError(
+                    f"continue_from: nothing left to generate after {start + ctx_frames / FPS:.2f} s of {name} "
+                    f"({audio_seconds:.2f} s long)"
+                )
+            known_np = np.zeros((num_frames, MOTION_DIM), np.float32)
+            known_np[:ctx_frames] = context
+            keep_np = np.zeros((num_frames, MOTION_DIM), bool)
+            keep_np[:ctx_frames] = True
+        edit = None
+        if keep_np is not None:
+            ndev = self.normalizer.data_min.device
+            known_raw = torch.as_tensor(known_np, dtype=torch.float32, device=ndev)[None]
+            keep_t = torch.as_tensor(keep_np, device=ndev)[None]
+            edit = (self.normalizer.normalize(known_raw), keep_t)
+
         cond = self.encode_conditions(y, sr, lines, start, num_frames, audio_start=audio_start)
         x = self._denoise(
             cond,
@@ -490,11 +584,23 @@ class LMDPipeline(DiffusionPipeline):
             window_batch_size,
             callback_on_step_end,
             tensor_inputs,
+            edit,
         )
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
+        if edit is not None:
+            # Kept entries exactly as given (raw values: no normaliser round trip).
+            feats = torch.where(keep_t, known_raw, feats)
         if foot_lock and output_type != "features":
             # Driven by the model's own contact channels; output_type "features" stays raw.
             feats = lock_features(feats)
+            if edit is not None:  # the lock may re-solve kept legs: they stay as given
+                feats = torch.where(keep_t, known_raw, feats)
+        if edit is not None:
+            # What is left of a step at kept/generated borders is closed on the generated side.
+            feats = stitch_borders(feats, keep_t, known_raw)
+        if ctx_frames:
+            feats = feats[:, ctx_frames:]
+            start = start + ctx_frames / FPS
         used = [ln for ln in lines if ln.end > start and ln.start < end]
         out = self._format(feats, output_type, used, start)
         self.maybe_free_model_hooks()
@@ -534,8 +640,36 @@ class LMDPipeline(DiffusionPipeline):
         return steps, 1.0, 0.0
 
     def _denoise(
-        self, cond, num_frames, n, steps, g, g_l, generator, eta, window_batch_size, callback, tensor_inputs
+        self,
+        cond,
+        num_frames,
+        n,
+        steps,
+        g,
+        g_l,
+        generator,
+        eta,
+        window_batch_size,
+        callback,
+        tensor_inputs,
+        edit=None,
     ) -> torch.Tensor:
+        """The full-length latent after the last step.
+
+        ``edit`` = ``(known (1, T, 151) normalised, keep (1, T, 151) bool)`` or None. Inpainting by
+        x0 replacement: after the windows' x0 predictions are blended, ``x0[keep] = known[keep]``
+        before every scheduler step. Every scheduler here consumes the x0 prediction
+        (``prediction_type="sample"``), so each one moves the kept entries of *its own* latent
+        along the known motion's noising path: for DDIM/DDPM the posterior step with the true x0
+        keeps ``x_t = sqrt(abar_t) known + sqrt(1 - abar_t) eps`` (eps unit normal, independent of
+        the model); Euler's VE latent stays ``known + sigma_t eps``; multistep solvers
+        (DPM-Solver, UniPC) see only ``known`` in their x0 history; LCM's step re-noises its
+        (``known``) x0 with fresh noise to the next level. Replacing the latent after the step
+        instead would need each scheduler's latent scaling and internal state. The first latent's
+        kept entries are the known motion noised to the first step (VP schedulers; in the VE space
+        sigma_max ~ 2e4 makes the known part negligible there), and the final latent's kept
+        entries are set exactly.
+        """
         device = self._execution_device
         dtype = self.denoiser.dtype
         window = self.window_frames
@@ -556,6 +690,13 @@ class LMDPipeline(DiffusionPipeline):
             (n, num_frames, MOTION_DIM), generator=generator, device=device, dtype=torch.float32
         )
         latents = latents * self.scheduler.init_noise_sigma
+        if edit is not None:
+            known, keep = (e.to(device) for e in edit)
+            if float(self.scheduler.init_noise_sigma) == 1.0:  # VP latent: noise the known part to t0
+                t0 = self.scheduler.timesteps[:1].expand(n)
+                latents = torch.where(
+                    keep, add_noise(self.scheduler, known.expand(n, -1, -1), latents, t0), latents
+                )
         step_kwargs = {}
         params = inspect.signature(self.scheduler.step).parameters
         if "eta" in params:
@@ -589,12 +730,16 @@ class LMDPipeline(DiffusionPipeline):
                         w = weights[c * chunk + k][None, :, None]
                         x0[:, s : s + wlen] += pred[k * n : (k + 1) * n] * w
                 x0 = x0 / total_w[None, :, None]
+                if edit is not None:
+                    x0 = torch.where(keep, known, x0 + border_fade(keep, known - x0, BORDER_FRAMES))
                 latents = self.scheduler.step(x0, t, latents, **step_kwargs).prev_sample.float()
                 if callback is not None:
                     local = {"latents": latents, "x0": x0}
                     result = callback(self, i, t, {k: local[k] for k in tensor_inputs}) or {}
                     latents = result.get("latents", latents)
                 bar.update()
+        if edit is not None:
+            latents = torch.where(keep, known, latents)
         return latents
 
     def _format(self, feats: torch.Tensor, output_type: str, lines, start: float) -> LMDPipelineOutput:
