@@ -340,11 +340,16 @@ def _downbeat_offset(y: np.ndarray, envelope: np.ndarray, beats: np.ndarray) -> 
     low = librosa.onset.onset_strength(y=y, sr=MUSIC_SR, hop_length=HOP, n_mels=32, fmax=200.0)
     spec = np.abs(librosa.stft(y, n_fft=4096, hop_length=HOP)) ** 2
     freqs = librosa.fft_frequencies(sr=MUSIC_SR, n_fft=4096)
+    # tuning=0: librosa would otherwise estimate the tuning by pitch tracking (piptrack) twice,
+    # about 60 % of the whole beat41 analysis. Only changes between neighbouring beats' chroma
+    # count here, and a fraction of a chroma bin does not move them: the chosen bar phase was the
+    # same with and without the estimate on 159 of 159 spans of 60 beats (the 8 reserved
+    # recordings and every second LMD-Synth 2 song, first 2 min; one-off check, 2026-12-15).
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        chroma = librosa.feature.chroma_stft(S=spec, sr=MUSIC_SR, hop_length=HOP, n_fft=4096)
+        chroma = librosa.feature.chroma_stft(S=spec, sr=MUSIC_SR, hop_length=HOP, n_fft=4096, tuning=0.0)
         bass = librosa.feature.chroma_stft(
-            S=spec * (freqs[:, None] < 300.0), sr=MUSIC_SR, hop_length=HOP, n_fft=4096
+            S=spec * (freqs[:, None] < 300.0), sr=MUSIC_SR, hop_length=HOP, n_fft=4096, tuning=0.0
         )
     n = min(low.shape[0], chroma.shape[1])
     b = beats[beats < n]
@@ -369,7 +374,22 @@ def _downbeat_offset(y: np.ndarray, envelope: np.ndarray, beats: np.ndarray) -> 
 TEMPO_RANGE = (60.0, 200.0)  # BPM searched by the beat41 tracker
 
 
-def _fine_beats(y: np.ndarray, tightness: float) -> tuple[np.ndarray, float]:
+_CHROMA_POOL = None
+
+
+def _chroma_pool():
+    """One worker thread for the CQT chroma (created on first use, shared by all calls)."""
+    global _CHROMA_POOL
+    if _CHROMA_POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _CHROMA_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lmd-chroma")
+    return _CHROMA_POOL
+
+
+def _fine_beats(
+    y: np.ndarray, tightness: float, envelope: np.ndarray | None = None
+) -> tuple[np.ndarray, float]:
     """The ``beat41`` tracker: beat times (s, float64) and the tempo it tracked (BPM).
 
     The same onset envelope and dynamic-programming tracker as EDGE's (:func:`_beats`), with
@@ -384,7 +404,7 @@ def _fine_beats(y: np.ndarray, tightness: float) -> tuple[np.ndarray, float]:
     import librosa
     from scipy import stats
 
-    env = _envelope(y)
+    env = _envelope(y) if envelope is None else envelope
     if not np.any(env > 0):
         return np.zeros(0), 0.0
     lo, hi = TEMPO_RANGE
@@ -412,7 +432,7 @@ def _fine_beats(y: np.ndarray, tightness: float) -> tuple[np.ndarray, float]:
 
 
 def _grid(y: np.ndarray, envelope: np.ndarray, tightness: float) -> BeatGrid:
-    times, tempo = _fine_beats(y, tightness)
+    times, tempo = _fine_beats(y, tightness, envelope)
     frames = times * FPS
     coarse = np.unique(np.round(frames).astype(np.int64))
     down = _downbeat_offset(y, envelope, coarse) if coarse.size == frames.size else 0
@@ -482,28 +502,44 @@ def music_features(
 
     dim = music_dim(recipe)
     y, total = _prepare(audio, sr)
-    envelope = _envelope(y)
-    mfcc = librosa.feature.mfcc(y=y, sr=MUSIC_SR, n_mfcc=20, hop_length=HOP)
-    with warnings.catch_warnings():
-        # Short clips and silence make the CQT's low octaves warn (n_fft > signal, no pitch to
-        # tune on); the result is still defined (finite), so these are noise here.
-        warnings.filterwarnings("ignore", message=r"n_fft=\d+ is too large", category=UserWarning)
-        warnings.filterwarnings("ignore", message="Trying to estimate tuning", category=UserWarning)
-        chroma = librosa.feature.chroma_cens(y=y, sr=MUSIC_SR, hop_length=HOP, n_chroma=12)
-    n = min(envelope.shape[0], mfcc.shape[1], chroma.shape[1])
-    peaks = librosa.onset.onset_detect(onset_envelope=envelope, sr=MUSIC_SR, hop_length=HOP, units="frames")
-    peak_onehot = np.zeros(n, dtype=np.float32)
-    peak_onehot[peaks[peaks < n]] = 1.0
     target = total if num_frames is None else int(num_frames)
     if target < 0:
         raise ValueError(f"num_frames must be >= 0, got {num_frames}")
-    if recipe == "edge35":
-        beats = _beats(envelope, start_bpm, tightness)
-        grid = None
-    else:
-        # start_bpm is EDGE's tracker's; the beat41 tracker picks its own starting tempo.
-        grid = _grid(y, envelope, tightness)
-        beats = np.unique(np.round(grid.beats).astype(np.int64))
+    with warnings.catch_warnings():
+        # Short clips and silence make the CQT's low octaves warn (n_fft > signal, no pitch to
+        # tune on); the result is still defined (finite), so these are noise here. Set here, on
+        # the calling thread, for the chroma worker too: warning filters are process-wide, and a
+        # catch_warnings on the worker could restore them out of order.
+        warnings.filterwarnings("ignore", message=r"n_fft=\d+ is too large", category=UserWarning)
+        warnings.filterwarnings("ignore", message="Trying to estimate tuning", category=UserWarning)
+        # The CQT chroma is the largest single cost: it runs on a second thread (numpy and the
+        # FFTs release the GIL) while the rest is computed here.
+        chroma_job = _chroma_pool().submit(
+            librosa.feature.chroma_cens, y=y, sr=MUSIC_SR, hop_length=HOP, n_chroma=12
+        )
+        try:
+            # One log-mel spectrogram for the onset envelope and the MFCC: librosa computes
+            # exactly this one (2048-point STFT, 128 Slaney mel bands, dB re 1 with an 80 dB
+            # floor) inside each of onset_strength(y=) and mfcc(y=), so sharing it changes no value.
+            mel_db = librosa.power_to_db(librosa.feature.melspectrogram(y=y, sr=MUSIC_SR, hop_length=HOP))
+            envelope = librosa.onset.onset_strength(S=mel_db, sr=MUSIC_SR, hop_length=HOP)
+            mfcc = librosa.feature.mfcc(S=mel_db, sr=MUSIC_SR, n_mfcc=20)
+            del mel_db
+            peaks = librosa.onset.onset_detect(
+                onset_envelope=envelope, sr=MUSIC_SR, hop_length=HOP, units="frames"
+            )
+            if recipe == "edge35":
+                beats = _beats(envelope, start_bpm, tightness)
+                grid = None
+            else:
+                # start_bpm is EDGE's tracker's; the beat41 tracker picks its own starting tempo.
+                grid = _grid(y, envelope, tightness)
+                beats = np.unique(np.round(grid.beats).astype(np.int64))
+        finally:
+            chroma = chroma_job.result()
+    n = min(envelope.shape[0], mfcc.shape[1], chroma.shape[1])
+    peak_onehot = np.zeros(n, dtype=np.float32)
+    peak_onehot[peaks[peaks < n]] = 1.0
     beat_onehot = np.zeros(n, dtype=np.float32)
     beat_onehot[beats[beats < n]] = 1.0
     cols = [envelope[:n, None], mfcc[:, :n].T, chroma[:, :n].T, peak_onehot[:, None], beat_onehot[:, None]]
