@@ -2,7 +2,8 @@
 
 ``data_dir`` is the root of a raw JustLMD download (or an LMD-Synth folder, same layout)::
 
-    <data_dir>/Songs_2020/<song>/audio.wav          full track (the release: stereo, 18 kHz)
+    <data_dir>/Songs_2020/<song>/audio.wav          full track (the release: stereo, 18 kHz);
+                                                    optional, see below
                                 /lyrics.lrc         one line per row, ``[mm:ss.xxx] text``
                                 /sliced.json        ``{"mm:ss.xxx": text}`` 6 s lyric groups
                                 /smplfull.json      EasyMocap SMPL fit, 30 fps (or under
@@ -10,6 +11,16 @@
     <data_dir>/Songs_Test/<song>/...                the official test songs -> split "test"
 
 Files the builder does not know (LMD-Synth's ``synth.json`` sidecar, videos, ...) are ignored.
+
+**Audio is optional.** The public JustLMD release carries motion and lyrics but no ``audio.wav``
+(the music is not redistributable). A song folder without it builds by default with
+``has_audio = False``, ``audio = None`` and no music features (``music = None`` in ``clips`` /
+``sliced`` rows, ``audio_duration = None`` in ``songs`` rows; ``datasets`` reads a missing
+variable-length ``sliced`` music back as a bare ``nan``, so test ``has_audio``); lyric lines are
+then not checked against an audio length. ``require_audio=True`` refuses such a folder instead (a
+:class:`BadSongError`, or a skip with ``skip_bad_songs``). Adding the audio later (copying an
+``audio.wav`` in, or ``justlmd ingest --audio``) changes :func:`cache_fingerprint`, so the next
+build recomputes the song's rows with audio and music features.
 
 Timing (DESIGN.md §2): motion frame 0 is the **first LRC timestamp** ``t0`` on the audio's
 clock, frame ``f`` is audio time ``t0 + f / 30`` s. Every time stored by the builder is in
@@ -141,6 +152,7 @@ def songs_features() -> datasets.Features:
             "id": datasets.Value("string"),
             "group": datasets.Value("string"),
             "synthetic": datasets.Value("bool"),
+            "has_audio": datasets.Value("bool"),
             "fps": datasets.Value("float32"),
             "num_frames": datasets.Value("int32"),
             "betas": datasets.List(datasets.Value("float32"), length=10),
@@ -161,6 +173,7 @@ def _window_features(frames: int | None, clip_audio: bool, music_dim: int = 35) 
         "song_id": datasets.Value("string"),
         "group": datasets.Value("string"),
         "synthetic": datasets.Value("bool"),
+        "has_audio": datasets.Value("bool"),
         "start": datasets.Value("float64"),
         "start_frame": datasets.Value("int32"),
         "num_frames": datasets.Value("int32"),
@@ -201,12 +214,13 @@ def sliced_features(clip_audio: bool = True, music_dim: int = 35) -> datasets.Fe
 
 @dataclass
 class SongSource:
-    """Where one song's files are. ``sliced`` is None when the folder has no ``sliced.json``."""
+    """Where one song's files are. ``sliced`` is None when the folder has no ``sliced.json``,
+    ``audio`` None when it has no ``audio.wav`` (the public release)."""
 
     song_id: str
     group: str
     folder: Path
-    audio: Path
+    audio: Path | None
     lyrics: Path
     motion: Path
     sliced: Path | None
@@ -218,13 +232,14 @@ def _group_name(folder: Path) -> str:
 
 
 def find_songs(
-    data_dir: str | Path, require_sliced: bool = False
+    data_dir: str | Path, require_sliced: bool = False, require_audio: bool = False
 ) -> tuple[list[SongSource], list[BadSongError]]:
     """Scan ``data_dir/Songs_*/<song>/`` (sorted by group, then song id).
 
     Returns ``(songs, problems)``: ``problems`` lists the folders that miss a required file
-    (``audio.wav``, ``lyrics.lrc``, ``smplfull.json`` at the root or under ``output-smpl-3d/``,
-    and ``sliced.json`` when ``require_sliced``). The caller raises or skips them.
+    (``lyrics.lrc``, ``smplfull.json`` at the root or under ``output-smpl-3d/``, ``audio.wav``
+    when ``require_audio`` and ``sliced.json`` when ``require_sliced``). The caller raises or
+    skips them. A song without ``audio.wav`` (allowed by default) has ``audio = None``.
 
     Raises:
         FileNotFoundError: ``data_dir`` is not a folder. ValueError: no ``Songs_*`` folder with a
@@ -250,7 +265,10 @@ def find_songs(
             if not motion.is_file() and (folder / MOTION_SUBDIR / MOTION_FILE).is_file():
                 motion = folder / MOTION_SUBDIR / MOTION_FILE
             sliced = folder / SLICED_FILE
-            required = [folder / AUDIO_FILE, folder / LYRICS_FILE, motion]
+            audio = folder / AUDIO_FILE
+            required = (
+                [audio, folder / LYRICS_FILE, motion] if require_audio else [folder / LYRICS_FILE, motion]
+            )
             if require_sliced:
                 required.append(sliced)
             missing = [p for p in required if not p.is_file()]
@@ -265,7 +283,7 @@ def find_songs(
                     song_id=song_id,
                     group=group,
                     folder=folder,
-                    audio=folder / AUDIO_FILE,
+                    audio=audio if audio.is_file() else None,
                     lyrics=folder / LYRICS_FILE,
                     motion=motion,
                     sliced=sliced if sliced.is_file() else None,
@@ -275,8 +293,8 @@ def find_songs(
     if not songs and not problems:
         hint = f" (pass its parent, {root.parent}, as data_dir)" if root.name.startswith(GROUP_PREFIX) else ""
         raise ValueError(
-            f"{root}: no song folders found; expected {GROUP_PREFIX}<group>/<song>/ with {AUDIO_FILE}, "
-            f"{LYRICS_FILE} and {MOTION_FILE}{hint}"
+            f"{root}: no song folders found; expected {GROUP_PREFIX}<group>/<song>/ with {LYRICS_FILE}, "
+            f"{MOTION_FILE} and (optionally) {AUDIO_FILE}{hint}"
         )
     return songs, problems
 
@@ -318,7 +336,7 @@ class LoadedSong:
         lines: lyric lines sorted by start, seconds on the audio clock (ends clipped to the audio).
         motion_offset: ``t0``, seconds of audio at motion frame 0 (the first LRC timestamp).
         audio_sr, audio_frames, audio_channels: the audio file's rate (Hz), length (samples)
-            and channel count.
+            and channel count; all None for a song without audio.
     """
 
     source: SongSource
@@ -326,13 +344,18 @@ class LoadedSong:
     features: np.ndarray
     lines: list
     motion_offset: float
-    audio_sr: int
-    audio_frames: int
-    audio_channels: int
+    audio_sr: int | None
+    audio_frames: int | None
+    audio_channels: int | None
 
     @property
-    def audio_duration(self) -> float:
-        return self.audio_frames / self.audio_sr
+    def has_audio(self) -> bool:
+        return self.audio_sr is not None
+
+    @property
+    def audio_duration(self) -> float | None:
+        """Seconds of audio, None without audio."""
+        return None if self.audio_sr is None else self.audio_frames / self.audio_sr
 
     @property
     def num_frames(self) -> int:
@@ -363,19 +386,23 @@ def _audio_info(source: SongSource) -> tuple[int, int, int]:
 
 
 def load_song(source: SongSource) -> LoadedSong:
-    """Read and validate one song's motion, lyrics and audio header.
+    """Read and validate one song's motion, lyrics and audio header (when it has audio).
 
     Raises:
         BadSongError: naming the song and file, for a frame gap / NaN / malformed field in
         ``smplfull.json`` (the frame is named), malformed lyrics or a line at or beyond the
         audio's end (the line is named), an undecodable audio file, or audio that ends before
-        the motion does.
+        the motion does. Without audio only the motion and the lyrics are checked.
     """
     from .easymocap import load_smplfull, smplfit_to_motion
     from .lyrics import read_lyrics
 
-    sr, n_samples, channels = _audio_info(source)
-    duration = n_samples / sr
+    if source.audio is not None:
+        sr, n_samples, channels = _audio_info(source)
+        duration: float | None = n_samples / sr
+    else:
+        sr = n_samples = channels = None
+        duration = None
     try:
         lines = read_lyrics(source.lyrics, duration=duration)
     except (ValueError, FileNotFoundError, OSError) as exc:
@@ -391,7 +418,7 @@ def load_song(source: SongSource) -> LoadedSong:
     except (ValueError, FileNotFoundError, OSError) as exc:
         raise BadSongError(source.song_id, source.motion, str(exc)) from exc
     needed = t0 + motion.num_frames / motion.fps
-    if duration < needed - AUDIO_SHORTFALL_FRAMES / motion.fps:
+    if duration is not None and duration < needed - AUDIO_SHORTFALL_FRAMES / motion.fps:
         raise BadSongError(
             source.song_id,
             source.audio,
@@ -512,13 +539,14 @@ def song_row(song: LoadedSong) -> dict[str, Any]:
         "id": song.source.song_id,
         "group": song.source.group,
         "synthetic": song.source.synthetic,
+        "has_audio": song.has_audio,
         "fps": song.fps,
         "num_frames": song.num_frames,
         "betas": np.asarray(betas, np.float32).reshape(10),
         "poses": m.poses.astype(np.float32),
         "trans": m.trans.astype(np.float32),
         "motion": song.features,
-        "audio": str(song.source.audio.resolve()),
+        "audio": str(song.source.audio.resolve()) if song.has_audio else None,
         "audio_duration": song.audio_duration,
         "motion_offset": song.motion_offset,
         "lyrics": _line_dicts(song.lines),
@@ -528,13 +556,14 @@ def song_row(song: LoadedSong) -> dict[str, Any]:
 
 def window_row(
     song: LoadedSong,
-    audio: _SongAudio,
-    music: np.ndarray,
+    audio: _SongAudio | None,
+    music: np.ndarray | None,
     start_frame: int,
     num_frames: int,
     with_audio: bool,
 ) -> dict[str, Any]:
-    """A clip row: frames [start_frame, start_frame + num_frames) of the song."""
+    """A clip row: frames [start_frame, start_frame + num_frames) of the song. ``audio`` and
+    ``music`` are None for a song without audio: the row's ``audio`` and ``music`` are then None."""
     from .lyrics import frame_line_index, window_lines
 
     fps = song.fps
@@ -544,17 +573,22 @@ def window_row(
         "song_id": song.source.song_id,
         "group": song.source.group,
         "synthetic": song.source.synthetic,
+        "has_audio": audio is not None,
         "start": start,
         "start_frame": int(start_frame),
         "num_frames": int(num_frames),
         "motion": song.features[start_frame : start_frame + num_frames],
-        "music": music[start_frame : start_frame + num_frames],
+        "music": None if music is None else music[start_frame : start_frame + num_frames],
     }
     if with_audio:
-        row["audio"] = {
-            "bytes": audio.excerpt_wav(start_frame, num_frames),
-            "path": f"{song.source.song_id}_{start_frame:06d}.wav",
-        }
+        row["audio"] = (
+            None
+            if audio is None
+            else {
+                "bytes": audio.excerpt_wav(start_frame, num_frames),
+                "path": f"{song.source.song_id}_{start_frame:06d}.wav",
+            }
+        )
     row["lyrics"] = _line_dicts(lines)
     row["words"] = _word_dicts(lines)
     row["line_index"] = frame_line_index(lines, num_frames, fps=fps, t0=0.0).astype(np.int32)
@@ -582,6 +616,8 @@ class JustLMDConfig(datasets.BuilderConfig):
             (:func:`is_validation_song`); 0 disables validation.
         validation_songs: explicit validation song ids (overrides ``validation_fraction``).
         skip_bad_songs: log a warning and skip a bad song folder instead of raising.
+        require_audio: treat a song folder without ``audio.wav`` as bad (raise, or skip with
+            ``skip_bad_songs``) instead of building it with ``audio = None`` and no music features.
         clip_audio: store the audio excerpt in ``clips`` / ``sliced`` rows.
         music_recipe: music features of ``clips`` / ``sliced`` rows (``lmd_dataset.music``:
             ``edge35``, the default, or ``beat41``).
@@ -593,6 +629,7 @@ class JustLMDConfig(datasets.BuilderConfig):
     validation_fraction: float = DEFAULT_VALIDATION_FRACTION
     validation_songs: tuple[str, ...] | None = None
     skip_bad_songs: bool = False
+    require_audio: bool = False
     clip_audio: bool = True
     music_recipe: str = "edge35"
 
@@ -689,7 +726,9 @@ class JustLMD(datasets.GeneratorBasedBuilder):
             )
         self.skipped = []
         root = Path(self.config.data_dir).expanduser().resolve()
-        songs, problems = find_songs(root, require_sliced=self.config.name == "sliced")
+        songs, problems = find_songs(
+            root, require_sliced=self.config.name == "sliced", require_audio=self.config.require_audio
+        )
         for err in problems:
             self._bad(err)
         if not songs:
@@ -757,8 +796,11 @@ class JustLMD(datasets.GeneratorBasedBuilder):
         if cfg.name == "songs":
             yield source.song_id, song_row(song)
             return
-        audio = _SongAudio(song, self.config.music_recipe)
-        music = audio.music()
+        if song.has_audio:
+            audio: _SongAudio | None = _SongAudio(song, self.config.music_recipe)
+            music = audio.music()
+        else:
+            audio, music = None, None  # rows with audio = None, music = None
         if cfg.name == "clips":
             starts = clip_starts(song.num_frames, cfg.clip_frames, cfg.stride_frames)
             if not starts:
@@ -800,11 +842,16 @@ _CODE_MODULES = (
 
 
 def cache_fingerprint(data_dir: str | Path) -> str:
-    """16 hex digits of SHA-256 over the raw song files' names, sizes and modification times and
-    the source of the modules that compute the rows. Stat calls only: no file is read."""
+    """16 hex digits of SHA-256 over the raw song files' names, sizes and modification times,
+    each song's audio presence (so adding an ``audio.wav`` later rebuilds its rows with audio and
+    music features) and the source of the modules that compute the rows. Stat calls only: no
+    file is read."""
     h = hashlib.sha256()
     root = Path(data_dir)
     for group in sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(GROUP_PREFIX)):
+        for folder in sorted(p for p in group.iterdir() if p.is_dir()):
+            has_audio = (folder / AUDIO_FILE).is_file()
+            h.update(f"{folder.relative_to(root).as_posix()}|audio={int(has_audio)}\n".encode())
         for path in sorted(group.rglob("*")):
             if path.is_file():
                 st = path.stat()

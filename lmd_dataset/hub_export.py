@@ -1,13 +1,22 @@
-"""Export a built JustLMD config to the script-free Hugging Face Hub layout.
+"""Export built JustLMD configs to the script-free Hugging Face Hub layout.
 
-Layout written (atomically: into a temporary folder beside ``out_dir``, renamed at the end)::
+One config (:func:`export_to_hub_layout`), written atomically (into a temporary folder beside
+``out_dir``, renamed at the end)::
 
     <out_dir>/README.md                                 dataset card (YAML front matter + prose)
     <out_dir>/data/<split>-00000-of-0000N.parquet      shards, audio bytes embedded
 
 ``datasets.load_dataset(str(out_dir))`` (also ``streaming=True``) then returns the builder's
 features and values: the features are stored both in each shard's Arrow schema metadata and in
-the card's ``dataset_info``. Audio referenced by path (the ``songs`` config) is read and
+the card's ``dataset_info``. All configs in one folder (:func:`export_configs_to_hub_layout`,
+what ``justlmd prepare --config all`` writes and ``--push-to-hub`` uploads)::
+
+    <out_dir>/README.md                                 card: YAML ``configs:`` with data_files per
+                                                        config and split, ``dataset_info`` per config
+    <out_dir>/<config>/<split>-00000-of-0000N.parquet  songs/, clips/, sliced/
+
+``datasets.load_dataset(str(out_dir), "clips")`` loads one config (the repo id works the same
+once the folder is pushed). Audio referenced by path (the ``songs`` config) is read and
 embedded with ``datasets.table.embed_table_storage``, as ``push_to_hub`` does; its ``path``
 becomes the file's base name.
 """
@@ -16,7 +25,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +37,17 @@ import yaml
 
 from .io_utils import atomic_dir
 
-__all__ = ["CITATION", "FIELD_DOCS", "export_to_hub_layout", "dataset_card"]
+__all__ = [
+    "CITATION",
+    "FIELD_DOCS",
+    "AudioStatus",
+    "ConfigCard",
+    "audio_status",
+    "configs_card",
+    "dataset_card",
+    "export_configs_to_hub_layout",
+    "export_to_hub_layout",
+]
 
 CITATION = """@misc{yin2023justlmd,
   title         = {Music- and Lyrics-driven Dance Synthesis},
@@ -51,6 +71,8 @@ FIELD_DOCS: dict[str, str] = {
     "group": "Release group, from the folder `Songs_<group>/`: `2020`, `2021`, `2022` (Just Dance game year), "
     "`Test` (the official held-out songs), `Synth` (LMD-Synth).",
     "synthetic": "True for LMD-Synth songs (generated music, lyrics and dance; NOT real people dancing).",
+    "has_audio": "True when the song folder had its `audio.wav`. False for the public JustLMD release (motion "
+    "and lyrics only): `audio` is then None, and so are `music` (clips/sliced) and `audio_duration` (songs).",
     "fps": "Motion frame rate in frames per second (30).",
     "num_frames": "Number of motion frames T (`songs`: the number of frames in `smplfull.json`).",
     "betas": "SMPL shape coefficients (10,), float32, constant per song, as fitted by EasyMocap. Carried "
@@ -65,8 +87,8 @@ FIELD_DOCS: dict[str, str] = {
     "matrix (joint j at 7+6j:13+6j, `[R[:,0], R[:,1]]`; joint 0 = global orientation).",
     "audio": "Audio (`datasets.Audio`, decoded with torchcodec: `a['array']`, `a['sampling_rate']`). "
     "`songs`: the full, untrimmed track (the release: stereo 18 kHz WAV). `clips`/`sliced`: the excerpt "
-    "under the clip's frames, 16-bit PCM WAV at the track's rate and channels.",
-    "audio_duration": "Length of the audio track in seconds.",
+    "under the clip's frames, 16-bit PCM WAV at the track's rate and channels. None where `has_audio` is False.",
+    "audio_duration": "Length of the audio track in seconds; None where `has_audio` is False.",
     "motion_offset": "Seconds of audio at motion frame 0 = the first LRC timestamp t0; frame f is audio time "
     "t0 + f / fps.",
     "lyrics": f"Lyric lines {_LINE}. `songs`: every line of `lyrics.lrc`, sorted by start, on the audio's "
@@ -82,7 +104,9 @@ FIELD_DOCS: dict[str, str] = {
     "music": "35-d music features (T, 35) float32 at 30 fps (EDGE baseline, librosa at 15360 Hz, hop 512): "
     "[0] onset envelope, [1:21] MFCC, [21:33] chroma CENS, [33] onset-peak one-hot, [34] beat one-hot. "
     "Computed once per song on the full track (its first t0 mod 1/30 s dropped so that a feature frame is "
-    "centred on motion frame 0) and sliced: row f is centred on motion frame f.",
+    "centred on motion frame 0) and sliced: row f is centred on motion frame f. Missing where `has_audio` is "
+    "False: None (`clips`) or NaN with the numpy/torch formats; `sliced` rows decode it as a bare NaN, so "
+    "test `has_audio`.",
     "line_index": "Per-frame index (T,) int32 into this row's `lyrics` of the line sung at that frame "
     "(frame f is `start + f / 30`), -1 where no line is sung.",
 }
@@ -154,6 +178,26 @@ def _size_category(n: int) -> str:
     return "n>1M"
 
 
+@dataclass
+class ConfigCard:
+    """One configuration's part of a dataset card.
+
+    Attributes:
+        name: ``songs``, ``clips`` or ``sliced``.
+        features: the exported features.
+        splits: split name -> ``{"num_examples", "num_bytes", "num_shards"}``.
+        params: build parameters to list (or None).
+        data_dir: the folder of its shards inside the dataset folder (``data`` for a one-config
+            export, the config name in an all-configs export).
+    """
+
+    name: str
+    features: datasets.Features
+    splits: dict[str, dict[str, int]]
+    params: dict[str, Any] | None = None
+    data_dir: str = "data"
+
+
 def dataset_card(
     config_name: str,
     features: datasets.Features,
@@ -163,22 +207,128 @@ def dataset_card(
     pretty_name: str | None = None,
     license: str = "mit",
     source: str | None = None,
+    audio: AudioStatus | None = None,
 ) -> str:
-    """The ``README.md`` text: YAML front matter (``configs``, ``dataset_info``, licence, tags) and prose.
+    """The ``README.md`` text of a one-config export: YAML front matter (``configs``,
+    ``dataset_info``, licence, tags) and prose.
 
     ``splits`` maps split name -> ``{"num_examples", "num_bytes", "num_shards"}``; ``synthetic`` is
-    ``"all"``, ``"some"`` or ``"none"`` (rows with ``synthetic=True``).
+    ``"all"``, ``"some"`` or ``"none"`` (rows with ``synthetic=True``); ``audio`` says which songs
+    have no audio (default: all have it).
     """
-    missing = [k for k in features if k not in FIELD_DOCS]
-    if missing:
-        raise ValueError(f"no description for the column(s) {missing}: add them to FIELD_DOCS")
+    return configs_card(
+        [ConfigCard(config_name, features, splits, config_params)],
+        synthetic,
+        pretty_name=pretty_name,
+        license=license,
+        source=source,
+        audio=audio,
+    )
+
+
+@dataclass
+class AudioStatus:
+    """Which songs of an export have audio: ``songs`` (all song ids) and ``without`` (ids of the
+    songs built without ``audio.wav``)."""
+
+    songs: list[str]
+    without: list[str]
+
+    @property
+    def kind(self) -> str:
+        """``"all"`` (every song has audio), ``"some"`` or ``"none"``."""
+        if not self.without:
+            return "all"
+        return "none" if len(self.without) == len(self.songs) else "some"
+
+
+def audio_status(dataset_dicts: Sequence[datasets.DatasetDict]) -> AudioStatus:
+    """The :class:`AudioStatus` of built configs, from their ``has_audio`` column (a dataset without
+    that column counts as having audio)."""
+    have: dict[str, bool] = {}
+    for dd in dataset_dicts:
+        for ds in dd.values():
+            if "has_audio" not in ds.features:
+                continue
+            id_col = "id" if "id" in ds.features else "song_id"
+            for sid, flag in zip(ds.data.column(id_col).to_pylist(), ds.data.column("has_audio").to_pylist()):
+                have[sid] = have.get(sid, True) and bool(flag)
+    return AudioStatus(sorted(have), sorted(s for s, v in have.items() if not v))
+
+
+def _audio_note(audio: AudioStatus) -> list[str]:
+    if audio.kind == "all":
+        return []
+    what = (
+        "**No song in this build has audio**"
+        if audio.kind == "none"
+        else f"**{len(audio.without)} of {len(audio.songs)} songs have no audio** ("
+        + ", ".join(f"`{s}`" for s in audio.without[:20])
+        + (f", and {len(audio.without) - 20} more" if len(audio.without) > 20 else "")
+        + ")"
+    )
+    return [
+        f"> **AUDIO MISSING.** {what}: {'the song' if audio.kind == 'none' else 'their'} folders carried "
+        "motion and lyrics but no `audio.wav` (the public JustLMD release does not redistribute the music). "
+        "Their rows have `has_audio = False`, `audio = None` and no music features (`music` missing in "
+        "`clips`/`sliced`: test `has_audio`; `audio_duration = None` in `songs`). They serve motion + lyrics training (music dropped, as in classifier-free guidance "
+        "training: `justlmd train` does this for such windows). To add the music, put each song's "
+        "`audio.wav` into its folder (or `justlmd ingest --audio`) and rebuild; `justlmd prepare "
+        "--require-audio` refuses songs without audio instead.",
+        "",
+    ]
+
+
+def configs_card(
+    parts: Sequence[ConfigCard],
+    synthetic: str,
+    pretty_name: str | None = None,
+    license: str = "mit",
+    source: str | None = None,
+    audio: AudioStatus | None = None,
+    default: str | None = None,
+) -> str:
+    """The ``README.md`` text of an export holding one or several configs (``parts``, in order;
+    ``default`` is the config ``load_dataset`` picks without a name: the first part by default).
+
+    The YAML ``configs:`` list gives each config its ``data_files`` per split
+    (``<data_dir>/<split>-*``), so ``load_dataset(<folder or repo>, "<config>")`` selects one; the
+    ``dataset_info`` (one entry per config, or a mapping for a single config) carries the features.
+    """
+    if not parts:
+        raise ValueError("a dataset card needs at least one config")
+    names = [p.name for p in parts]
+    for p in parts:
+        if p.name not in CONFIG_DOCS:
+            raise ValueError(f"unknown config {p.name!r}: expected one of {sorted(CONFIG_DOCS)}")
+        missing = [k for k in p.features if k not in FIELD_DOCS]
+        if missing:
+            raise ValueError(f"no description for the column(s) {missing}: add them to FIELD_DOCS")
+    default = default or names[0]
+    if default not in names:
+        raise ValueError(f"default config {default!r} is not one of {names}")
+    audio = audio or AudioStatus([], [])
+    multi = len(parts) > 1
     is_synth = synthetic != "none"
+    what = "LMD-Synth (SYNTHETIC)" if synthetic == "all" else "JustLMD"
     if pretty_name is None:
-        pretty_name = f"{'LMD-Synth (SYNTHETIC)' if synthetic == 'all' else 'JustLMD'} — {config_name}"
+        pretty_name = what if multi else f"{what} — {names[0]}"
     tags = ["dance", "motion-generation", "3d-motion", "smpl", "music", "lyrics", "justlmd"]
     if is_synth:
         tags.append("synthetic")
-    total = sum(s["num_examples"] for s in splits.values())
+    total = max(sum(s["num_examples"] for s in p.splits.values()) for p in parts)
+    infos = [
+        {
+            "config_name": p.name,
+            "features": p.features._to_yaml_list(),
+            "splits": [
+                {"name": s, "num_bytes": int(v["num_bytes"]), "num_examples": int(v["num_examples"])}
+                for s, v in p.splits.items()
+            ],
+            "dataset_size": int(sum(v["num_bytes"] for v in p.splits.values())),
+        }
+        for p in parts
+    ]
     meta = {
         "pretty_name": pretty_name,
         "license": license,
@@ -188,20 +338,13 @@ def dataset_card(
         "size_categories": [_size_category(total)],
         "configs": [
             {
-                "config_name": config_name,
-                "default": True,
-                "data_files": [{"split": s, "path": f"data/{s}-*"} for s in splits],
+                "config_name": p.name,
+                **({"default": True} if p.name == default else {}),
+                "data_files": [{"split": s, "path": f"{p.data_dir}/{s}-*"} for s in p.splits],
             }
+            for p in parts
         ],
-        "dataset_info": {
-            "config_name": config_name,
-            "features": features._to_yaml_list(),
-            "splits": [
-                {"name": s, "num_bytes": int(v["num_bytes"]), "num_examples": int(v["num_examples"])}
-                for s, v in splits.items()
-            ],
-            "dataset_size": int(sum(v["num_bytes"] for v in splits.values())),
-        },
+        "dataset_info": infos if multi else infos[0],
     }
     front = yaml.safe_dump(meta, sort_keys=False, allow_unicode=True, width=1000)
     out: list[str] = ["---", front.rstrip(), "---", "", f"# {pretty_name}", ""]
@@ -219,38 +362,68 @@ def dataset_card(
             "construction), never as evidence about real dance.",
             "",
         ]
+    out += _audio_note(audio)
     layout = (
         "exported by `justlmd prepare` from the raw folder layout (`Songs_*/<song>/audio.wav, lyrics.lrc, "
         "sliced.json, smplfull.json`)"
     )
+    if multi:
+        listed = "; ".join(f"`{p.name}`: {CONFIG_DOCS[p.name]}" for p in parts)
+        which = (
+            f"the configurations of {'LMD-Synth' if synthetic == 'all' else 'the JustLMD dataset'} ({listed})"
+        )
+        intro = f"This dataset holds {which}, {layout}."
+    else:
+        dataset = "LMD-Synth" if synthetic == "all" else "the JustLMD dataset"
+        intro = f"This is the `{names[0]}` configuration of {dataset} ({CONFIG_DOCS[names[0]]}), {layout}."
     if synthetic == "all":
-        intro = (
-            f"This is the `{config_name}` configuration of LMD-Synth ({CONFIG_DOCS[config_name]}), {layout}. "
-            "LMD-Synth imitates the layout and features of JustLMD (Yin et al.), which pairs 3D dance motion "
+        intro += (
+            " LMD-Synth imitates the layout and features of JustLMD (Yin et al.), which pairs 3D dance motion "
             "fitted with EasyMocap to Just Dance videos with the songs' music and hand-timed English lyrics."
         )
     else:
-        intro = (
-            f"This is the `{config_name}` configuration of the JustLMD dataset ({CONFIG_DOCS[config_name]}), "
-            f"{layout}. JustLMD (Yin et al.) pairs 3D dance motion, fitted with EasyMocap to Just Dance videos, "
+        intro += (
+            " JustLMD (Yin et al.) pairs 3D dance motion, fitted with EasyMocap to Just Dance videos, "
             "with the songs' music and hand-timed English lyrics."
         )
     out += [intro, ""]
     if source:
         out += [f"Source: {source}", ""]
-    out += [
-        "```python",
-        "from datasets import load_dataset",
-        'ds = load_dataset("<this folder or repo id>")  # also streaming=True',
-        'ds = ds.with_format("torch")                   # motion -> (T, 151) float32 tensors',
-        "```",
-        "",
-        "## Splits",
-        "",
-        "| split | rows | shards |",
-        "|---|---:|---:|",
-    ]
-    out += [f"| {s} | {v['num_examples']} | {v['num_shards']} |" for s, v in splits.items()]
+    example = "clips" if "clips" in names else names[0]
+    if multi:
+        out += [
+            "```python",
+            "from datasets import load_dataset",
+            f'ds = load_dataset("<this folder or repo id>", "{example}")  # one of: {", ".join(names)}; '
+            "also streaming=True",
+            'ds = ds.with_format("torch")                   # motion -> (T, 151) float32 tensors',
+            "```",
+            "",
+            f"Without a config name, `load_dataset` returns the default config, `{default}`. A local folder "
+            'is loaded by its path; a bare name such as `load_dataset("justlmd", ...)` means the folder '
+            "`justlmd` in the working directory (a local folder of that name wins over a Hub repo id).",
+            "",
+        ]
+    else:
+        out += [
+            "```python",
+            "from datasets import load_dataset",
+            'ds = load_dataset("<this folder or repo id>")  # also streaming=True',
+            'ds = ds.with_format("torch")                   # motion -> (T, 151) float32 tensors',
+            "```",
+            "",
+        ]
+    out += ["## Splits", ""]
+    if multi:
+        out += ["| config | split | rows | shards |", "|---|---|---:|---:|"]
+        out += [
+            f"| {p.name} | {s} | {v['num_examples']} | {v['num_shards']} |"
+            for p in parts
+            for s, v in p.splits.items()
+        ]
+    else:
+        out += ["| split | rows | shards |", "|---|---:|---:|"]
+        out += [f"| {s} | {v['num_examples']} | {v['num_shards']} |" for s, v in parts[0].splits.items()]
     out += [
         "",
         "`test` holds the official held-out songs (`Songs_Test/`). `validation` is a deterministic set of "
@@ -258,8 +431,10 @@ def dataset_card(
         "the validation fraction. A split with no songs is omitted.",
         "",
     ]
-    if config_params:
-        out += ["Build parameters: " + ", ".join(f"`{k}={v!r}`" for k, v in config_params.items()) + ".", ""]
+    for p in parts:
+        if p.params:
+            label = f"Build parameters of `{p.name}`" if multi else "Build parameters"
+            out += [f"{label}: " + ", ".join(f"`{k}={v!r}`" for k, v in p.params.items()) + ".", ""]
     out += [
         "## Conventions",
         "",
@@ -278,13 +453,15 @@ def dataset_card(
         "",
         "## Fields",
         "",
-        "| field | type | description |",
-        "|---|---|---|",
     ]
-    for name, feat in features.items():
-        out.append(f"| `{name}` | `{_type_str(feat)}` | {FIELD_DOCS[name]} |")
+    for p in parts:
+        if multi:
+            out += [f"### `{p.name}`", ""]
+        out += ["| field | type | description |", "|---|---|---|"]
+        for name, feat in p.features.items():
+            out.append(f"| `{name}` | `{_type_str(feat)}` | {FIELD_DOCS[name]} |")
+        out += [""]
     out += [
-        "",
         "## Licence",
         "",
         f"`{license}`. "
@@ -321,6 +498,62 @@ def _type_str(feat: Any) -> str:
     return type(feat).__name__
 
 
+def _checked_splits(
+    dataset_dict: datasets.DatasetDict, config_name: str
+) -> tuple[list[str], datasets.DatasetDict]:
+    if config_name not in CONFIG_DOCS:
+        raise ValueError(f"unknown config {config_name!r}: expected one of {sorted(CONFIG_DOCS)}")
+    splits = _split_names(dataset_dict)
+    if not splits:
+        raise ValueError(f"nothing to export: config {config_name!r} has no split")
+    features = dataset_dict[splits[0]].features
+    for s in splits[1:]:
+        if dataset_dict[s].features != features:
+            raise ValueError(f"split '{s}' has different features from split '{splits[0]}'")
+    dataset_dict = datasets.DatasetDict(
+        # A selected/filtered dataset keeps its whole table plus an index mapping: materialise it.
+        {s: (d.flatten_indices() if d._indices is not None else d) for s, d in dataset_dict.items()}
+    )
+    return splits, dataset_dict
+
+
+def _synthetic_share(dataset_dicts: Sequence[datasets.DatasetDict]) -> str:
+    flags: list[bool] = [
+        bool(v)
+        for dd in dataset_dicts
+        for ds in dd.values()
+        if "synthetic" in ds.features
+        for v in ds.data.column("synthetic").to_pylist()
+    ]
+    return "all" if flags and all(flags) else ("some" if any(flags) else "none")
+
+
+def _write_config(
+    dataset_dict: datasets.DatasetDict, splits: list[str], folder: Path, limit: int, bar
+) -> dict[str, dict[str, int]]:
+    """Write a config's splits as ``folder/<split>-0000i-of-0000N.parquet``; returns the split infos."""
+    plan: list[tuple[str, int, int]] = []  # split, shards, rows per row group
+    for s in splits:
+        ds = dataset_dict[s]
+        est = _estimate_bytes(ds)
+        n = max(1, min(len(ds), math.ceil(est / limit))) if len(ds) else 1
+        per_row = est / max(1, len(ds))
+        plan.append((s, n, max(1, int(ROW_GROUP_BYTES // max(per_row, 1)))))
+    bar.total = (bar.total or 0) + sum(p[1] for p in plan)
+    bar.refresh()
+    folder.mkdir(parents=True)
+    info: dict[str, dict[str, int]] = {}
+    for s, n, rows_per_group in plan:
+        ds = dataset_dict[s]
+        nbytes = 0
+        for i in range(n):
+            shard = ds.shard(num_shards=n, index=i, contiguous=True)
+            nbytes += _write_shard(shard, folder / f"{s}-{i:05d}-of-{n:05d}.parquet", rows_per_group)
+            bar.update(1)
+        info[s] = {"num_examples": len(ds), "num_bytes": nbytes, "num_shards": n}
+    return info
+
+
 def export_to_hub_layout(
     dataset_dict: datasets.DatasetDict,
     out_dir: str | Path,
@@ -348,68 +581,95 @@ def export_to_hub_layout(
 
     Returns:
         ``out_dir``. On any failure nothing is left at ``out_dir`` (an existing folder replaced
-        with ``overwrite`` is kept as it was).
+        with ``overwrite`` is kept as it was). See :func:`export_configs_to_hub_layout` for one
+        folder holding several configs.
     """
     from tqdm.auto import tqdm
 
-    if config_name not in CONFIG_DOCS:
-        raise ValueError(f"unknown config {config_name!r}: expected one of {sorted(CONFIG_DOCS)}")
-    splits = _split_names(dataset_dict)
-    if not splits:
-        raise ValueError("nothing to export: the dataset has no split")
-    features = dataset_dict[splits[0]].features
-    for s in splits[1:]:
-        if dataset_dict[s].features != features:
-            raise ValueError(f"split '{s}' has different features from split '{splits[0]}'")
+    splits, dataset_dict = _checked_splits(dataset_dict, config_name)
     limit = _parse_size(max_shard_size)
     if limit <= 0:
         raise ValueError(f"max_shard_size must be > 0, got {max_shard_size!r}")
     out_dir = Path(out_dir)
-    plan: list[tuple[str, int, int, int]] = []  # split, shards, rows per row group, estimated bytes
-    dataset_dict = datasets.DatasetDict(
-        # A selected/filtered dataset keeps its whole table plus an index mapping: materialise it.
-        {s: (d.flatten_indices() if d._indices is not None else d) for s, d in dataset_dict.items()}
-    )
-    for s in splits:
-        ds = dataset_dict[s]
-        est = _estimate_bytes(ds)
-        n = max(1, min(len(ds), math.ceil(est / limit))) if len(ds) else 1
-        per_row = est / max(1, len(ds))
-        plan.append((s, n, max(1, int(ROW_GROUP_BYTES // max(per_row, 1))), est))
-    flags: Sequence[bool] = [
-        bool(v)
-        for s in splits
-        if "synthetic" in features
-        for v in dataset_dict[s].data.column("synthetic").to_pylist()
-    ]
-    synthetic = "all" if flags and all(flags) else ("some" if any(flags) else "none")
-    info: dict[str, dict[str, int]] = {}
-    total_shards = sum(p[1] for p in plan)
+    synthetic = _synthetic_share([dataset_dict])
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
-        (tmp / "data").mkdir()
-        bar = tqdm(total=total_shards, desc=f"export {config_name}", unit="shard", disable=not progress)
+        bar = tqdm(total=0, desc=f"export {config_name}", unit="shard", disable=not progress)
         try:
-            for s, n, rows_per_group, _est in plan:
-                ds = dataset_dict[s]
-                nbytes = 0
-                for i in range(n):
-                    shard = ds.shard(num_shards=n, index=i, contiguous=True)
-                    nbytes += _write_shard(
-                        shard, tmp / "data" / f"{s}-{i:05d}-of-{n:05d}.parquet", rows_per_group
-                    )
-                    bar.update(1)
-                info[s] = {"num_examples": len(ds), "num_bytes": nbytes, "num_shards": n}
+            info = _write_config(dataset_dict, splits, tmp / "data", limit, bar)
         finally:
             bar.close()
         card = dataset_card(
             config_name,
-            features,
+            dataset_dict[splits[0]].features,
             info,
             synthetic,
             config_params=config_params,
             pretty_name=pretty_name,
             license=license,
             source=source,
+            audio=audio_status([dataset_dict]),
+        )
+        (tmp / "README.md").write_text(card, encoding="utf-8")
+    return out_dir
+
+
+def export_configs_to_hub_layout(
+    configs: Mapping[str, datasets.DatasetDict],
+    out_dir: str | Path,
+    *,
+    default_config: str | None = None,
+    max_shard_size: int | str = "500MB",
+    overwrite: bool = False,
+    config_params: Mapping[str, dict[str, Any]] | None = None,
+    pretty_name: str | None = None,
+    license: str = "mit",
+    source: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Write several configs into ONE dataset folder (atomic), the layout of a Hub dataset repo::
+
+        <out_dir>/README.md                                    card; YAML ``configs:`` lists each
+                                                               config's ``data_files`` per split
+        <out_dir>/<config>/<split>-00000-of-0000N.parquet      shards, audio bytes embedded
+
+    ``datasets.load_dataset(str(out_dir), "clips")`` (or the repo id once pushed) then loads one
+    config with the builder's features; without a name it loads ``default_config`` (default: the
+    first of ``configs``).
+
+    Args:
+        configs: config name (``songs``, ``clips``, ``sliced``) -> its built :class:`datasets.DatasetDict`.
+        config_params: config name -> build parameters to list in the card.
+        others: as :func:`export_to_hub_layout`.
+    """
+    from tqdm.auto import tqdm
+
+    if not configs:
+        raise ValueError("nothing to export: no config")
+    checked = {name: _checked_splits(dd, name) for name, dd in configs.items()}
+    limit = _parse_size(max_shard_size)
+    if limit <= 0:
+        raise ValueError(f"max_shard_size must be > 0, got {max_shard_size!r}")
+    out_dir = Path(out_dir)
+    dicts = [dd for _, dd in checked.values()]
+    synthetic = _synthetic_share(dicts)
+    params = dict(config_params or {})
+    parts: list[ConfigCard] = []
+    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+        bar = tqdm(total=0, desc="export", unit="shard", disable=not progress)
+        try:
+            for name, (splits, dd) in checked.items():
+                info = _write_config(dd, splits, tmp / name, limit, bar)
+                parts.append(ConfigCard(name, dd[splits[0]].features, info, params.get(name), data_dir=name))
+        finally:
+            bar.close()
+        card = configs_card(
+            parts,
+            synthetic,
+            pretty_name=pretty_name,
+            license=license,
+            source=source,
+            audio=audio_status(dicts),
+            default=default_config,
         )
         (tmp / "README.md").write_text(card, encoding="utf-8")
     return out_dir

@@ -1,10 +1,23 @@
-"""``justlmd prepare``: build a JustLMD config from a raw download and export it to the Hub layout.
+"""``justlmd prepare``: build JustLMD configs from a raw download, export the Hub layout, push it.
 
-    justlmd prepare --raw /data/JustLMD --out /data/justlmd-clips --config clips
+    justlmd prepare --raw /data/JustLMD --out justlmd --config all        # songs + clips + sliced
+    justlmd prepare --raw /data/JustLMD --out justlmd --config all --push-to-hub ORG/justlmd [--private]
+    justlmd prepare --out justlmd --push-to-hub ORG/justlmd --dry-run    # list what would be uploaded
+
+``--config all`` writes ONE dataset folder with the three configs (``<out>/<config>/*.parquet``,
+a card whose YAML ``configs:`` names each config's files), so that
+``datasets.load_dataset("justlmd", "clips")`` works from the folder above ``--out`` and
+``load_dataset("ORG/justlmd", "clips")`` once pushed. One ``--config`` writes that config alone
+(``<out>/data/*.parquet``; ``load_dataset("<out>")``).
+
+Songs without ``audio.wav`` (the public release has none) are built with ``audio = None`` and no
+music features, and the summary and the card say so; ``--require-audio`` refuses them instead.
 
 The build runs in a private, temporary ``datasets`` cache (so a rebuild never picks up stale
 rows from an earlier run on edited raw files); the export is atomic (``--out`` is only created
-when everything succeeded). Then ``datasets.load_dataset("/data/justlmd-clips")`` loads it.
+when everything succeeded). ``--push-to-hub`` then uploads exactly the exported files
+(:mod:`lmd_dataset.hub_push`); with ``--dry-run`` it only lists them (paths and sizes) and
+touches no network. Without ``--raw``, an existing export in ``--out`` is pushed as it is.
 """
 
 from __future__ import annotations
@@ -14,6 +27,7 @@ import logging
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from .builder import (
     DEFAULT_CLIP_FRAMES,
@@ -23,14 +37,26 @@ from .builder import (
 )
 
 CONFIGS = ("songs", "clips", "sliced")
+ALL = "all"
+#: The config ``load_dataset(<folder>)`` returns without a name in an all-configs export.
+DEFAULT_CONFIG = "songs"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``justlmd prepare``."""
-    parser.add_argument("--raw", required=True, type=Path, help="raw folder holding Songs_*/<song>/")
+    parser.add_argument(
+        "--raw",
+        type=Path,
+        default=None,
+        help="raw folder holding Songs_*/<song>/ (leave out only to --push-to-hub an existing --out export)",
+    )
     parser.add_argument("--out", required=True, type=Path, help="output folder (Parquet shards + README.md)")
     parser.add_argument(
-        "--config", choices=CONFIGS, default="songs", help="which config to build (default: songs)"
+        "--config",
+        choices=(*CONFIGS, ALL),
+        default="songs",
+        help="which config to build (default: songs); 'all' writes songs, clips and sliced into one "
+        "dataset folder (load_dataset(<out>, 'clips'))",
     )
     parser.add_argument(
         "--clip-frames",
@@ -68,6 +94,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="log a warning and skip a broken song folder instead of stopping",
     )
     parser.add_argument(
+        "--require-audio",
+        action="store_true",
+        help="treat a song folder without audio.wav as bad (default: build it with audio = None and no "
+        "music features, as the public release needs)",
+    )
+    parser.add_argument(
         "--no-clip-audio", action="store_true", help="clips/sliced: leave out the audio excerpt"
     )
     parser.add_argument(
@@ -76,17 +108,127 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace --out if it exists and is not empty"
     )
+    parser.add_argument(
+        "--push-to-hub",
+        metavar="ORG/NAME",
+        default=None,
+        help="upload the exported folder to this Hub dataset repo (created if missing; token from "
+        "HF_TOKEN or `hf auth login`)",
+    )
+    parser.add_argument("--private", action="store_true", help="with --push-to-hub: create the repo private")
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="with --push-to-hub: list the files (paths and sizes) that would be uploaded; no network",
+    )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Build, export and print a summary (rows per split). Errors are ValueError/FileNotFoundError."""
+def _params(args: argparse.Namespace, config: str) -> dict[str, Any]:
+    """JustLMDConfig fields of ``config`` from the command line."""
+    params: dict[str, Any] = {
+        "validation_fraction": args.validation_fraction,
+        "skip_bad_songs": bool(args.skip_bad_songs),
+        "require_audio": bool(args.require_audio),
+    }
+    if args.validation_songs is not None:
+        params["validation_songs"] = tuple(s.strip() for s in args.validation_songs.split(",") if s.strip())
+    if config == "clips":
+        params.update(clip_frames=args.clip_frames, stride_frames=args.stride_frames)
+    if config == "sliced":
+        params["sliced_seconds"] = args.sliced_seconds
+    if config != "songs":
+        params["clip_audio"] = not args.no_clip_audio
+    return params
+
+
+def _build(config: str, raw: Path, cache: str, params: dict[str, Any], skip_bad: bool):
+    """(DatasetDict without empty splits, or None when every song was skipped; the builder)."""
     import datasets
 
     from .builder import BadSongError, JustLMD
-    from .hub_export import export_to_hub_layout
+
+    builder = JustLMD(config_name=config, data_dir=str(raw.resolve()), cache_dir=cache, **params)
+    try:
+        builder.download_and_prepare()
+    except BadSongError as exc:
+        if skip_bad:
+            raise
+        raise ValueError(f"{exc} (pass --skip-bad-songs to skip bad songs and build the rest)") from None
+    except ValueError as exc:
+        if skip_bad and "no usable song folder" in str(exc):
+            return None, builder
+        raise
+    if not any(info.num_examples for info in builder.info.splits.values()):
+        return None, builder
+    # A split whose songs were all skipped as bad is left out rather than exported empty.
+    dd = datasets.DatasetDict({k: v for k, v in builder.as_dataset().items() if len(v)})
+    return (dd or None), builder
+
+
+def _song_ids(ds) -> list[str]:
+    return ds.data.column("id" if "id" in ds.features else "song_id").to_pylist()
+
+
+def _summary(config: str, dd, skipped: list[str]) -> list[str]:
+    """Rows per split of one config (``dd`` None: left out) and its skipped songs' reasons."""
+    if dd is None:
+        lines = [f"  config '{config}': left out, no song could be built for it"]
+    else:
+        lines = [f"  config '{config}':"]
+        for split, ds in dd.items():
+            lines.append(f"    {split:<11} {len(ds):>7} rows  from {len(set(_song_ids(ds))):>4} songs")
+    if skipped:
+        lines.append(f"    skipped {len(skipped)} bad song(s):")
+        lines += [f"      {reason}" for reason in skipped]
+    return lines
+
+
+def _push(args: argparse.Namespace, out: Path) -> None:
+    from .hub_push import format_plan, push_folder_to_hub
+
+    if args.dry_run:
+        plan = push_folder_to_hub(out, args.push_to_hub, private=args.private, dry_run=True)
+        print(format_plan(args.push_to_hub, plan, args.private))
+        print("  (dry run: nothing was uploaded)")
+        return
+    info = push_folder_to_hub(out, args.push_to_hub, private=args.private)
+    url = getattr(info, "commit_url", None) or getattr(info, "oid", None) or info
+    print(f"  pushed {out} to the Hub dataset repo {args.push_to_hub}: {url}")
+    print(f"  load with: datasets.load_dataset({args.push_to_hub!r}{_config_hint(out)})")
+
+
+def _config_hint(out: Path) -> str:
+    from .hub_push import read_card_configs
+
+    configs = read_card_configs(out)
+    return ", 'clips'" if len(configs) > 1 and "clips" in configs else ""
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build, export, (push) and print a summary (rows per split). Errors are ValueError/FileNotFoundError."""
+    from .hub_export import audio_status, export_configs_to_hub_layout, export_to_hub_layout
+
+    out: Path = args.out.expanduser()
+    if (args.dry_run or args.private) and not args.push_to_hub:
+        raise ValueError("--dry-run and --private go with --push-to-hub ORG/NAME")
+    if args.push_to_hub:
+        from .hub_push import check_repo_id
+
+        check_repo_id(args.push_to_hub)  # before the (long) build
+    if args.raw is None:
+        if not args.push_to_hub:
+            raise ValueError(
+                "--raw is required (it may be left out only to --push-to-hub an existing export)"
+            )
+        if not out.is_dir():
+            raise FileNotFoundError(
+                f"--out {out}: folder not found (nothing to push; give --raw to build it)"
+            )
+        print(f"justlmd prepare: pushing the existing export {out}")
+        _push(args, out)
+        return 0
 
     raw: Path = args.raw.expanduser()
-    out: Path = args.out.expanduser()
     if not raw.is_dir():
         raise FileNotFoundError(f"--raw {raw}: folder not found")
     if out.exists() and not out.is_dir():
@@ -96,56 +238,72 @@ def run(args: argparse.Namespace) -> int:
         raise FileExistsError(f"--out {out} exists and is not empty (pass --overwrite to replace it)")
     if out.resolve() == raw.resolve() or raw.resolve() in out.resolve().parents:
         raise ValueError(f"--out {out} must not be inside --raw {raw}")
-    params: dict = {
-        "validation_fraction": args.validation_fraction,
-        "skip_bad_songs": bool(args.skip_bad_songs),
-    }
-    if args.validation_songs is not None:
-        params["validation_songs"] = tuple(s.strip() for s in args.validation_songs.split(",") if s.strip())
-    if args.config == "clips":
-        params.update(clip_frames=args.clip_frames, stride_frames=args.stride_frames)
-    if args.config == "sliced":
-        params["sliced_seconds"] = args.sliced_seconds
-    if args.config != "songs":
-        params["clip_audio"] = not args.no_clip_audio
+    configs = CONFIGS if args.config == ALL else (args.config,)
+    params = {c: _params(args, c) for c in configs}
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="justlmd-prepare-") as cache:
-        builder = JustLMD(config_name=args.config, data_dir=str(raw.resolve()), cache_dir=cache, **params)
-        try:
-            builder.download_and_prepare()
-        except BadSongError as exc:
-            if args.skip_bad_songs:
-                raise
-            raise ValueError(f"{exc} (pass --skip-bad-songs to skip bad songs and build the rest)") from None
-        # A split whose songs were all skipped as bad is left out rather than exported empty.
-        dd = datasets.DatasetDict({k: v for k, v in builder.as_dataset().items() if len(v)})
-        if not dd:
+        built, skipped = {}, {}
+        for c in configs:
+            dd, builder = _build(c, raw, cache, params[c], bool(args.skip_bad_songs))
+            skipped[c] = [reason for _song, reason in builder.skipped]
+            if dd is None and args.config != ALL:
+                raise ValueError(f"{raw}: no song could be built (all skipped as bad)")
+            if dd is not None:
+                built[c] = dd
+        if not built:
             raise ValueError(f"{raw}: no song could be built (all skipped as bad)")
-        t_built = time.perf_counter()
-        export_to_hub_layout(
-            dd,
-            out,
-            args.config,
-            max_shard_size=args.max_shard_size,
-            overwrite=args.overwrite,
-            config_params=params,
+        # A song that is bad for every config is reported once, the rest under its config.
+        common = (
+            [r for r in skipped[configs[0]] if all(r in skipped[c] for c in configs)]
+            if len(configs) > 1
+            else []
         )
+        report: list[str] = []
+        for c in configs:
+            report += _summary(c, built.get(c), [r for r in skipped[c] if r not in common])
+        if common:
+            report.append(f"  skipped {len(common)} bad song(s) in every config:")
+            report += [f"    {reason}" for reason in common]
+        audio = audio_status(list(built.values()))
+        t_built = time.perf_counter()
+        if args.config == ALL:
+            export_configs_to_hub_layout(
+                built,
+                out,
+                default_config=DEFAULT_CONFIG if DEFAULT_CONFIG in built else None,
+                max_shard_size=args.max_shard_size,
+                overwrite=args.overwrite,
+                config_params={c: params[c] for c in built},
+            )
+        else:
+            export_to_hub_layout(
+                built[args.config],
+                out,
+                args.config,
+                max_shard_size=args.max_shard_size,
+                overwrite=args.overwrite,
+                config_params=params[args.config],
+            )
         t_done = time.perf_counter()
-        rows = {split: len(ds) for split, ds in dd.items()}
-        songs = {
-            split: len(set(ds.data.column("id" if args.config == "songs" else "song_id").to_pylist()))
-            for split, ds in dd.items()
-        }
-        del dd  # release the memory-mapped cache files before the folder is removed
-    print(f"justlmd prepare: config '{args.config}' from {raw} -> {out}")
-    for split in rows:
-        print(f"  {split:<11} {rows[split]:>7} rows  from {songs[split]:>4} songs")
-    if builder.skipped:
-        print(f"  skipped {len(builder.skipped)} bad song(s):")
-        for _song, reason in builder.skipped:
-            print(f"    {reason}")
+        del built  # release the memory-mapped cache files before the folder is removed
+    names = ", ".join(configs) if args.config == ALL else args.config
+    print(f"justlmd prepare: config{'s' if args.config == ALL else ''} '{names}' from {raw} -> {out}")
+    print("\n".join(report))
+    if audio.without:
+        n, total = len(audio.without), len(audio.songs)
+        print(
+            f"  {n} of {total} songs have no audio.wav: built with audio = None and no music features "
+            "(noted in the card; --require-audio refuses such songs):"
+        )
+        print("    " + ", ".join(audio.without[:20]) + (f", ... ({n - 20} more)" if n > 20 else ""))
     print(f"  built in {t_built - t_start:.1f} s, exported in {t_done - t_built:.1f} s")
-    print(f"  load with: datasets.load_dataset({str(out)!r})")
+    if args.config == ALL:
+        print(f"  load with: datasets.load_dataset({str(out)!r}, 'clips')  # or 'songs', 'sliced'")
+        print(f"         or, run from {out.resolve().parent}: datasets.load_dataset({out.name!r}, 'clips')")
+    else:
+        print(f"  load with: datasets.load_dataset({str(out)!r})")
+    if args.push_to_hub:
+        _push(args, out)
     return 0

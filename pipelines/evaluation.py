@@ -66,6 +66,12 @@ def load_songs(data_dir: str | Path, split: str, max_songs: int | None = None) -
     if split not in ds:
         raise ValueError(f"{data_dir}: no {split!r} split (have: {', '.join(ds)})")
     d = ds[split].cast_column("audio", __import__("datasets").Audio(decode=False))
+    if "has_audio" in d.features and not all(d["has_audio"]):
+        mute = [i for i, a in zip(d["id"], d["has_audio"]) if not a]
+        raise ValueError(
+            f"{data_dir}: the {split!r} split has songs without audio.wav ({', '.join(mute)}); evaluation "
+            "generates from the music, so every song needs its audio"
+        )
     rows = []
     for i in range(len(d) if max_songs is None else min(max_songs, len(d))):
         r = d[i]

@@ -172,7 +172,9 @@ class WindowSet:
     """Training windows held in memory.
 
     motion (N, F, 151) raw features, music (N, F, 35) raw features, text_ids (N, F) int32 index
-    into ``texts`` (-1 = no lyric line at that frame), song_ids (N,) str, lines per window.
+    into ``texts`` (-1 = no lyric line at that frame), song_ids (N,) str, lines per window,
+    has_music (N,) bool: False for windows of songs without audio (the public JustLMD release),
+    whose ``music`` rows are zeros and which always train with the null-music condition.
     """
 
     motion: np.ndarray
@@ -181,6 +183,11 @@ class WindowSet:
     song_ids: list[str]
     lines: list[list[dict]]
     synthetic: bool
+    has_music: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.has_music is None:
+            self.has_music = np.ones(len(self), bool)
 
     def __len__(self) -> int:
         return int(self.motion.shape[0])
@@ -189,7 +196,10 @@ class WindowSet:
 def load_windows(
     dc: DataConfig, texts: dict[str, int], split: str, show_progress: bool = True
 ) -> WindowSet | None:
-    """Build (or reuse from the datasets cache) the ``clips`` windows of one split."""
+    """Build (or reuse from the datasets cache) the ``clips`` windows of one split.
+
+    Songs without audio give windows with ``has_music`` False and zero music features (their
+    ``music`` column is None): they train on motion + lyrics only (see ``Trainer._loss``)."""
     from lmd_dataset.builder import build_dataset
 
     if dc.config not in ("clips", "sliced"):
@@ -209,13 +219,19 @@ def load_windows(
     d = ds[split]
     if len(d) == 0:
         return None
+    has_music = np.asarray(d.data.column("music").is_valid(), bool)
+    if "has_audio" in d.features:
+        has_music &= np.asarray(d["has_audio"], bool)
     cols = d.with_format("numpy", columns=["motion", "music", "line_index"])
     motion, music, ids = [], [], []
     lines_all: list[list[dict]] = []
     for start in range(0, len(d), 512):
         chunk = cols[start : start + 512]
         motion.append(np.asarray(chunk["motion"], np.float32))
-        music.append(np.asarray(chunk["music"], np.float32))
+        # A window without audio has music None (NaN in the numpy format): zeros, never used.
+        m = np.asarray(chunk["music"], np.float32)
+        m[~has_music[start : start + 512]] = 0.0
+        music.append(m)
         ids.append(np.asarray(chunk["line_index"], np.int64))
     lyr = d["lyrics"]
     motion_a = np.concatenate(motion)
@@ -229,7 +245,9 @@ def load_windows(
         mapping = np.array([texts.setdefault(ln["text"], len(texts)) for ln in window_lines], np.int32)
         sel = line_idx[i] >= 0
         text_ids[i, sel] = mapping[line_idx[i, sel]]
-    return WindowSet(motion_a, music_a, text_ids, list(d["song_id"]), lines_all, bool(np.all(d["synthetic"])))
+    return WindowSet(
+        motion_a, music_a, text_ids, list(d["song_id"]), lines_all, bool(np.all(d["synthetic"])), has_music
+    )
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
@@ -303,7 +321,10 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self._load_data()
         self.normalizer = MotionNormalizer(MOTION_DIM).fit(self.train_set.motion)
-        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1]).fit(self.train_set.music)
+        # Fitted on the windows with audio only; none (motion + lyrics only): the neutral identity one.
+        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1])
+        if self.train_set.has_music.any():
+            self.music_normalizer.fit(self.train_set.music[self.train_set.has_music])
         self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
         self.scheduler = make_scheduler("ddpm")
         self._setup_optimisation()
@@ -421,6 +442,7 @@ class Trainer:
             "music": self.music_normalizer.to(dev).normalize(music),
             "lyrics": lyrics,
             "active": (ids >= 0).to(dev),
+            "has_music": torch.from_numpy(ws.has_music[idx]).to(dev),
         }
 
     def _loss(
@@ -439,6 +461,8 @@ class Trainer:
             drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(x0.device)
         else:
             drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=x0.device)
+        if "has_music" in batch:  # windows without audio: always the learned null-music condition
+            drop_m = drop_m | ~batch["has_music"]
         pred = self.model(
             x_t,
             t,

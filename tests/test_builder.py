@@ -475,8 +475,10 @@ def _edit_frames(path: Path, edit) -> None:
 @pytest.mark.parametrize("missing", ["audio.wav", "lyrics.lrc", "smplfull.json"])
 def test_missing_file_names_song_and_file(one_song, tmp_path, missing):
     (one_song / "Songs_2021" / "Bad" / missing).unlink()
+    # A song without audio builds by default (the public release): only require_audio refuses it.
+    kwargs = {"require_audio": True} if missing == "audio.wav" else {}
     with pytest.raises(BadSongError, match=rf"song 'Bad'.*{missing}.*missing") as info:
-        _build_songs(one_song, tmp_path)
+        _build_songs(one_song, tmp_path, **kwargs)
     assert info.value.song == "Bad" and info.value.file.name == missing
 
 
