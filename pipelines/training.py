@@ -752,6 +752,22 @@ def model_card(
         f"- Losses (weights): {cfg.loss_weights}; condition dropout music {cfg.drop_music_prob}, lyrics {cfg.drop_lyrics_prob}.",
         f"- Optimiser: AdamW lr {cfg.learning_rate}, wd {cfg.weight_decay}, warm-up {cfg.warmup_steps} + cosine, "
         f"batch {cfg.batch_size}, clip {cfg.max_grad_norm}, EMA {cfg.ema_decay}{' (warm-up)' if cfg.ema_warmup else ''}.",
+        *(
+            [
+                f"- **Distilled student** of `{cfg.distill.teacher}` ({cfg.distill.method} distillation, "
+                f"`pipelines.distillation`): guidance {cfg.distill.guidance_scale} / lyrics guidance "
+                f"{cfg.distill.lyrics_guidance_scale} folded into the weights (one forward pass per step), "
+                f"{cfg.distill.num_inference_steps} steps by default"
+                + (
+                    f" with `LCMScheduler` on the teacher's {cfg.distill.original_steps}-step DDIM grid, "
+                    f"target EMA {cfg.distill.target_ema_decay}."
+                    if cfg.distill.method == "consistency"
+                    else " with DDIM."
+                ),
+            ]
+            if cfg.mode == "distill"
+            else []
+        ),
         f"- Seed {cfg.seed}; steps {summary.get('steps', '?')} (stopped by {summary.get('stop_reason', '?')}); "
         f"wall time {summary.get('train_seconds', 0) / 60:.1f} min; hardware: {hw}.",
         f"- Command: `{summary.get('command', 'justlmd train --config ' + DEFAULT_CONFIG)}`",

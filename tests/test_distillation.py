@@ -1,0 +1,232 @@
+"""``justlmd train`` in distill mode: few-step students with folded guidance, resume, export,
+and the pipeline's handling of a distilled model."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipelines.training import Trainer, load_config
+
+TINY_MODEL = {
+    "d_model": 32,
+    "num_layers": 2,
+    "num_heads": 2,
+    "ff_dim": 64,
+    "num_cond_layers": 1,
+    "patch_size": 3,
+}
+
+
+def _cfg(out: Path, data: Path, cache: Path, **over):
+    overrides = [
+        f"output_dir={out}",
+        f"data.data_dir={data}",
+        f"data.cache_dir={cache}",
+        "data.stride_frames=30",
+        "data.validation_fraction=0.0",
+        "batch_size=4",
+        "max_steps=4",
+        "warmup_steps=1",
+        "log_every=1",
+        "val_every=0",
+        "val_batches=1",
+        "checkpoint_every=2",
+        "sample_windows=2",
+        "sample_steps=2",
+        "time_limit_minutes=null",
+        f"model.overrides={json.dumps(TINY_MODEL)}",
+    ] + [f"{k}={v}" for k, v in over.items()]
+    return load_config(None, overrides)
+
+
+@pytest.fixture(scope="module")
+def synth_dir(tmp_path_factory) -> Path:
+    """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
+    from lmd_dataset.synth.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
+    generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def teacher(tmp_path_factory, synth_dir) -> Path:
+    """A tiny diffusion model trained for a few steps and exported: the teacher."""
+    root = tmp_path_factory.mktemp("teacher")
+    trainer = Trainer(_cfg(root / "run", synth_dir, root / "cache", max_steps=3), show_progress=False)
+    trainer.setup()
+    summary = trainer.train()
+    return trainer.export(summary=summary)
+
+
+def _distill(out: Path, synth_dir: Path, teacher: Path, method: str = "consistency", **over):
+    from pipelines.distillation import DistillTrainer
+
+    cfg = _cfg(
+        out,
+        synth_dir,
+        out.parent / "cache",
+        mode="distill",
+        **{"distill.teacher": teacher, "distill.method": method},
+        **over,
+    )
+    return DistillTrainer(cfg, show_progress=False)
+
+
+def _losses(out: Path) -> list[float]:
+    import csv
+
+    with open(out / "log.csv") as fh:
+        return [float(r["train_total"]) for r in csv.DictReader(fh)]
+
+
+def test_teacher_guided_x0_is_the_pipeline_guidance_formula(teacher):
+    from pipelines import LMDPipeline
+    from pipelines.distillation import teacher_guided_x0
+
+    den = LMDPipeline.from_pretrained(str(teacher)).denoiser.eval()
+    g = torch.Generator().manual_seed(0)
+    b, t_len = 3, 30
+    batch = {
+        "music": torch.randn(b, t_len, den.config.music_dim, generator=g),
+        "lyrics": torch.randn(b, t_len, den.config.lyrics_dim, generator=g),
+        "active": torch.ones(b, t_len, dtype=torch.bool),
+    }
+    x_t, t = torch.randn(b, t_len, 151, generator=g), torch.tensor([10, 500, 990])
+    no = torch.zeros(b, dtype=torch.bool)
+
+    def row(dm, dl):
+        return den(x_t, t, music=batch["music"], lyrics=batch["lyrics"], lyrics_active=batch["active"],
+                   drop_music=torch.full((b,), dm), drop_lyrics=torch.full((b,), dl)).sample.float()  # fmt: skip
+
+    with torch.no_grad():
+        full, music, uncond = row(False, False), row(False, True), row(True, True)
+        got = teacher_guided_x0(den, x_t, t, batch, no, no, 2.0, 1.0)
+        torch.testing.assert_close(got, uncond + 2.0 * (full - uncond) + (full - music), atol=1e-5, rtol=1e-5)
+        # Lyrics dropped for a sample: its full row is the music-only row, so g_l has no effect.
+        yes = torch.ones(b, dtype=torch.bool)
+        a = teacher_guided_x0(den, x_t, t, batch, no, yes, 2.0, 1.0)
+        torch.testing.assert_close(a, teacher_guided_x0(den, x_t, t, batch, no, yes, 2.0, 0.0))
+
+
+def test_consistency_student_exports_an_lcm_pipeline_with_folded_guidance(tmp_path, synth_dir, teacher):
+    from diffusers import LCMScheduler
+
+    from pipelines import LMDPipeline
+    from pipelines._inputs import LMDWarning
+
+    trainer = _distill(tmp_path / "run", synth_dir, teacher)
+    trainer.setup()
+    # The student starts as the teacher, with the teacher's normalisers and music recipe.
+    for p_s, p_t in zip(trainer.model.parameters(), trainer.teacher.parameters()):
+        assert torch.equal(p_s, p_t)
+    summary = trainer.train()
+    assert summary["steps"] == 4 and all(np.isfinite(_losses(tmp_path / "run")))
+    assert not all(
+        torch.equal(a, b) for a, b in zip(trainer.model.parameters(), trainer.teacher.parameters())
+    )
+    path = trainer.export(summary=summary)
+
+    pipe = LMDPipeline.from_pretrained(str(path))
+    pipe.denoiser.eval()
+    assert isinstance(pipe.scheduler, LCMScheduler)
+    assert pipe.distillation["method"] == "consistency" and pipe.distillation["num_inference_steps"] == 4
+    assert pipe.distillation["guidance_scale"] == 2.0 and pipe.distillation["lyrics_guidance_scale"] == 1.0
+    teacher_pipe = LMDPipeline.from_pretrained(str(teacher))
+    torch.testing.assert_close(pipe.normalizer.data_min, teacher_pipe.normalizer.data_min)
+
+    rows: list[int] = []
+    pipe.denoiser.register_forward_pre_hook(
+        lambda m, args, kw: rows.append(int(args[0].shape[0])), with_kwargs=True
+    )
+    song = next((synth_dir / "Songs_Synth").iterdir())
+    audio, lrc = str(song / "audio.wav"), str(song / "lyrics.lrc")
+    out = pipe(audio, lrc, start=4.0, duration=3.0, generator=torch.Generator().manual_seed(0))
+    assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
+    # Its own step count by default, one row per window and step (no guidance rows).
+    assert rows == [1, 1, 1, 1]
+    with pytest.warns(LMDWarning, match="guidance_scale=3.0 is ignored"):
+        again = pipe(
+            audio,
+            lrc,
+            start=4.0,
+            duration=3.0,
+            guidance_scale=3.0,
+            generator=torch.Generator().manual_seed(0),
+        )
+    np.testing.assert_array_equal(again.poses, out.poses)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LMDWarning)  # the folded values themselves do not warn
+        pipe(
+            audio,
+            lrc,
+            start=4.0,
+            duration=3.0,
+            guidance_scale=2.0,
+            lyrics_guidance_scale=1.0,
+            num_inference_steps=1,
+        )
+    # The teacher keeps its defaults: 50 steps, three guidance rows.
+    rows.clear()
+    teacher_pipe.denoiser.register_forward_pre_hook(
+        lambda m, args, kw: rows.append(int(args[0].shape[0])), with_kwargs=True
+    )
+    teacher_pipe(audio, lrc, start=4.0, duration=3.0, num_inference_steps=2)
+    assert rows == [3, 3]
+
+
+def test_distillation_resumes_exactly(tmp_path, synth_dir, teacher):
+    full = _distill(tmp_path / "full", synth_dir, teacher)
+    full.setup()
+    full.train()
+    part = _distill(tmp_path / "part", synth_dir, teacher)
+    part.setup()
+    part.cfg.max_steps = 2
+    part.train()
+    resumed = _distill(tmp_path / "part", synth_dir, teacher, resume="latest")
+    resumed.setup()
+    assert resumed.step == 2
+    resumed.train()
+    np.testing.assert_allclose(_losses(tmp_path / "part"), _losses(tmp_path / "full"), rtol=1e-5, atol=1e-8)
+    # The consistency target network is part of the saved state.
+    for a, b in zip(full.target.parameters(), resumed.target.parameters()):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+
+
+def test_guidance_distillation_samples_with_ddim(tmp_path, synth_dir, teacher):
+    from diffusers import DDIMScheduler
+
+    from pipelines import LMDPipeline
+
+    trainer = _distill(tmp_path / "run", synth_dir, teacher, method="guidance", max_steps=2)
+    trainer.setup()
+    path = trainer.export(summary=trainer.train())
+    pipe = LMDPipeline.from_pretrained(str(path))
+    assert isinstance(pipe.scheduler, DDIMScheduler) and pipe.distillation["method"] == "guidance"
+    assert "distilled" in (path / "README.md").read_text().lower()
+
+
+def test_bad_distillation_settings_are_named(tmp_path, synth_dir, teacher):
+    with pytest.raises(ValueError, match="distill.method"):
+        _distill(tmp_path / "a", synth_dir, teacher, method="progressive").setup()
+    student = _distill(tmp_path / "b", synth_dir, teacher, max_steps=1)
+    student.setup()
+    path = student.export(summary=student.train())
+    with pytest.raises(ValueError, match="itself a distilled student"):
+        _distill(tmp_path / "c", synth_dir, path).setup()
+    with pytest.raises(ValueError, match="mode must be"):
+        from pipelines.training import run
+
+        class Args:
+            config = None
+            overrides = ["mode=distil"]
+            no_progress = True
+            no_export = True
+
+        run(Args())
