@@ -53,9 +53,16 @@ BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
 BUNDLED_CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
 DEFAULT_SAMPLERS = "ddpm:1000,ddim:50,ddim:20,dpmsolver:20,dpmsolver:10,unipc:10"
 QUICK_SAMPLERS = "ddpm:40,ddim:8,dpmsolver:4,unipc:4"
-SAMPLER_NAMES = {"ddpm": "DDPM", "ddim": "DDIM", "dpmsolver": "DPMSolverMultistep", "unipc": "UniPC"}
+SAMPLER_NAMES = {
+    "ddpm": "DDPM",
+    "ddim": "DDIM",
+    "dpmsolver": "DPMSolverMultistep",
+    "unipc": "UniPC",
+    "student": "distilled student",  # --student DIR, its own scheduler, guidance folded in
+}
 SEGMENT = 150  # frames: the 5 s segments of justlmd evaluate
 TARGET_REALTIME = 10.0
+TARGET_STUDENT_REALTIME = 50.0
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -65,6 +72,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         epilog="\n".join(__doc__.splitlines()[1:]),
     )
     p.add_argument("--model", type=Path, default=BUNDLED, help=f"pipeline folder (default {BUNDLED})")
+    p.add_argument(
+        "--student",
+        type=Path,
+        default=None,
+        help="a distilled student's pipeline folder; rows 'student:N' in --samplers time it "
+        "(default samplers then add student:4,student:2,student:1)",
+    )
     p.add_argument(
         "--random-weights",
         action="store_true",
@@ -89,6 +103,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--quick", action="store_true", help="a 12 s song, few steps, one run: a smoke test")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "generate.json")
     args = p.parse_args(argv)
+    if args.student is not None and "student" not in args.samplers:
+        args.samplers += ",student:4,student:2,student:1" if not args.quick else ",student:2"
     if args.quick:
         args.seconds = "12"
         if args.samplers == DEFAULT_SAMPLERS:
@@ -290,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
-    from lmd_dataset.music import BEAT, load_audio, music_features_at
+    from lmd_dataset.music import BEAT, EXCERPT_CONTEXT_S, load_audio, music_features_at
     from lmd_dataset.skeleton import FPS
 
     with tempfile.TemporaryDirectory(prefix="justlmd-bench-gen-") as tmp:
@@ -298,6 +314,17 @@ def main(argv: list[str] | None = None) -> int:
         # The synth pins torch to one thread; the benchmark's setting applies from here on.
         torch.set_num_threads(args.threads)
         pipe, source = load_model(args.model, args.random_weights, songs)
+        student = None
+        if args.student is not None:
+            from pipelines.pipeline_lmd import load_pipeline
+
+            student = load_pipeline(args.student)
+            if not student.distillation:
+                raise SystemExit(f"bench_generate: --student {args.student} is not a distilled pipeline")
+            student.set_progress_bar_config(disable=True)
+            student_timer = ForwardTimer(student.denoiser)
+        elif any(name == "student" for name, _ in samplers):
+            raise SystemExit("bench_generate: 'student:N' rows need --student DIR")
         # Random weights say nothing about quality; --quick still scores them to exercise the code.
         quality = not args.random_weights or args.quick
         pipe.set_progress_bar_config(disable=True)
@@ -315,6 +342,8 @@ def main(argv: list[str] | None = None) -> int:
             set_sampler(pipe, "ddim")
             t = time.perf_counter()
             pipe(str(s["audio"]), str(s["lrc"]), num_inference_steps=2 if args.quick else 10)
+            if student is not None:
+                student(str(s["audio"]), str(s["lrc"]))
             s["warmup_s"] = time.perf_counter() - t
 
             # Where the time goes besides the denoiser (default sampler's share), median of 3.
@@ -328,7 +357,9 @@ def main(argv: list[str] | None = None) -> int:
                 y, sr = load_audio(s["audio"])
                 parts["load_audio_s"].append(time.perf_counter() - t)
                 t = time.perf_counter()
-                music_features_at(y, sr, 0.0, s["frames"])
+                music_features_at(
+                    y, sr, 0.0, s["frames"], context=EXCERPT_CONTEXT_S, recipe=pipe.music_recipe
+                )
                 parts["music_features_s"].append(time.perf_counter() - t)
                 enc.clear_cache()
                 t = time.perf_counter()
@@ -364,22 +395,29 @@ def main(argv: list[str] | None = None) -> int:
                 if r >= row["runs"]:
                     continue
                 s = row["song"]
-                set_sampler(pipe, row["name"])
-                pipe.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
-                timer.reset()
+                if row["name"] == "student":
+                    p, tm, guidance = student, student_timer, {}  # guidance is in its weights
+                else:
+                    set_sampler(pipe, row["name"])
+                    p, tm = pipe, timer
+                    guidance = {
+                        "guidance_scale": args.guidance,
+                        "lyrics_guidance_scale": args.lyrics_guidance,
+                    }
+                p.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
+                tm.reset()
                 c0, t0 = _cpu_seconds(), time.perf_counter()
-                out = pipe(
+                out = p(
                     str(s["audio"]),
                     str(s["lrc"]),
                     num_inference_steps=row["steps"],
-                    guidance_scale=args.guidance,
-                    lyrics_guidance_scale=args.lyrics_guidance,
                     generator=torch.Generator().manual_seed(r),
+                    **guidance,
                 )
                 row["times"].append(time.perf_counter() - t0)
                 row["cpu"].append(_cpu_seconds() - c0)
-                row["den"].append(timer.seconds)
-                row["calls"] = timer.calls
+                row["den"].append(tm.seconds)
+                row["calls"] = tm.calls
                 if quality:
                     row["q"].append(song_quality(out.joints[0], s["beat_col"], s["truth"]["lines"], 0.0))
                 print(
@@ -398,7 +436,8 @@ def main(argv: list[str] | None = None) -> int:
                     "song": s["name"],
                     "song_seconds": s["audio_seconds"],
                     "dance_seconds": dance_s,
-                    "sampler": SAMPLER_NAMES[row["name"]],
+                    "sampler": SAMPLER_NAMES[row["name"]]
+                    + (f" ({type(student.scheduler).__name__})" if row["name"] == "student" else ""),
                     "scheduler": row["name"],
                     "steps": row["steps"],
                     "runs": len(row["times"]),
@@ -457,6 +496,17 @@ def main(argv: list[str] | None = None) -> int:
         "measured_realtime_x": target_row["realtime_x"] if target_row else None,
         "met": None if target_row is None else bool(target_row["realtime_x"] >= TARGET_REALTIME),
     }
+    student_row = next(
+        (r for r in rows if r["scheduler"] == "student" and abs(r["song_seconds"] - 30) < 15
+         and r["steps"] == (student.distillation["num_inference_steps"] if student else -1)),
+        None,
+    )  # fmt: skip
+    student_target = {
+        "description": "distilled student, its default steps, >= 50x real time on the 30 s song end to end",
+        "threshold_realtime_x": TARGET_STUDENT_REALTIME,
+        "measured_realtime_x": student_row["realtime_x"] if student_row else None,
+        "met": None if student_row is None else bool(student_row["realtime_x"] >= TARGET_STUDENT_REALTIME),
+    }
     result = {
         "benchmark": "generate",
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -485,6 +535,8 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "ground_truth": ground_truth,
         "target": target,
+        "student": None if student is None else {"source": str(args.student), **student.distillation},
+        "student_target": student_target,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from lmd_dataset.io_utils import atomic_path
@@ -504,6 +556,11 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"target: DDIM 50 on the 30 s song >= {TARGET_REALTIME:.0f}x real time: measured "
             f"{target['measured_realtime_x']:.2f}x -> {'met' if target['met'] else 'MISSED'}"
+        )
+    if student_target["measured_realtime_x"] is not None:
+        print(
+            f"target: distilled student on the 30 s song >= {TARGET_STUDENT_REALTIME:.0f}x real time: measured "
+            f"{student_target['measured_realtime_x']:.2f}x -> {'met' if student_target['met'] else 'MISSED'}"
         )
     print(f"{probe.summary()}; wrote {args.out}")
     return 0
