@@ -176,6 +176,8 @@ class DistillTrainer(Trainer):
             drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(dev)
         else:
             drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=dev)
+        if "has_music" in batch:  # windows of songs without audio: always the null music condition
+            drop_m = drop_m | ~batch["has_music"]
         noise = torch.randn(x0.shape, generator=gen).to(dev)
         abar = self.scheduler.alphas_cumprod.to(dev, torch.float32)
         if dc.method == "consistency":
