@@ -86,7 +86,17 @@ def score(joints: np.ndarray, own: np.ndarray, others: list[np.ndarray]) -> dict
     }
 
 
-def real_music_part(models: dict[str, str], songs: list[dict], seconds: float, seed: int, steps: int) -> dict:
+def _path_steps(spec: str, steps: int | None) -> tuple[str, int | None]:
+    """``PATH`` or ``PATH@STEPS`` (per-model sampler steps; else ``--steps``, else the model's own)."""
+    path, at, n = spec.rpartition("@")
+    if at and n.isdigit():
+        return path, int(n)
+    return spec, steps
+
+
+def real_music_part(
+    models: dict[str, str], songs: list[dict], seconds: float, seed: int, steps: int | None
+) -> dict:
     import torch
 
     from lmd_dataset.music import load_audio
@@ -104,7 +114,8 @@ def real_music_part(models: dict[str, str], songs: list[dict], seconds: float, s
         "songs": {s["id"]: {"tempo": s["tempo"], "start": spans[s["id"]]} for s in songs},
         "rows": {},
     }
-    for name, path in models.items():
+    for name, spec in models.items():
+        path, n_steps = _path_steps(spec, steps)
         pipe = LMDPipeline.from_pretrained(path)
         pipe.set_progress_bar_config(disable=True)
         per = {}
@@ -113,7 +124,7 @@ def real_music_part(models: dict[str, str], songs: list[dict], seconds: float, s
             y, sr = audio[s["id"]]
             res = pipe(
                 y, None, sampling_rate=sr, start=spans[s["id"]], duration=seconds, output_type="joints",
-                num_inference_steps=steps, generator=torch.Generator().manual_seed(seed + i),
+                num_inference_steps=n_steps, generator=torch.Generator().manual_seed(seed + i),
             )  # fmt: skip
             j = np.asarray(res.joints[0], dtype=np.float64)
             per[s["id"]] = score(j, grids[s["id"]], [g for k, g in grids.items() if k != s["id"]])
@@ -180,17 +191,23 @@ def print_real(summary: dict, part: dict) -> None:
         print(f"| {sid} | {info['tempo']:.0f} | " + " | ".join(cells) + " |")
 
 
-def synth_part(models: dict[str, str], data_dirs: list[str], max_seconds: float, steps: int) -> dict:
+def synth_part(models: dict[str, str], data_dirs: list[str], max_seconds: float, steps: int | None) -> dict:
     from pipelines import LMDPipeline
     from pipelines.evaluation import evaluate
 
     out = {}
     for d in data_dirs:
         out[d] = {}
-        for name, path in models.items():
+        for name, spec in models.items():
+            path, n_steps = _path_steps(spec, steps)
             pipe = LMDPipeline.from_pretrained(path)
             r = evaluate(
-                pipe, d, split="test", max_seconds=max_seconds, num_inference_steps=steps, show_progress=False
+                pipe,
+                d,
+                split="test",
+                max_seconds=max_seconds,
+                num_inference_steps=n_steps,
+                show_progress=False,
             )
             out[d][name] = r
     return out
@@ -236,7 +253,11 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument(
-        "--model", action="append", default=[], metavar="NAME=PATH", help="pipeline folder (repeat)"
+        "--model",
+        action="append",
+        default=[],
+        metavar="NAME=PATH[@STEPS]",
+        help="pipeline folder (repeat); @STEPS sets that model's sampler steps",
     )
     p.add_argument("--music-test", default="data/music/test", help="reserved real-recording test set")
     p.add_argument("--seconds", type=float, default=30.0, help="excerpt length per song (default 30)")
