@@ -67,6 +67,12 @@ VIDEO_SIZE = (640, 480)
 LYRICS_TYPES = (".lrc", ".srt", ".txt", ".json")
 BODIES = {"mannequin": "mannequin", "stick figure": "stick"}
 DEFAULT_SCHEDULER = "model default"
+#: The demo's edits of the current dance (the Edit part of the page).
+EDIT_MODES = (
+    "Re-dance a time span",
+    "Keep the upper body, re-dance the legs",
+    "Keep the legs, re-dance the upper body",
+)
 KEEP_OUTPUTS_SECONDS = 3600.0  # request folders older than this are removed by later requests
 OUTPUT_ROOT = Path(tempfile.gettempdir()) / "justlmd-demo"
 
@@ -441,8 +447,13 @@ class DanceDemo:
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
         progress: gr.Progress | None = None,
+        edit: dict | None = None,
     ) -> DemoResult:
         """Generate a dance for ``song`` and write video, GLB, BVH, NPZ and timeline plot.
+
+        ``edit`` (from :meth:`edit`): ``{"npz": the current dance, "mode": one of EDIT_MODES,
+        "span": (t0, t1) song seconds}``: the excerpt is the current dance's, and the pipeline
+        keeps what the mode keeps of it.
 
         Args:
             song: audio file path (wav/mp3/ogg/flac).
@@ -478,6 +489,9 @@ class DanceDemo:
         t = time.perf_counter()
         y, channels, sr = self._read_song(song)
         audio_seconds = y.shape[-1] / sr
+        edit_kw: dict = {}
+        if edit is not None:
+            start, duration, edit_kw = self._edit_request(edit, audio_seconds, notes)
         start, duration = self._excerpt(audio_seconds, start, duration, notes)
         lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
         steps = _whole(steps, "Steps", 1, MAX_STEPS)
@@ -516,6 +530,7 @@ class DanceDemo:
                         lyrics_guidance_scale=float(lyrics_guidance),
                         generator=torch.Generator().manual_seed(seed),
                         callback_on_step_end=on_step,
+                        **edit_kw,
                     )
             except ValueError as exc:
                 raise _user_error(_clean(str(exc), song), title="Cannot generate") from exc
@@ -591,6 +606,94 @@ class DanceDemo:
         log.info("generated %s in %.1f s (%s)", folder, timings["total"], timings)
         return DemoResult(video, glb, bvh, npz, plot, status, timings, notes)
 
+    # ---------------------------------------------------------------------------- editing
+
+    def _edit_request(self, edit: dict, audio_seconds: float, notes: list[str]) -> tuple[float, float, dict]:
+        """(start, duration, pipeline keywords) for an edit of the current dance."""
+        from lmd_dataset.skeleton import FPS
+        from pipelines.editing import keep_joints, load_known_motion, redance
+
+        npz, mode = edit.get("npz"), edit.get("mode")
+        if not npz or not Path(npz).is_file():
+            raise _user_error(
+                "Generate a dance first: the edit changes the current dance.", title="Nothing to edit"
+            )
+        if mode not in EDIT_MODES:
+            raise _user_error(
+                f"Edit must be one of: {', '.join(EDIT_MODES)}; got {mode!r}.", title="Bad setting"
+            )
+        try:
+            known = load_known_motion(npz, "the current dance")
+        except ValueError as exc:
+            raise _user_error(_clean(str(exc), npz), title="Cannot edit") from exc
+        start = known.start if known.start is not None else 0.0
+        duration = known.num_frames / FPS
+        if start + duration > audio_seconds + 1.0 / FPS:
+            raise _user_error(
+                f"The current dance covers song {start:.1f}-{start + duration:.1f} s but this song is "
+                f"{audio_seconds:.1f} s long: edit it with the song it was made for.",
+                title="Cannot edit",
+            )
+        if mode == EDIT_MODES[0]:
+            t0, t1 = edit.get("span") or (None, None)
+            for name, v in (("Span start", t0), ("Span end", t1)):
+                if not isinstance(v, int | float) or not math.isfinite(float(v)):
+                    raise _user_error(f"{name} must be a number of seconds, got {v!r}.", title="Bad span")
+            t0, t1 = float(t0), float(t1)
+            end = start + duration
+            if not (start - 1e-6 <= t0 and t1 <= end + 1e-6 and t1 - t0 >= 1.0 / FPS):
+                raise _user_error(
+                    f"The span {t0:g}-{t1:g} s must lie inside the current dance (song {start:.1f}-{end:.1f} s) "
+                    "and end after it starts.",
+                    title="Bad span",
+                )
+            if t0 - start < 1.0 / FPS and end - t1 < 1.0 / FPS:
+                raise _user_error(
+                    "The span covers the whole dance: press Generate dance for a new one.", title="Bad span"
+                )
+            mask = redance(t0 - start, t1 - start)
+            notes.append(f"re-danced song {t0:.1f}-{t1:.1f} s, kept the rest")
+        elif mode == EDIT_MODES[1]:
+            mask = keep_joints("upper_body")
+            notes.append("kept the upper body, re-danced the legs")
+        else:
+            mask = keep_joints("lower_body")
+            notes.append("kept the legs, re-danced the upper body")
+        return start, duration, {"motion": known.features, "motion_mask": mask}
+
+    def edit(
+        self,
+        song: str | None,
+        lyrics: str | None,
+        lyrics_file: str | None,
+        current,
+        mode: str,
+        span_start: float | None,
+        span_end: float | None,
+        steps: int = DEFAULT_STEPS,
+        guidance: float = 2.0,
+        lyrics_guidance: float = 1.0,
+        seed: int = 1,
+        scheduler: str | None = DEFAULT_SCHEDULER,
+        body: str = "mannequin",
+        progress: gr.Progress | None = None,
+    ) -> DemoResult:
+        """Edit the current dance (``current``: its downloads, the list the page shows, or its
+        ``.npz``): re-dance song seconds ``[span_start, span_end]`` and keep the rest, or keep its
+        upper body / its legs and re-dance the other half (``mode``, one of :data:`EDIT_MODES`),
+        to the song and lyrics given now. Writes the same outputs as :meth:`generate`."""
+        paths = [current] if isinstance(current, str | os.PathLike) else list(current or [])
+        paths = [getattr(p, "path", None) or (p.get("path") if isinstance(p, dict) else p) for p in paths]
+        npz = next((str(p) for p in paths if p and str(p).lower().endswith(".npz")), None)
+        return self.generate(
+            song, lyrics, lyrics_file, None, None, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            progress=progress, edit={"npz": npz, "mode": mode, "span": (span_start, span_end)},
+        )  # fmt: skip
+
+    def edit_stream(self, *inputs, poll_seconds: float = 0.25) -> Iterator[tuple]:
+        """:meth:`edit` with the status line of :meth:`generate_stream` (same progress, same errors)."""
+        yield from self._stream(self.edit, inputs, poll_seconds)
+
     def generate_stream(self, *inputs, poll_seconds: float = 0.25) -> Iterator[tuple]:
         """:meth:`generate` for the page and the ``/generate`` API, with the status line as the
         one place that shows the stage, the progress (diffusion steps, then video frames) and
@@ -603,6 +706,9 @@ class DanceDemo:
         after the toast has gone, and then raises it as ``gr.Error`` (the toast; API clients get
         the message).
         """
+        yield from self._stream(self.generate, inputs, poll_seconds)
+
+    def _stream(self, target, inputs: tuple, poll_seconds: float) -> Iterator[tuple]:
         latest: dict[str, Any] = {"frac": 0.0, "desc": "Starting", "new": True}
         box: dict[str, Any] = {}
         wake = threading.Event()
@@ -615,7 +721,7 @@ class DanceDemo:
 
         def work() -> None:
             try:
-                box["result"] = self.generate(*inputs, progress=progress)
+                box["result"] = target(*inputs, progress=progress)
             except BaseException as exc:  # handed to the generator below
                 box["error"] = exc
             finally:
@@ -899,6 +1005,23 @@ def build_demo(
                 button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
                 # The one place for the stage, the progress and the last error, next to the button.
                 status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
+                with gr.Accordion("Edit this dance", open=False, elem_id="jl-edit"):
+                    gr.Markdown(
+                        "Change the current dance (the last one generated or edited) with the song and "
+                        "lyrics above: re-dance a time span and keep the rest, or keep half of the body."
+                    )
+                    edit_mode = gr.Radio(
+                        list(EDIT_MODES), value=EDIT_MODES[0], label="Edit", elem_id="jl-edit-mode"
+                    )
+                    with gr.Row():
+                        edit_start = gr.Number(
+                            value=0.0, label="Span from (s, song time)", elem_id="jl-edit-start"
+                        )
+                        edit_end = gr.Number(value=4.0, label="Span to (s)", elem_id="jl-edit-end")
+                        edit_seed = gr.Number(
+                            value=1, precision=0, label="Seed of the edit", elem_id="jl-edit-seed"
+                        )
+                    edit_button = gr.Button("Edit dance", variant="secondary", elem_id="jl-edit-button")
                 if examples:
                     gr.Examples(
                         examples=[
@@ -963,6 +1086,32 @@ def build_demo(
         # gets its own listener, or the button would stay disabled after an error.
         for after in (run.then, run.failure):
             after(_idle, None, [button], queue=False, api_visibility="private", show_progress="hidden")
+
+        def edit(
+            song, lyrics, lyrics_file, current, mode, t0, t1, steps, guidance, lyrics_guidance, seed, scheduler, body,
+        ):  # fmt: skip
+            yield from runner.edit_stream(
+                song, lyrics, lyrics_file, current, mode, t0, t1, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            )  # fmt: skip
+
+        edit_busy = edit_button.click(
+            lambda: (gr.update(interactive=False, value="Editing…"), BUSY_STATUS), None, [edit_button, status],
+            queue=False, api_visibility="private", show_progress="hidden",
+        )  # fmt: skip
+        edit_run = edit_busy.then(
+            edit,
+            inputs=[song, lyrics, lyrics_file, files, edit_mode, edit_start, edit_end, steps, guidance,
+                    lyrics_guidance, edit_seed, scheduler, body],
+            outputs=[video, model3d, files, plot, status],
+            api_name="edit",
+            concurrency_limit=1,
+            show_progress="hidden",
+        )  # fmt: skip
+        for after in (edit_run.then, edit_run.failure):
+            after(
+                lambda: gr.update(interactive=True, value="Edit dance"), None, [edit_button], queue=False,
+                api_visibility="private", show_progress="hidden",
+            )  # fmt: skip
     demo.queue(default_concurrency_limit=1, max_size=queue_size)
     demo.runner = runner  # the logic behind the UI, for tests and scripts
     return demo

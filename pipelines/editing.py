@@ -214,7 +214,10 @@ def keep_joints(joints: str | Sequence[str]) -> EditMask:
     if part == "lower_body":
         cols[ROOT_SLICE] = True
         cols[CONTACT_SLICE] = True
-    desc = f"keep_joints({joints!r})" if isinstance(joints, str) else f"keep_joints({list(joints)!r})"
+    if part != "custom":
+        desc = f"keep_joints({part!r})"
+    else:
+        desc = f"keep_joints({joints!r})" if isinstance(joints, str) else f"keep_joints({list(joints)!r})"
     return EditMask(desc, lambda n: np.broadcast_to(cols, (n, MOTION_DIM)))
 
 
@@ -282,12 +285,14 @@ class KnownMotion:
         start: song time (s) of its frame 0 when known (an ``LMDPipelineOutput`` or an npz written
             by ``justlmd generate``), else None.
         metadata: the npz's ``justlmd_metadata`` (``{}`` otherwise).
+        motion: the :class:`Motion` it was read from (a file or a ``Motion``), else None.
     """
 
     features: np.ndarray
     source: str
     start: float | None = None
     metadata: dict = field(default_factory=dict)
+    motion: Motion | None = field(default=None, repr=False)
 
     @property
     def num_frames(self) -> int:
@@ -334,7 +339,7 @@ def _from_path(path: Path, name: str) -> KnownMotion:
     _check_fps(motion.fps, name, str(path))
     start = meta.get("audio_start")
     start = float(start) if isinstance(start, int | float) and math.isfinite(start) else None
-    return KnownMotion(motion.features(), str(path), start, meta)
+    return KnownMotion(motion.features(), str(path), start, meta, motion)
 
 
 def load_known_motion(motion, name: str = "motion") -> KnownMotion:
@@ -384,7 +389,7 @@ def load_known_motion(motion, name: str = "motion") -> KnownMotion:
             raise ValueError(f"{name}: {exc}") from exc
     if isinstance(motion, Motion):
         _check_fps(motion.fps, name, "the Motion")
-        return KnownMotion(motion.features(), "the Motion", start)
+        return KnownMotion(motion.features(), "the Motion", start, motion=motion)
     if isinstance(motion, torch.Tensor):
         motion = motion.detach().cpu().float().numpy()
     if not isinstance(motion, np.ndarray):

@@ -2,6 +2,20 @@
 
 The result is the same, bit for bit, as ``LMDPipeline.from_pretrained(model)(song, lyrics, ...,
 generator=torch.Generator().manual_seed(seed))`` with the same arguments.
+
+Editing an earlier dance (``--from dance.npz`` or ``.bvh``; an npz written here records the song
+time it starts at, which ``--start`` then defaults to)::
+
+    justlmd generate SONG --lyrics L --from dance.npz --keep upper-body --out legs.npz
+    justlmd generate SONG --lyrics L --from dance.npz --redance 10:15 --seed 3 --out new.npz
+    justlmd generate SONG --lyrics L --from dance.npz --continue --duration 20 --out longer.npz
+
+``--keep`` (repeatable, kept parts add up): ``upper-body``, ``lower-body``, ``legs``, ``arms``,
+``head``, ``root-path``, ``frames:A-B`` (frames of the --from motion, end exclusive) or
+``joints:NAME,NAME``; ``--redance A:B`` re-dances song seconds A to B and keeps the rest.
+``--continue`` dances on from where --from ends (its last ``--context`` seconds are kept) and
+writes the earlier dance followed by the new part: one seamless npz. ``--num-dances N`` writes N
+files ``OUT_0.npz`` ... ``OUT_{N-1}.npz`` (one per dance, each readable by every exporter).
 """
 
 from __future__ import annotations
@@ -43,7 +57,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lyrics", help="timed lyrics: .lrc, .srt, .json, or .txt (plain lines, spread evenly)")
     p.add_argument("--out", required=True, help="output .npz (AIST++ keys smpl_poses, smpl_trans, fps)")
     p.add_argument("--model", default=None, help="pipeline folder (default: the bundled LMD-Synth model)")
-    p.add_argument("--start", type=float, default=0.0, help="audio time (s) of the first frame")
+    p.add_argument(
+        "--start",
+        type=float,
+        default=None,
+        help="audio time (s) of the first frame (default 0, or where the --from dance starts / ends with --continue)",
+    )
     p.add_argument("--duration", type=float, default=None, help="seconds to generate (default: to the end)")
     p.add_argument("--steps", type=int, default=50, help="inference steps (default: %(default)s)")
     p.add_argument("--guidance", type=float, default=2.0, help="guidance scale (default: %(default)s)")
@@ -60,6 +79,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="foot_lock",
         action="store_false",
         help="keep the raw model motion: no foot-contact clean-up (planted feet locked by leg IK)",
+    )
+    e = p.add_argument_group("editing an earlier dance")
+    e.add_argument(
+        "--from", dest="from_motion", default=None, help="the dance to edit or continue (.npz or .bvh)"
+    )
+    e.add_argument(
+        "--keep",
+        action="append",
+        default=None,
+        help="what to keep of --from: upper-body|lower-body|legs|arms|head|root-path|frames:A-B|joints:A,B "
+        "(repeatable)",
+    )
+    e.add_argument(
+        "--redance", default=None, help="A:B: re-dance song seconds A to B of --from, keep the rest"
+    )
+    e.add_argument(
+        "--continue",
+        dest="continue_dance",
+        action="store_true",
+        help="dance on from the end of --from (writes the earlier dance followed by the new part)",
+    )
+    e.add_argument(
+        "--context",
+        type=float,
+        default=2.0,
+        help="seconds of --from the continuation sees (default: %(default)s)",
+    )
+    p.add_argument(
+        "--num-dances", type=int, default=1, help="dances to generate: N files OUT_0.npz ... (default 1)"
     )
 
 
@@ -88,8 +136,23 @@ def run(args: argparse.Namespace) -> int:
     steps = check_whole("--steps", args.steps)
     guidance = check_number("--guidance", args.guidance)
     lyrics_guidance = check_number("--lyrics-guidance", args.lyrics_guidance)
-    start = check_number("--start", args.start, minimum=0.0)
+    num_dances = check_whole("--num-dances", getattr(args, "num_dances", 1))
+    outs = (
+        [out]
+        if num_dances == 1
+        else [out.with_name(f"{out.stem}_{i}{out.suffix}") for i in range(num_dances)]
+    )
+    for o in outs[1:]:
+        try:
+            check_destination(o)
+        except PermissionError as exc:
+            raise PermissionError(f"--out: {exc}") from None
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
+    edit = _edit_request(args, duration)
+    start = args.start if args.start is not None else (edit["start"] if edit else 0.0)
+    start = check_number("--start", start, minimum=0.0)
+    if edit and edit["kind"] == "edit":
+        duration = edit["known"].num_frames / FPS if duration is None else duration
     device = resolve_device(args.device, "--device") if args.device else None
     if args.scheduler:
         from models.diffusion import SCHEDULERS
@@ -122,6 +185,9 @@ def run(args: argparse.Namespace) -> int:
         check_lyric_times(lines, audio_seconds, args.lyrics)
         num_lines = sum(1 for ln in lines if ln.text.strip())
 
+    if edit and edit["kind"] == "edit":
+        edit["mask"] = _edit_mask(args, edit["known"], start, duration)
+
     pipe = load_pipeline(model, device)
     if args.scheduler:
         from models.diffusion import make_scheduler
@@ -145,11 +211,43 @@ def run(args: argparse.Namespace) -> int:
         lyrics_guidance_scale=lyrics_guidance,
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
+        num_dances_per_prompt=num_dances,
+        **_edit_kwargs(edit),
     )
     seconds = time.time() - t0
-    motion = result.motion(0)
-    metadata = npz_metadata(
-        result,
+    edit_info = {}
+    if edit:
+        edit_info = {"edit": edit["kind"], "from": str(args.from_motion)}
+        if edit["kind"] == "edit":
+            edit_info["kept"] = str(edit["mask"])
+        else:
+            edit_info["context_seconds"] = float(args.context)
+    for i, path in enumerate(outs):
+        motion = result.motion(i)
+        meta = npz_metadata(
+            result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe), **edit_info
+        )
+        if edit and edit["kind"] == "continue":
+            motion, meta = _joined(edit["known"], motion, meta, result)
+        motion.save_npz(path, metadata=meta)
+    info = {
+        "out": str(out) if num_dances == 1 else [str(o) for o in outs],
+        "frames": motion.num_frames,
+        "seconds_of_dance": round(motion.duration, 3),
+        "audio_start": float(meta["audio_start"]),
+        "lyric_lines": len(result.lyrics),
+        "lyric_lines_outside": num_lines - sum(1 for ln in result.lyrics if ln.text.strip()),
+        "wall_seconds": round(seconds, 2),
+        "model": str(model),
+        "foot_lock": getattr(args, "foot_lock", True),
+        **edit_info,
+    }
+    print(json.dumps(info, indent=2))
+    return 0
+
+
+def _settings(args, model, steps, guidance, lyrics_guidance, pipe) -> dict:
+    return dict(
         written_by="justlmd generate",
         audio=str(args.song),
         lyrics_file=str(args.lyrics) if args.lyrics else None,
@@ -161,17 +259,126 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
     )
-    motion.save_npz(out, metadata=metadata)
-    info = {
-        "out": str(out),
-        "frames": motion.num_frames,
-        "seconds_of_dance": round(motion.duration, 3),
-        "audio_start": start,
-        "lyric_lines": len(result.lyrics),
-        "lyric_lines_outside": num_lines - sum(1 for ln in result.lyrics if ln.text.strip()),
-        "wall_seconds": round(seconds, 2),
-        "model": str(model),
-        "foot_lock": getattr(args, "foot_lock", True),
-    }
-    print(json.dumps(info, indent=2))
-    return 0
+
+
+def _edit_request(args: argparse.Namespace, duration: float | None) -> dict | None:
+    """What ``--from`` / ``--keep`` / ``--redance`` / ``--continue`` ask for (checked, the dance
+    read), or None for a plain generation."""
+    from ._inputs import check_number
+    from .editing import load_known_motion
+
+    keep, span = getattr(args, "keep", None), getattr(args, "redance", None)
+    cont, src = getattr(args, "continue_dance", False), getattr(args, "from_motion", None)
+    if src is None:
+        if keep or span or cont:
+            flag = "--keep" if keep else "--redance" if span else "--continue"
+            raise ValueError(f"{flag} needs --from DANCE (the .npz or .bvh to edit)")
+        return None
+    known = load_known_motion(src, "--from")
+    if cont:
+        if keep or span:
+            raise ValueError(
+                "--continue dances on after --from; it cannot be combined with --keep or --redance"
+            )
+        check_number("--context", args.context, positive=True)
+        if known.end is None and args.start is None:
+            raise ValueError(
+                f"--continue: {src} does not record where it is in the song; pass --start (the song time "
+                "where it ends)"
+            )
+        return {"kind": "continue", "known": known, "start": known.end, "context": float(args.context)}
+    if not keep and not span:
+        raise ValueError("--from needs --keep, --redance or --continue (what to do with the dance)")
+    return {"kind": "edit", "known": known, "start": known.start if known.start is not None else 0.0}
+
+
+def _keep_flag(text: str):
+    from .editing import keep_frames, keep_joints, keep_root_path
+
+    t = text.strip().lower()
+    if t == "root-path":
+        return keep_root_path()
+    if t.startswith("frames:"):
+        try:
+            a, b = (int(v) for v in t[len("frames:") :].split("-"))
+        except ValueError:
+            raise ValueError(
+                f"--keep {text}: write frames:A-B with whole frame numbers, e.g. frames:0-90"
+            ) from None
+        return keep_frames(a, b)
+    try:
+        if t.startswith("joints:"):
+            return keep_joints([n.strip() for n in text.split(":", 1)[1].split(",") if n.strip()])
+        return keep_joints(t)
+    except ValueError as exc:
+        raise ValueError(f"--keep {text}: {exc}") from None
+
+
+def _edit_mask(args: argparse.Namespace, known, start: float, duration: float):
+    """The keep-mask of ``--keep`` (union) and ``--redance`` (everything outside the span),
+    checked against the --from dance."""
+    import math
+
+    from lmd_dataset.skeleton import FPS
+
+    from .editing import redance, resolve_mask
+
+    frames = int(math.floor(duration * FPS + 1e-6))
+    if known.num_frames != frames:
+        raise ValueError(
+            f"--from has {known.num_frames} frames ({known.num_frames / FPS:.2f} s) but --duration asks for "
+            f"{frames} ({duration:g} s): leave --duration out to edit the whole dance"
+        )
+    mask = None
+    for k in args.keep or []:
+        m = _keep_flag(k)
+        mask = m if mask is None else mask | m
+    if args.redance:
+        try:
+            a, b = (float(v) for v in args.redance.split(":"))
+        except ValueError:
+            raise ValueError(
+                f"--redance {args.redance}: write A:B in seconds of song time, e.g. 10:15"
+            ) from None
+        end = start + frames / FPS
+        if not (start - 1e-6 <= a < b <= end + 1e-6) or (b - a) * FPS < 1:
+            raise ValueError(
+                f"--redance {args.redance}: the span must lie inside the dance (song {start:.2f}-{end:.2f} s) "
+                "and last at least a frame"
+            )
+        m = redance(a - start, min(b, end) - start)
+        mask = m if mask is None else mask | m
+    flag = "--keep" if args.keep else "--redance"
+    try:
+        resolve_mask(mask, frames, name=flag)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(flag) else f"{flag}: {msg}") from None
+    return mask
+
+
+def _edit_kwargs(edit: dict | None) -> dict:
+    if not edit:
+        return {}
+    if edit["kind"] == "edit":
+        return {"motion": edit["known"].features, "motion_mask": edit["mask"]}
+    return {"continue_from": edit["known"].source, "context_seconds": edit["context"]}
+
+
+def _joined(known, motion, meta: dict, result):
+    """The earlier dance followed by the continuation, as one Motion, and its metadata."""
+    import numpy as np
+
+    from lmd_dataset.motion import Motion
+
+    prev = known.motion if known.motion is not None else Motion.from_features(known.features)
+    joined = Motion(
+        np.concatenate([prev.poses, motion.poses]), np.concatenate([prev.trans, motion.trans]), motion.fps
+    )
+    start = known.start if known.start is not None else float(result.start) - prev.duration
+    lyrics = list(known.metadata.get("lyrics") or [])
+    seen = {(d.get("text"), d.get("start"), d.get("end")) for d in lyrics if isinstance(d, dict)}
+    lyrics += [d for d in meta["lyrics"] if (d.get("text"), d.get("start"), d.get("end")) not in seen]
+    meta = {**meta, "audio_start": float(start), "duration": joined.duration, "lyrics": lyrics}
+    meta["continued_at"] = float(result.start)
+    return joined, meta
