@@ -760,3 +760,31 @@ def test_video_reports_per_frame_progress(tmp_path: Path) -> None:
         tmp_path / "v.mp4", make_dance(12), width=64, height=48, progress=lambda d, t: calls.append((d, t))
     )
     assert calls == [(k, 12) for k in range(1, 13)]
+
+
+@needs_ffmpeg
+def test_video_dual_mono_audio_is_stored_once_and_stereo_kept(tmp_path: Path) -> None:
+    """The song is encoded in its own ffmpeg beside the drawing and muxed afterwards: a stereo file
+    whose channels are identical is stored as mono (the same sound), real stereo stays stereo,
+    and the progress callback is still called once per frame in order."""
+    from pipelines.export.video import render_video
+
+    mono, sr = _tone(2.0)
+    other = np.roll(mono, 37)
+    for name, audio, channels in (
+        ("dual", np.stack([mono, mono], 1), 1),
+        ("st", np.stack([mono, other], 1), 2),
+    ):
+        calls: list[tuple[int, int]] = []
+        path = render_video(
+            tmp_path / f"{name}.mp4", make_dance(30), audio=(audio, sr), width=64, height=48,
+            progress=lambda d, t, calls=calls: calls.append((d, t)),
+        )  # fmt: skip
+        streams = _probe(path)["streams"]
+        a = [st for st in streams if st["codec_type"] == "audio"][0]
+        v = [st for st in streams if st["codec_type"] == "video"][0]
+        assert a["channels"] == channels and a["codec_name"] == "aac"
+        assert int(v["nb_read_frames"]) == 30
+        assert float(a["duration"]) == pytest.approx(1.0, abs=0.05)
+        assert calls == [(k, 30) for k in range(1, 31)]
+    assert folder_listing(tmp_path) == ["dual.mp4", "st.mp4"]

@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import math
 import os
+import queue
 import shutil
 import subprocess
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -804,6 +806,107 @@ def _audio_segment(
     return out
 
 
+def _aac_rate(sr: int) -> int:
+    """The AAC sample rate to store audio of rate ``sr`` at: ``sr`` itself when AAC has it, else
+    48 kHz (ffmpeg would quietly drop e.g. JustLMD's 18 kHz to 16 kHz)."""
+    return sr if sr in _AAC_RATES else 48000
+
+
+def _start_audio_encode(
+    ffmpeg: str, seg: np.ndarray, sr: int, tmpdir: Path
+) -> tuple[subprocess.Popen, Path, Path]:
+    """Start encoding ``seg`` (N, C) to AAC in its own ffmpeg: (process, the .m4a, its error log).
+
+    Channels that are all the same (a mono song stored as stereo) are encoded once, as mono: the
+    same sound, for half the encoding work.
+    """
+    import soundfile as sf
+
+    if seg.shape[1] > 1 and (seg == seg[:, :1]).all():
+        seg = seg[:, :1]
+    wav, m4a, log = tmpdir / "audio.wav", tmpdir / "audio.m4a", tmpdir / "audio.log"
+    sf.write(wav, seg, sr, subtype="FLOAT")
+    cmd = [
+        ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-i", str(wav),
+        "-c:a", "aac", "-b:a", "160k", "-ar", str(_aac_rate(sr)), "-f", "mp4", str(m4a),
+    ]  # fmt: skip
+    with open(log, "wb") as err:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+    return proc, m4a, log
+
+
+def _grow_pipe(pipe, nbytes: int) -> None:
+    """Give ``pipe`` room for two frames of ``nbytes`` (Linux; up to ``/proc/sys/fs/pipe-max-size``)."""
+    try:
+        import fcntl
+
+        limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
+        fcntl.fcntl(pipe.fileno(), fcntl.F_SETPIPE_SZ, min(limit, 2 * nbytes))
+    except (ImportError, AttributeError, OSError, ValueError):
+        pass  # another OS, or a smaller limit: the default pipe works, a little slower
+
+
+def _feed_frames(
+    renderer: _Renderer,
+    proc: subprocess.Popen,
+    nbytes: int,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    """Draw every frame as planar YUV 4:2:0 and write it to ``proc``'s stdin, then close it.
+
+    The writes run in a thread (they release the GIL and wait while ffmpeg is busy), so drawing
+    the next frame overlaps handing over this one; three frame buffers go round between the two.
+    ``progress(done, total)`` is called here, in the calling thread, after each frame is queued.
+    A pipe broken by ffmpeg stops the drawing; the caller reads ffmpeg's exit status and log.
+    """
+    pipe = proc.stdin
+    assert pipe is not None
+    T = renderer.T
+    free: queue.SimpleQueue = queue.SimpleQueue()
+    full: queue.SimpleQueue = queue.SimpleQueue()
+    for _ in range(3):
+        free.put(np.empty(nbytes, dtype=np.uint8))
+    broken: list[BaseException] = []
+
+    def write() -> None:
+        while (buf := full.get()) is not None:
+            if not broken:
+                try:
+                    pipe.write(buf)
+                except OSError as exc:  # BrokenPipeError: ffmpeg has stopped
+                    broken.append(exc)
+            free.put(buf)
+
+    writer = threading.Thread(target=write, name="justlmd-render-writer", daemon=True)
+    writer.start()
+    try:
+        for k in range(T):
+            buf = free.get()
+            if broken:
+                break
+            renderer.frame(k, buf)
+            full.put(buf)
+            if progress is not None:
+                progress(k + 1, T)
+    except BaseException:
+        proc.kill()  # a blocked write fails at once
+        raise
+    finally:
+        full.put(None)
+        writer.join()
+        try:
+            pipe.close()
+        except OSError:
+            pass
+
+
+def _wait(proc: subprocess.Popen, log: Path, path: Path) -> None:
+    rc = proc.wait()
+    if rc != 0:
+        text = log.read_text(errors="replace").strip()
+        raise RuntimeError(f"ffmpeg failed (exit {rc}) writing {path}: {text[-2000:]}")
+
+
 def render_video(
     path: str | os.PathLike,
     motion: Motion,
@@ -862,59 +965,52 @@ def render_video(
         seg = _audio_segment(arr, sr, desc, float(audio_offset), T / fps, fps)
 
     with tempfile.TemporaryDirectory(prefix="justlmd-render-") as tmpdir, atomic_path(path) as tmp:
-        cmd = [
-            ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
-            "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
-            "-i", "pipe:0",
-        ]  # fmt: skip
-        if seg is not None:
-            import soundfile as sf
-
-            wav = Path(tmpdir) / "audio.wav"
-            sf.write(wav, seg, sr, subtype="FLOAT")
-            # AAC has a fixed set of rates; ffmpeg would quietly drop e.g. JustLMD's 18 kHz to 16 kHz
-            rate = sr if sr in _AAC_RATES else 48000
-            cmd += [
-                "-i",
-                str(wav),
-                "-map",
-                "0:v:0",
-                "-map",
-                "1:a:0",
-                "-c:a",
-                "aac",
-                "-b:a",
-                "160k",
-                "-ar",
-                str(rate),
-            ]
-        cmd += [
-            "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
-            *(["-x264-params", x264_params] if x264_params else []),
-            "-r", f"{fps:g}", "-movflags", "+faststart", "-f", "mp4", str(tmp),
-        ]  # fmt: skip
-        err_path = Path(tmpdir) / "ffmpeg.log"
-        with open(err_path, "wb") as err:
-            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
-            try:
-                assert proc.stdin is not None
-                yuv = np.empty(width * height * 3 // 2, dtype=np.uint8)
-                for k in range(T):
-                    # planar YUV 4:2:0, what libx264 encodes: half the bytes of RGB and no
-                    # conversion inside ffmpeg
-                    renderer.frame(k, yuv)
-                    proc.stdin.write(yuv)
-                    if progress is not None:
-                        progress(k + 1, T)
-                proc.stdin.close()
-                rc = proc.wait()
-            except BrokenPipeError:
-                rc = proc.wait()
-            except BaseException:
-                proc.kill()
-                proc.wait()
-                raise
-        if rc != 0:
-            log = err_path.read_text(errors="replace").strip()
-            raise RuntimeError(f"ffmpeg failed (exit {rc}) writing {path}: {log[-2000:]}")
+        tmpdir = Path(tmpdir)
+        procs: list[subprocess.Popen] = []
+        try:
+            audio_job = None
+            if seg is not None:
+                # the AAC encode runs in its own ffmpeg beside the drawing (ffmpeg 5's one main
+                # thread would otherwise interleave it with reading the frames)
+                audio_job = _start_audio_encode(ffmpeg, seg, sr, tmpdir)
+                procs.append(audio_job[0])
+            video_out = tmpdir / "video.mp4" if audio_job else tmp
+            cmd = [
+                ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
+                "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
+                "-i", "pipe:0",
+                "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+                *(["-x264-params", x264_params] if x264_params else []),
+                "-r", f"{fps:g}", *([] if audio_job else ["-movflags", "+faststart"]),
+                "-f", "mp4", str(video_out),
+            ]  # fmt: skip
+            video_log = tmpdir / "video.log"
+            with open(video_log, "wb") as err:
+                proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
+            procs.append(proc)
+            assert proc.stdin is not None
+            _grow_pipe(proc.stdin, width * height * 3 // 2)
+            _feed_frames(renderer, proc, width * height * 3 // 2, progress)
+            _wait(proc, video_log, path)
+            if audio_job:
+                aproc, m4a, audio_log = audio_job
+                _wait(aproc, audio_log, path)
+                mux_log = tmpdir / "mux.log"
+                mux = [
+                    ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-i", str(video_out), "-i", str(m4a),
+                    "-map", "0:v:0", "-map", "1:a:0", "-c", "copy", "-movflags", "+faststart",
+                    "-f", "mp4", str(tmp),
+                ]  # fmt: skip
+                with open(mux_log, "wb") as err:
+                    mproc = subprocess.Popen(
+                        mux, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err
+                    )
+                procs.append(mproc)
+                _wait(mproc, mux_log, path)
+        except BaseException:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                p.wait()
+            raise
     return path
