@@ -38,7 +38,7 @@ os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 
 import psutil  # noqa: E402
 
-from lmd_dataset.io_utils import atomic_path  # noqa: E402
+from justlmd.lmd_dataset.io_utils import atomic_path  # noqa: E402
 
 MB = 2**20
 _COLUMNS = (("ok", "d"), ("queue_full", "d"), ("first_ok_s", ".1f"), ("last_ok_s", ".1f"),
@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from gradio_client import Client, handle_file
 
-    from demo.app import load_examples, resolve_model_path
+    from justlmd.demo.app import load_examples, resolve_model_path
 
     model = resolve_model_path(args.model)
     example = load_examples()[0]

@@ -1,10 +1,10 @@
 """Benchmark: one guided denoiser step, batched against separate passes, per size/batch/dtype.
 
 A guided step with guidance 2 and lyrics guidance 1 needs three predictions per sample (full
-conditions, music only, unconditional; ``models.sampling``). Two ways to get them, timed side by
+conditions, music only, unconditional; ``justlmd.models.sampling``). Two ways to get them, timed side by
 side in the same process, alternating which goes first:
 
-* ``batched``: ONE forward pass over ``3 B`` rows (``models.sampling.predict_x0_guided``, what
+* ``batched``: ONE forward pass over ``3 B`` rows (``justlmd.models.sampling.predict_x0_guided``, what
   the pipeline runs);
 * ``separate``: THREE forward passes of ``B`` rows each (one per condition), then the same
   guidance formula.
@@ -97,7 +97,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def size_config(size: str, model_dir: Path) -> tuple[dict, str]:
     """Denoiser config of ``size`` ('bundled' / 'reference') and where it came from."""
-    from models.denoiser import PRESETS
+    from justlmd.models.denoiser import PRESETS
 
     if size == "reference":
         return dict(PRESETS["reference"]), "PRESETS['reference']"
@@ -118,8 +118,8 @@ def build(config: dict, batch: int, frames: int, dtype_name: str, seed: int = 0)
     import torch
     from diffusers.utils import logging as diffusers_logging
 
-    from models.denoiser import LMDDenoiser
-    from models.sampling import Conditioning
+    from justlmd.models.denoiser import LMDDenoiser
+    from justlmd.models.sampling import Conditioning
 
     diffusers_logging.set_verbosity_error()  # the ".to(bfloat16) casts directly" notice, once per config
     torch.manual_seed(seed)
@@ -146,7 +146,7 @@ def make_steps(model, x, cond):
     """``{(mode, cache): step()}`` for mode batched/separate, cache True/False."""
     import torch
 
-    from models.sampling import predict_x0_guided, prepare_guidance
+    from justlmd.models.sampling import predict_x0_guided, prepare_guidance
 
     t = torch.tensor(TIMESTEP)
     guided = prepare_guidance(model, cond, GUIDANCE, LYRICS_GUIDANCE)  # cached conditions + K/V
@@ -418,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.quick and size == "reference":
             cfg = {**cfg, "num_layers": 2}  # smoke test: the reference width, fewer layers
             src += " with num_layers=2 (--quick)"
-        from models.denoiser import LMDDenoiser
+        from justlmd.models.denoiser import LMDDenoiser
 
         size_info[size] = {
             "config": cfg,
@@ -496,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         "configs": configs,
         "target": target,
     }
-    from lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as tmp:

@@ -17,8 +17,8 @@ Figures, per case (mean over songs):
   ``free`` is the same number for the reference dance at the same frames (the model's own moves).
   For the body-part cases (no border in time) it is the largest displacement over the median of
   the whole dance. ``seam`` is the displacement across the border itself (frame b-1 to b).
-* gesture accuracy (``lmd_dataset.synth.gestures.lyric_gesture_accuracy``) and BAS
-  (``lmd_dataset.metrics.beat_align_score``, music beats from ``synth.json``) of the generated
+* gesture accuracy (``justlmd.lmd_dataset.synth.gestures.lyric_gesture_accuracy``) and BAS
+  (``justlmd.lmd_dataset.metrics.beat_align_score``, music beats from ``synth.json``) of the generated
   span, beside the reference dance's on the same span.
 
     python benchmarks/bench_editing.py            # 8 songs x 12 s, DDIM 50 steps
@@ -82,14 +82,14 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from _machine import MachineProbe
 
-    from lmd_dataset.lyrics import lyrics_from_any
-    from lmd_dataset.metrics import beat_align_score
-    from lmd_dataset.motion import features_to_joints
-    from lmd_dataset.music import load_audio
-    from lmd_dataset.synth.gestures import lyric_gesture_accuracy
-    from pipelines import load_pipeline
-    from pipelines.editing import keep_frames, keep_joints, redance
-    from pipelines.evaluation import song_beat_frames
+    from justlmd.lmd_dataset.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.metrics import beat_align_score
+    from justlmd.lmd_dataset.motion import features_to_joints
+    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+    from justlmd.pipelines import load_pipeline
+    from justlmd.pipelines.editing import keep_frames, keep_joints, redance
+    from justlmd.pipelines.evaluation import song_beat_frames
 
     probe = MachineProbe()
     t_all = time.time()

@@ -4,7 +4,7 @@ The pipeline (the bundled model, default sampler and settings) generates a dance
 ``--seconds`` (30) of music starting in the middle of a recording of at least 4 minutes:
 
 * ``excerpt``: ``pipe(path, start=..., duration=...)``: decodes only the excerpt plus the
-  music context around it (``lmd_dataset.music.EXCERPT_CONTEXT_S`` = 10 s each side; Ogg, FLAC
+  music context around it (``justlmd.lmd_dataset.music.EXCERPT_CONTEXT_S`` = 10 s each side; Ogg, FLAC
   and WAV seek exactly) and computes the music features on that window;
 * ``own file``: the same samples written to a file of their own (same container), from 0 s;
 * ``whole-song features``: what the pipeline did before: the whole file decoded and the music
@@ -66,8 +66,8 @@ def find_recording(explicit: str | None, tmp: Path) -> tuple[Path, str]:
     if long:
         return Path(long[-1][1]), "data/music/train (longest >= 4 min)"
     try:  # a rendered LMD-Synth song instead
-        from lmd_dataset.synth import music as synth_music
-        from lmd_dataset.synth.generate import synthesize
+        from justlmd.lmd_dataset.synth import music as synth_music
+        from justlmd.lmd_dataset.synth.generate import synthesize
 
         path = tmp / "lmd_synth_240s.wav"
         synth_music.render_song(synthesize(11, MIN_SECONDS + 10).plan, path)
@@ -92,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     import soundfile as sf
     import torch
 
-    from lmd_dataset import music as M
-    from pipelines.pipeline_lmd import LMDPipeline, load_pipeline
+    from justlmd.lmd_dataset import music as M
+    from justlmd.pipelines.pipeline_lmd import LMDPipeline, load_pipeline
 
     torch.set_num_threads(args.threads)
     probe = MachineProbe()
@@ -228,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "feature_agreement": agreement,
     }
-    from lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as tmp_json:

@@ -1,6 +1,6 @@
-"""Benchmark: the 35-d music features (``lmd_dataset.music.music_features``) of a 3-minute song.
+"""Benchmark: the 35-d music features (``justlmd.lmd_dataset.music.music_features``) of a 3-minute song.
 
-The song is an LMD-Synth song (``lmd_dataset.synth``, seed 90212 by default, rendered in a
+The song is an LMD-Synth song (``justlmd.lmd_dataset.synth``, seed 90212 by default, rendered in a
 temporary folder), or ``--audio FILE``. Three figures, each from fresh subprocesses:
 
 * ``cold``: the first call in a fresh process with an EMPTY ``NUMBA_CACHE_DIR``: importing
@@ -10,7 +10,7 @@ temporary folder), or ``--audio FILE``. Three figures, each from fresh subproces
   ``~/.cache/justlmd/numba``);
 * ``warm``: the median of ``--repeats`` further calls in the same process.
 
-Each cold figure is split into the import (``lmd_dataset.music`` + librosa) and the first call;
+Each cold figure is split into the import (``justlmd.lmd_dataset.music`` + librosa) and the first call;
 ``load_audio`` (decode + mono) is timed separately. Results go to ``benchmarks/results/music.json``.
 
     python benchmarks/bench_music.py
@@ -41,7 +41,7 @@ from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: th
 _WORKER = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from lmd_dataset import music
+from justlmd.lmd_dataset import music
 import librosa  # noqa: F401  (imported by the first call anyway; timed with the import)
 t1 = time.perf_counter()
 y, sr = music.load_audio(sys.argv[1])
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             audio, source = args.audio, str(args.audio)
         else:
-            from lmd_dataset.synth.generate import generate_song
+            from justlmd.lmd_dataset.synth.generate import generate_song
 
             generate_song(tmp / "song", seed=args.seed, duration_s=args.seconds)
             audio = tmp / "song" / "audio.wav"
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         "cold_runs": cold,
         "cold_numba_cached_runs": cached,
     }
-    from lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as f:

@@ -9,17 +9,17 @@ Two parts, each printed as a table (and written to ``--out`` as JSON):
 
    * motion beats per second (local minima of the σ = 5 smoothed mean joint speed) beside the
      song's beats per second;
-   * beat lock (PLV, ``lmd_dataset.metrics.beat_lock``) to the song's own chart grid over the
+   * beat lock (PLV, ``justlmd.lmd_dataset.metrics.beat_lock``) to the song's own chart grid over the
      excerpt, and the mean lock of the same dance to the other songs' grids (their own
      excerpts' clocks) — the baseline of no locking;
    * BAS (Bailando direction) against the own and the other songs' beats.
 
-   A row ``LMD-Synth dancer`` shows the synthetic dancer of ``lmd_dataset.synth`` choreographed
-   on the beats *estimated* from the audio (``lmd_dataset.synth.recording``), scored against the
+   A row ``LMD-Synth dancer`` shows the synthetic dancer of ``justlmd.lmd_dataset.synth`` choreographed
+   on the beats *estimated* from the audio (``justlmd.lmd_dataset.synth.recording``), scored against the
    exact grid: the ceiling the training data sets.
 
 2. **LMD-Synth** (``--synth-data``, optional; several folders allowed, e.g. the test split and a
-   fresh-seed set): ``pipelines.evaluation.evaluate`` per model — FID_k, FID_g, BAS, PFC, foot
+   fresh-seed set): ``justlmd.pipelines.evaluation.evaluate`` per model — FID_k, FID_g, BAS, PFC, foot
    sliding, beat lock, lyric-gesture accuracy with lyrics and music only, beside the ground
    truth.
 
@@ -67,7 +67,7 @@ def excerpt_start(beats: np.ndarray, duration: float, seconds: float) -> float:
 
 def score(joints: np.ndarray, own: np.ndarray, others: list[np.ndarray]) -> dict:
     """Beat figures of one dance: ``own`` and ``others`` are beat grids in frames of the dance."""
-    from lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
+    from justlmd.lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
 
     n = joints.shape[0]
 
@@ -99,8 +99,8 @@ def real_music_part(
 ) -> dict:
     import torch
 
-    from lmd_dataset.music import load_audio
-    from pipelines import LMDPipeline
+    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.pipelines import LMDPipeline
 
     audio = {}
     spans = {}
@@ -142,8 +142,8 @@ def real_music_part(
 def dancer_on_recording(path: Path, start: float, seconds: float, seed: int) -> np.ndarray | None:
     """Joints of the LMD-Synth dancer choreographed to a recording's estimated beats, cut to the
     excerpt ``[start, start + seconds)`` (None when the recording is unusable)."""
-    from lmd_dataset.synth.generate import synthesize
-    from lmd_dataset.synth.recording import UnusableRecording
+    from justlmd.lmd_dataset.synth.generate import synthesize
+    from justlmd.lmd_dataset.synth.recording import UnusableRecording
 
     try:
         song = synthesize(seed, 0.0, recording=path)
@@ -192,8 +192,8 @@ def print_real(summary: dict, part: dict) -> None:
 
 
 def synth_part(models: dict[str, str], data_dirs: list[str], max_seconds: float, steps: int | None) -> dict:
-    from pipelines import LMDPipeline
-    from pipelines.evaluation import evaluate
+    from justlmd.pipelines import LMDPipeline
+    from justlmd.pipelines.evaluation import evaluate
 
     out = {}
     for d in data_dirs:

@@ -1,7 +1,7 @@
 """Benchmark: seconds to render a dance video (MP4, H.264 + AAC), today's renderer beside the PIL one.
 
 Renders ``--seconds`` (default 30; ``--quick``: 10) of a motion at 640x480 through
-``pipelines.export.video`` and, in the same run, through the PIL renderer it replaced (the
+``justlmd.pipelines.export.video`` and, in the same run, through the PIL renderer it replaced (the
 ``video.py`` of commit ``--baseline-rev``, read from git into a temporary module; skipped with a
 note when git or that commit is missing, or with ``--no-baseline``). For each style it reports
 wall time, CPU time (Python + ffmpeg), frames per second and the realtime factor (video seconds
@@ -39,10 +39,10 @@ if str(REPO) not in sys.path:
 
 from _machine import MachineProbe, cpu_seconds  # noqa: E402
 
-from lmd_dataset.io_utils import atomic_path  # noqa: E402
-from lmd_dataset.lyrics import LyricLine  # noqa: E402
-from lmd_dataset.motion import Motion  # noqa: E402
-from lmd_dataset.skeleton import NUM_JOINTS  # noqa: E402
+from justlmd.lmd_dataset.io_utils import atomic_path  # noqa: E402
+from justlmd.lmd_dataset.lyrics import LyricLine  # noqa: E402
+from justlmd.lmd_dataset.motion import Motion  # noqa: E402
+from justlmd.lmd_dataset.skeleton import NUM_JOINTS  # noqa: E402
 
 #: The last commit whose pipelines/export/video.py drew with PIL (the baseline).
 BASELINE_REV = "fef435d"
@@ -81,7 +81,7 @@ def click_track(seconds: float, sr: int = 44100) -> tuple[np.ndarray, int]:
 
 def recording(path: str, seconds: float) -> tuple[np.ndarray, int]:
     """``seconds`` of a recording (from its middle when longer, looped when shorter), (N, C), sr."""
-    from lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.music import load_audio
 
     y, sr = load_audio(path, sr=None, mono=False)
     y = np.asarray(y, np.float32)
@@ -94,7 +94,7 @@ def recording(path: str, seconds: float) -> tuple[np.ndarray, int]:
 
 
 def _load_motion(path: str, num_frames: int) -> Motion:
-    from pipelines.export.cli import load_motion
+    from justlmd.pipelines.export.cli import load_motion
 
     m = load_motion(path)
     if m.num_frames >= num_frames:
@@ -114,7 +114,7 @@ def baseline_module(rev: str) -> types.ModuleType | None:
         ).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
-    src = src.replace("from ._", "from pipelines.export._")
+    src = src.replace("from ._", "from justlmd.pipelines.export._")
     mod = types.ModuleType(f"video_{rev}")
     mod.__file__ = f"<git {rev}:pipelines/export/video.py>"
     sys.modules[mod.__name__] = mod  # dataclasses look their module up
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.seconds = 10.0
 
-    from pipelines.export import video
+    from justlmd.pipelines.export import video
 
     fps = 30.0
     frames = int(round(args.seconds * fps))

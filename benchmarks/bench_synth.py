@@ -5,17 +5,17 @@
 
 Reports, over the generated songs (read back from ``smplfull.json`` exactly as the builder does):
 
-* beat lock (PLV, ``../shared/DESIGN.md`` §6, ``lmd_dataset.metrics.beat_lock``): the
-  phase-locking value of the motion beats (``lmd_dataset.metrics.motion_beat_frames``: local
+* beat lock (PLV, ``../shared/DESIGN.md`` §6, ``justlmd.lmd_dataset.metrics.beat_lock``): the
+  phase-locking value of the motion beats (``justlmd.lmd_dataset.metrics.motion_beat_frames``: local
   minima of the σ = 5 frames smoothed mean joint speed) inside the song's own beat grid, beside the same dance against every other
   song's grid (the mismatched baseline) and their ratio;
 * BAS against the known beats (``synth.json``), Bailando's direction (mean over music beats) and
   the motion direction (FACT's averaging over motion beats with Bailando's beat detector, not
   FACT's exact score), beside Bailando's against other songs' beats, and
-  Bailando's against librosa's beats of the audio (``lmd_dataset.music.beat_frames``);
-* PFC (EDGE's physical foot contact, ``lmd_dataset.metrics``) per song and averaged over 5 s
+  Bailando's against librosa's beats of the audio (``justlmd.lmd_dataset.music.beat_frames``);
+* PFC (EDGE's physical foot contact, ``justlmd.lmd_dataset.metrics``) per song and averaged over 5 s
   clips as EDGE reports it (AIST++ ground truth: 1.332);
-* foot sliding: ``lmd_dataset.metrics.foot_sliding`` (cm per planted frame, contacts by the 1 cm
+* foot sliding: ``justlmd.lmd_dataset.metrics.foot_sliding`` (cm per planted frame, contacts by the 1 cm
   per frame speed rule) and the horizontal drift of the feet on the frames the generator planted;
 * the floor after the read-back (levelling a tilted camera): the 10th percentile of the lowest
   foot joint per frame, cm (0 = levelled and grounded);
@@ -53,7 +53,7 @@ def _noisy_joints(motion, rng: np.random.Generator, deg: float = 5.0) -> np.ndar
     """Joints of ``motion`` with smooth random rotation noise (~``deg`` deg, 0.3 s correlation)."""
     from scipy.ndimage import gaussian_filter1d
 
-    from lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.motion import smpl_to_joints
 
     poses = motion.poses.astype(np.float64).reshape(-1, 24, 3)
     noise = gaussian_filter1d(rng.standard_normal(poses.shape), sigma=9.0, axis=0)
@@ -64,7 +64,7 @@ def _noisy_joints(motion, rng: np.random.Generator, deg: float = 5.0) -> np.ndar
 
 def _per_keyword(joints: np.ndarray, lines: list[dict], t0: float, counts: dict, hits: dict) -> None:
     """Add one song's keyword lines (``counts``) and correctly performed ones (``hits``)."""
-    from lmd_dataset.synth import gestures
+    from justlmd.lmd_dataset.synth import gestures
 
     for kw in gestures.KEYWORDS:
         n = sum(ln["gesture"] == kw for ln in lines)
@@ -79,7 +79,7 @@ def _per_keyword(joints: np.ndarray, lines: list[dict], t0: float, counts: dict,
 
 def _sync_rows(joints_all: list, grids: list) -> list[dict]:
     """Beat lock and BAS of every dance against its own grid and every other song's grid."""
-    from lmd_dataset import metrics
+    from justlmd.lmd_dataset import metrics
 
     def lock(j: np.ndarray, g: np.ndarray) -> float | None:
         v = metrics.beat_lock(j, g)
@@ -121,11 +121,11 @@ def _jittered_set(n: int, seed: int) -> dict:
 
     from scipy.ndimage import gaussian_filter1d
 
-    from lmd_dataset import metrics
-    from lmd_dataset.motion import smpl_to_joints
-    from lmd_dataset.synth import music
-    from lmd_dataset.synth.dance import choreograph
-    from lmd_dataset.synth.lyrics import write_lyrics
+    from justlmd.lmd_dataset import metrics
+    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.synth import music
+    from justlmd.lmd_dataset.synth.dance import choreograph
+    from justlmd.lmd_dataset.synth.lyrics import write_lyrics
 
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x317]))
     joints_all, grids, lines_all, t0s, tempos = [], [], [], [], []
@@ -184,12 +184,12 @@ def main(argv: list[str] | None = None) -> int:
 
     import soundfile as sf
 
-    from lmd_dataset import metrics
-    from lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
-    from lmd_dataset.io_utils import atomic_path
-    from lmd_dataset.music import beat_frames
-    from lmd_dataset.synth import gestures
-    from lmd_dataset.synth.generate import GENERATOR_VERSION, generate_dataset, synthesize
+    from justlmd.lmd_dataset import metrics
+    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.music import beat_frames
+    from justlmd.lmd_dataset.synth import gestures
+    from justlmd.lmd_dataset.synth.generate import GENERATOR_VERSION, generate_dataset, synthesize
 
     tmp = None
     if args.out is None:

@@ -5,10 +5,10 @@ a temporary folder and its ``clips`` windows are built once into a shared ``data
 the timed runs only read it. Then the same short run (``--steps`` optimiser steps of the bundled
 training config: same model, same global batch) is launched as separate commands:
 
-* ``1 proc x 1 thread``: ``OMP_NUM_THREADS=1 python -m pipelines.training ...``
+* ``1 proc x 1 thread``: ``OMP_NUM_THREADS=1 python -m justlmd.pipelines.training ...``
 * ``1 proc x 2 threads``: the same with ``OMP_NUM_THREADS=2`` (one process using both cores);
 * ``2 procs x 1 thread``: ``ACCELERATE_USE_CPU=true OMP_NUM_THREADS=1 torchrun --nproc_per_node 2
-  -m pipelines.training ...`` (gloo DDP; each rank takes half of the global batch).
+  -m justlmd.pipelines.training ...`` (gloo DDP; each rank takes half of the global batch).
 
 Throughput = global batch x steps / seconds, from the trainer's ``log.csv`` (``wall_seconds`` per
 step), skipping the first ``--skip`` steps (allocator and oneDNN warm-up); setup (data, MiniLM,
@@ -95,7 +95,7 @@ def _free_port() -> int:
 
 
 def make_data(root: Path, hours: float, seed: int, tiny: bool) -> dict:
-    from lmd_dataset.synth.generate import generate_dataset
+    from justlmd.lmd_dataset.synth.generate import generate_dataset
 
     summary = generate_dataset(root, hours=hours, seed=seed, workers=1, tiny=tiny, progress=False)
     return {"songs": len(summary["songs"]), "audio_seconds": summary["seconds"]}
@@ -133,7 +133,7 @@ def run_variant(name: str, args, data: Path, cache: Path, work: Path, batch: int
         "HF_DATASETS_OFFLINE": "1",
         "PYTHONPATH": str(REPO),
     }
-    train = ["-m", "pipelines.training", "--config", str(args.config), "--no-progress", "--no-export"]
+    train = ["-m", "justlmd.pipelines.training", "--config", str(args.config), "--no-progress", "--no-export"]
     if v["procs"] == 1:
         cmd = [sys.executable, *train]
     else:
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"unknown variant {n!r}; choose from {list(VARIANTS)}")
     probe = MachineProbe()  # load average and CPU ticks at the start
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    from pipelines.training import DataConfig, load_config
+    from justlmd.pipelines.training import DataConfig, load_config
 
     cfg = load_config(
         args.config, [f"model.overrides={args.model_overrides}"] if args.model_overrides else []
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         facts = make_data(data, args.hours, args.seed, tiny=args.quick)
         synth_s = time.perf_counter() - t
         # Build the windows once (the runs then reuse the datasets cache, as a second run would).
-        from lmd_dataset.builder import build_dataset
+        from justlmd.lmd_dataset.builder import build_dataset
 
         dc: DataConfig = cfg.data
         t = time.perf_counter()
@@ -271,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
             "1 proc x 2 threads / 1 proc x 1 thread": ratio("1 proc x 2 threads", "1 proc x 1 thread"),
         },
     }
-    from lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as f:

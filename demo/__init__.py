@@ -1,4 +1,4 @@
-"""The JustLMD Gradio demo: ``demo.app.build_demo`` (a Hugging Face Space entry) and ``justlmd demo``.
+"""The JustLMD Gradio demo: ``justlmd.demo.app.build_demo`` (a Hugging Face Space entry) and ``justlmd demo``.
 
-Nothing is imported here, so ``import demo.cli`` stays light (gradio loads with ``demo.app``).
+Nothing is imported here, so ``import justlmd.demo.cli`` stays light (gradio loads with ``justlmd.demo.app``).
 """

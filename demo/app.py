@@ -5,7 +5,7 @@ Run it with ``justlmd demo`` (or ``python demo/app.py``); tests build it with
 bounded waiting line); every request writes into its own temporary folder:
 
 * ``dance_<song>_<start>s.mp4``: the dance (H.264) with the song excerpt and lyric captions
-  (``pipelines.export.video.render_video``);
+  (``justlmd.pipelines.export.video.render_video``);
 * ``dance_<song>_<start>s.glb``: the animated figure for the 3D view (``write_glb``);
 * ``dance_<song>_<start>s.bvh`` / ``.npz``: downloads (``write_bvh``, SMPL ``Motion.save_npz``);
 * ``timeline.png``: music beats, lyric lines and the dancer's speed over the excerpt.
@@ -49,8 +49,8 @@ import gradio as gr  # noqa: E402
 import numpy as np  # noqa: E402
 
 if TYPE_CHECKING:
-    from lmd_dataset.lyrics import LyricLine
-    from pipelines.pipeline_lmd import LMDPipeline
+    from justlmd.lmd_dataset.lyrics import LyricLine
+    from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
 log = logging.getLogger("justlmd.demo")
 
@@ -114,7 +114,7 @@ def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
     elif os.environ.get("JUSTLMD_MODEL"):
         path, where = Path(os.environ["JUSTLMD_MODEL"]), "$JUSTLMD_MODEL"
     else:
-        from pipelines.generate_cli import default_model_path
+        from justlmd.pipelines.generate_cli import default_model_path
 
         path, where = default_model_path(), "the bundled model"
     if not (path / "model_index.json").is_file():
@@ -158,9 +158,9 @@ def get_pipeline(model: str | os.PathLike | None = None, device: str | None = No
     with _PIPELINES_LOCK:
         if key not in _PIPELINES:
             # diffusers only instantiates components from modules that are already imported.
-            import lmd_dataset.normalizer  # noqa: F401
-            import models.denoiser  # noqa: F401
-            from pipelines.pipeline_lmd import load_pipeline
+            import justlmd.lmd_dataset.normalizer  # noqa: F401
+            import justlmd.models.denoiser  # noqa: F401
+            from justlmd.pipelines.pipeline_lmd import load_pipeline
 
             t0 = time.perf_counter()
             pipe = load_pipeline(path, device)
@@ -284,7 +284,7 @@ class DanceDemo:
     """The demo's logic without the UI: validate inputs, run the pipeline, export, plot.
 
     Args:
-        pipe: a loaded :class:`pipelines.pipeline_lmd.LMDPipeline`.
+        pipe: a loaded :class:`justlmd.pipelines.pipeline_lmd.LMDPipeline`.
         max_seconds: longest excerpt per request (seconds of dance).
         output_root: where the per-request folders go.
         model_name: shown in the page's footer.
@@ -312,7 +312,7 @@ class DanceDemo:
 
     def _read_song(self, song: str | None) -> tuple[np.ndarray, np.ndarray, int]:
         """(mono samples for the model, all channels (C, N) for the video, sample rate)."""
-        from lmd_dataset.music import load_audio
+        from justlmd.lmd_dataset.music import load_audio
 
         if song is None or (isinstance(song, str) and not song.strip()):
             raise _user_error(
@@ -338,7 +338,7 @@ class DanceDemo:
         self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
         notes: list[str],
     ) -> list[LyricLine]:  # fmt: skip
-        from lmd_dataset.lyrics import LyricsFormatError, lyrics_from_any, shift_lines
+        from justlmd.lmd_dataset.lyrics import LyricsFormatError, lyrics_from_any, shift_lines
 
         source: Any
         if file:
@@ -417,7 +417,7 @@ class DanceDemo:
         if not name or name == DEFAULT_SCHEDULER:
             return self._model_scheduler
         if name not in self._schedulers:
-            from models.diffusion import SCHEDULERS, make_scheduler
+            from justlmd.models.diffusion import SCHEDULERS, make_scheduler
 
             if name not in SCHEDULERS:
                 raise _user_error(f"Unknown scheduler {name!r}: choose one of {', '.join(SCHEDULERS)}.")
@@ -470,13 +470,13 @@ class DanceDemo:
         """
         import torch
 
-        from lmd_dataset.music import beat_frames
-        from lmd_dataset.skeleton import FPS
-        from pipelines._inputs import LMDWarning
-        from pipelines.export.bvh import write_bvh
-        from pipelines.export.gltf import write_glb
-        from pipelines.export.video import render_video
-        from pipelines.generate_cli import npz_metadata
+        from justlmd.lmd_dataset.music import beat_frames
+        from justlmd.lmd_dataset.skeleton import FPS
+        from justlmd.pipelines._inputs import LMDWarning
+        from justlmd.pipelines.export.bvh import write_bvh
+        from justlmd.pipelines.export.gltf import write_glb
+        from justlmd.pipelines.export.video import render_video
+        from justlmd.pipelines.generate_cli import npz_metadata
 
         def report(frac: float, desc: str) -> None:
             if progress is not None:
@@ -610,8 +610,8 @@ class DanceDemo:
 
     def _edit_request(self, edit: dict, audio_seconds: float, notes: list[str]) -> tuple[float, float, dict]:
         """(start, duration, pipeline keywords) for an edit of the current dance."""
-        from lmd_dataset.skeleton import FPS
-        from pipelines.editing import keep_joints, load_known_motion, redance
+        from justlmd.lmd_dataset.skeleton import FPS
+        from justlmd.pipelines.editing import keep_joints, load_known_motion, redance
 
         npz, mode = edit.get("npz"), edit.get("mode")
         if not npz or not Path(npz).is_file():
@@ -825,7 +825,7 @@ def timeline_plot(
         for side in ("top", "right", "left"):
             ax.spines[side].set_visible(False)
     fig.subplots_adjust(left=0.075, right=0.99, top=0.97, bottom=0.2)
-    from lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.io_utils import atomic_path
 
     path = Path(path)
     with atomic_path(path) as tmp:
@@ -859,7 +859,7 @@ def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
     """Whether a pipeline folder is (or says it is) trained on LMD-Synth: the bundled model, or a
     folder whose README.md names LMD-Synth (``justlmd train`` writes one). Unknown: True, since
     the project's models are."""
-    from pipelines.generate_cli import DEFAULT_MODEL
+    from justlmd.pipelines.generate_cli import DEFAULT_MODEL
 
     if not model or not Path(model).is_dir():
         return True
@@ -917,9 +917,9 @@ def build_demo(
     it streams the status line (stage and progress) while it runs
     (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
     """
-    from lmd_dataset.synth.lyrics import KEYWORDS
-    from models.diffusion import SCHEDULERS
-    from pipelines.pipeline_lmd import LMDPipeline
+    from justlmd.lmd_dataset.synth.lyrics import KEYWORDS
+    from justlmd.models.diffusion import SCHEDULERS
+    from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
     if isinstance(pipe_or_path, LMDPipeline):
         model_path = getattr(pipe_or_path, "name_or_path", None)
@@ -1142,7 +1142,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     try:
-        from demo.cli import add_arguments, run
+        from justlmd.demo.cli import add_arguments, run
     except ImportError:  # a Space holding demo/'s files at its root
         from cli import add_arguments, run  # type: ignore[no-redef]
 

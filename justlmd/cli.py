@@ -14,16 +14,28 @@ import warnings
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "prepare": (
-        "lmd_dataset.prepare",
+        "justlmd.lmd_dataset.prepare",
         "build the JustLMD dataset from a raw download and export Parquet + card",
     ),
-    "synth": ("lmd_dataset.synth.cli", "generate LMD-Synth, a synthetic music + lyrics + dance set"),
-    "ingest": ("lmd_dataset.ingest", "add a new song from a video (or audio), an EasyMocap fit and an LRC"),
-    "train": ("pipelines.training", "train the denoiser with accelerate and export a pipeline folder"),
-    "generate": ("pipelines.generate_cli", "generate a dance for a song and its lyrics"),
-    "evaluate": ("pipelines.evaluation", "score a model on a dataset (FID, Div, BAS, PFC, gesture accuracy)"),
-    "export": ("pipelines.export.cli", "export a motion file to mp4, bvh, npz, EasyMocap json or glb"),
-    "demo": ("demo.cli", "launch the Gradio web demo"),
+    "synth": ("justlmd.lmd_dataset.synth.cli", "generate LMD-Synth, a synthetic music + lyrics + dance set"),
+    "ingest": (
+        "justlmd.lmd_dataset.ingest",
+        "add a new song from a video (or audio), an EasyMocap fit and an LRC",
+    ),
+    "train": (
+        "justlmd.pipelines.training",
+        "train the denoiser with accelerate and export a pipeline folder",
+    ),
+    "generate": ("justlmd.pipelines.generate_cli", "generate a dance for a song and its lyrics"),
+    "evaluate": (
+        "justlmd.pipelines.evaluation",
+        "score a model on a dataset (FID, Div, BAS, PFC, gesture accuracy)",
+    ),
+    "export": (
+        "justlmd.pipelines.export.cli",
+        "export a motion file to mp4, bvh, npz, EasyMocap json or glb",
+    ),
+    "demo": ("justlmd.demo.cli", "launch the Gradio web demo"),
 }
 
 

@@ -1,7 +1,7 @@
 """JustLMD data: the SMPL motion representation, music and lyrics features, the ``datasets``
 builder, LMD-Synth and the metrics.
 
-Submodules are imported on use (``from lmd_dataset.motion import Motion``) so that light
+Submodules are imported on use (``from justlmd.lmd_dataset.motion import Motion``) so that light
 commands do not pay for torch, librosa or datasets.
 """
 

@@ -27,7 +27,7 @@ clock, frame ``f`` is audio time ``t0 + f / 30`` s. Every time stored by the bui
 seconds; ``songs`` rows use the audio clock, clip rows are relative to the clip's first frame
 except ``start`` (audio clock).
 
-Motion is in the canonical world of :mod:`lmd_dataset.easymocap`: SMPL y-up, metres,
+Motion is in the canonical world of :mod:`justlmd.lmd_dataset.easymocap`: SMPL y-up, metres,
 right-handed, ground levelled at y = 0, ``trans`` = world position of the pelvis (joint 0).
 
 Configs:
@@ -47,7 +47,7 @@ Configs:
 
 Use::
 
-    from lmd_dataset.builder import JustLMD
+    from justlmd.lmd_dataset.builder import JustLMD
     b = JustLMD(config_name="clips", data_dir="/data/JustLMD", stride_frames=30)
     b.download_and_prepare()
     ds = b.as_dataset()            # DatasetDict: train / validation / test (empty ones omitted)
@@ -331,7 +331,7 @@ class LoadedSong:
 
     Attributes:
         source: its files.
-        motion: canonical :class:`~lmd_dataset.motion.Motion` (y-up world, 30 fps).
+        motion: canonical :class:`~justlmd.lmd_dataset.motion.Motion` (y-up world, 30 fps).
         features: (T, 151) float32 motion features.
         lines: lyric lines sorted by start, seconds on the audio clock (ends clipped to the audio).
         motion_offset: ``t0``, seconds of audio at motion frame 0 (the first LRC timestamp).
@@ -619,7 +619,7 @@ class JustLMDConfig(datasets.BuilderConfig):
         require_audio: treat a song folder without ``audio.wav`` as bad (raise, or skip with
             ``skip_bad_songs``) instead of building it with ``audio = None`` and no music features.
         clip_audio: store the audio excerpt in ``clips`` / ``sliced`` rows.
-        music_recipe: music features of ``clips`` / ``sliced`` rows (``lmd_dataset.music``:
+        music_recipe: music features of ``clips`` / ``sliced`` rows (``justlmd.lmd_dataset.music``:
             ``edge35``, the default, or ``beat41``).
     """
 

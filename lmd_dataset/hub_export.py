@@ -449,7 +449,7 @@ def configs_card(
         "6 spine2, 7 l_ankle, 8 r_ankle, 9 spine3, 10 l_foot, 11 r_foot, 12 neck, 13 l_collar, 14 r_collar, "
         "15 head, 16 l_shoulder, 17 r_shoulder, 18 l_elbow, 19 r_elbow, 20 l_wrist, 21 r_wrist, 22 l_hand, "
         "23 r_hand). **`trans` is the world position of the pelvis (joint 0)**; every other joint follows by "
-        "forward kinematics with the mean SMPL rest offsets (`lmd_dataset.kinematics`).",
+        "forward kinematics with the mean SMPL rest offsets (`justlmd.lmd_dataset.kinematics`).",
         "",
         "## Fields",
         "",

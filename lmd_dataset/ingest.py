@@ -11,9 +11,9 @@ What is written (DESIGN.md §2, the release's layout):
   ``T`` (zeros) and ``annots`` = [the chosen person's ``id``, ``shapes``, ``poses``, ``Rh``,
   ``Th``], **in camera space, exactly as EasyMocap wrote it** (the builder converts to the world).
   Frame 0 is the first lyric time: motion frame ``f`` ↔ audio time ``t_first + f / 30``.
-- ``lyrics.lrc``: the lyrics normalised by :func:`lmd_dataset.lyrics.write_lrc` (sorted
+- ``lyrics.lrc``: the lyrics normalised by :func:`justlmd.lmd_dataset.lyrics.write_lrc` (sorted
   ``[mm:ss.xxx] text`` rows, offsets applied, metadata dropped), on the audio's clock.
-- ``sliced.json``: the release's 6 s lyric groups (:func:`lmd_dataset.lyrics.sliced_groups`:
+- ``sliced.json``: the release's 6 s lyric groups (:func:`justlmd.lmd_dataset.lyrics.sliced_groups`:
   a group opens at a line and takes the lines starting less than 6 s after it), ``indent=4``
   like the release. The release's known defect of leaving out the last group is *not*
   reproduced: a new song keeps all its groups (a short song would otherwise get none).

@@ -1,7 +1,7 @@
 """Dance metrics on joint positions: FID_k / FID_g, Div_k / Div_g, BAS, PFC and foot sliding.
 
 Every function takes SMPL joint positions ``(T, 24, 3)`` — metres, y-up, ground at y = 0, in the
-joint order of :mod:`lmd_dataset.skeleton` — and returns plain numbers. Conventions (they decide
+joint order of :mod:`justlmd.lmd_dataset.skeleton` — and returns plain numbers. Conventions (they decide
 whether figures are comparable, so they are spelled out here and in each docstring):
 
 * **Frame rate.** Everything is computed at the motion's own rate, ``fps`` (30 for JustLMD).
@@ -502,7 +502,7 @@ def beat_align_score(
     ``direction="motion", beat_detector="fact"``; ``direction="motion"`` with the default
     detector mixes Bailando's detector with FACT's averaging. EDGE published no BAS code.
 
-    Music beats are frame indices at the motion's rate (``lmd_dataset.music.beat_frames`` gives
+    Music beats are frame indices at the motion's rate (``justlmd.lmd_dataset.music.beat_frames`` gives
     them at 30 fps); beats outside the clip's frames ``[0, T)`` are ignored (Bailando truncates
     its beat track one frame shorter, to the length of the speed signal; we keep a beat on the
     last frame). With no motion beat (a still clip) the score is 0. ``fps`` is only checked:
@@ -628,11 +628,11 @@ def physical_foot_contact(joints, fps: float = FPS) -> float:
 
 def foot_sliding(joints, fps: float = FPS) -> float:
     """Mean horizontal (x, z) displacement, in centimetres, of a foot joint (ankles and toes,
-    :data:`lmd_dataset.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
-    where that joint is in contact at t by :func:`lmd_dataset.motion.foot_contacts` — "cm per
+    :data:`justlmd.lmd_dataset.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
+    where that joint is in contact at t by :func:`justlmd.lmd_dataset.motion.foot_contacts` — "cm per
     planted frame". The contact threshold (0.01 m per frame at 30 fps, i.e. 0.3 m/s) is scaled to
     ``fps``. 0.0 when no foot is ever planted."""
-    # Imported here: lmd_dataset.motion pulls in torch, which the other metrics do not need.
+    # Imported here: justlmd.lmd_dataset.motion pulls in torch, which the other metrics do not need.
     from .motion import CONTACT_THRESHOLD, foot_contacts
 
     fps = _check_fps(fps)

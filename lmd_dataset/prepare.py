@@ -16,7 +16,7 @@ music features, and the summary and the card say so; ``--require-audio`` refuses
 The build runs in a private, temporary ``datasets`` cache (so a rebuild never picks up stale
 rows from an earlier run on edited raw files); the export is atomic (``--out`` is only created
 when everything succeeded). ``--push-to-hub`` then uploads exactly the exported files
-(:mod:`lmd_dataset.hub_push`); with ``--dry-run`` it only lists them (paths and sizes) and
+(:mod:`justlmd.lmd_dataset.hub_push`); with ``--dry-run`` it only lists them (paths and sizes) and
 touches no network. Without ``--raw``, an existing export in ``--out`` is pushed as it is.
 """
 

@@ -35,11 +35,11 @@ concatenated, not averaged); only lyric-line changes are blurred by < p frames.
 The conditions do not depend on x_t or t: :meth:`LMDDenoiser.encode_condition` runs the condition
 branch once (encoder, pooled FiLM vector and, optionally, every cross-attention's keys/values) into a
 :class:`ConditionCache` that ``forward(..., condition_cache=...)`` reuses at every diffusion step
-(``models.sampling.prepare_guidance`` does this for guided sampling).
+(``justlmd.models.sampling.prepare_guidance`` does this for guided sampling).
 
 Classifier-free guidance uses two separate learned null conditions: ``drop_music`` replaces a
 sample's music tokens by a learned vector broadcast over time, ``drop_lyrics`` likewise for the
-lyrics tokens (see ``models.sampling.predict_x0`` for the guidance formula).
+lyrics tokens (see ``justlmd.models.sampling.predict_x0`` for the guidance formula).
 
 The FiLM projections and the output projection are zero-initialised: every FiLM starts as the
 identity and the untrained model predicts x0 = 0 (the data mean in the normaliser's [-1, 1]
@@ -351,10 +351,10 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         patch_size: motion frames per decoder token (1 = one token per frame, EDGE). With ``p > 1``
             the decoder runs on ``ceil(T / p)`` tokens: about ``p`` times less work per step.
         music_recipe: the music-feature recipe the model was trained on
-            (``lmd_dataset.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
+            (``justlmd.lmd_dataset.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
             Configs saved before recipes existed load as ``"edge35"``.
         distillation: None for a diffusion model (the teacher). For a few-step student distilled
-            from one (``pipelines.distillation``): ``{"method", "guidance_scale",
+            from one (``justlmd.pipelines.distillation``): ``{"method", "guidance_scale",
             "lyrics_guidance_scale", "num_inference_steps", "teacher"}`` -- the guidance weights
             folded into its weights (one forward pass per step instead of up to three) and the
             step count it was trained for. The pipeline reads it for its defaults.
@@ -380,7 +380,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         distillation: dict | None = None,
     ):
         super().__init__()
-        from lmd_dataset.music import music_dim as recipe_dim
+        from justlmd.lmd_dataset.music import music_dim as recipe_dim
 
         if recipe_dim(music_recipe) != music_dim:
             raise ValueError(

@@ -59,7 +59,7 @@ _SPECIFIC: dict[str, dict[str, Any]] = {
     "dpmsolver": dict(thresholding=False, algorithm_type="dpmsolver++", solver_order=2),
     "unipc": dict(thresholding=False, predict_x0=True, solver_order=2),
     "euler": dict(),
-    # Multistep consistency sampling for a distilled student (pipelines.distillation): its grid is
+    # Multistep consistency sampling for a distilled student (justlmd.pipelines.distillation): its grid is
     # the 50-step trailing grid 999, 979, ..., 19 the student was distilled on; the boundary
     # scalings (c_skip, c_out at timestep_scaling 10) are those the distillation trains with.
     "lcm": dict(

@@ -8,7 +8,7 @@ weights 0.636 / 2.964 / 0.646 / 10.942 by default:
   non-contact dimensions (root position + rotations), as in EDGE's code: contact labels are
   binary, so their "velocity" is a spike train and not a smoothness target.
 * ``fk``: MSE between joint positions (metres) from forward kinematics of the *denormalised*
-  predicted and true features (``lmd_dataset.motion.features_to_joints``). (EDGE's released code
+  predicted and true features (``justlmd.lmd_dataset.motion.features_to_joints``). (EDGE's released code
   runs FK on normalised features, its ``unnormalize`` calls being commented out; here the FK sees
   real rotations and metres.)
 * ``foot_skate``: mean squared velocity (m/frame) of the predicted foot joints (l/r ankle,
@@ -83,7 +83,7 @@ def diffusion_losses(
         x0_pred: ``(B, T, 151)`` predicted clean motion, normalised features (requires grad).
         x0_true: ``(B, T, 151)`` true clean motion, normalised features.
         normalizer: anything with ``.denormalize(x)`` mapping normalised features back to the raw
-            151-d features (``lmd_dataset.normalizer.MotionNormalizer``). May be None only if the
+            151-d features (``justlmd.lmd_dataset.normalizer.MotionNormalizer``). May be None only if the
             ``fk`` and ``foot_skate`` weights are 0 (those terms then report 0).
         weights: :class:`LossWeights` or a mapping with some of ``simple``, ``velocity``, ``fk``,
             ``foot_skate``; None = EDGE's defaults.
@@ -94,8 +94,8 @@ def diffusion_losses(
         dict of scalar float32 tensors: ``simple``, ``velocity``, ``fk``, ``foot_skate`` (unweighted)
         and ``total`` (weighted sum, the one to back-propagate).
     """
-    from lmd_dataset.motion import CONTACT_SLICE, MOTION_DIM, features_to_joints
-    from lmd_dataset.skeleton import FOOT_JOINTS
+    from justlmd.lmd_dataset.motion import CONTACT_SLICE, MOTION_DIM, features_to_joints
+    from justlmd.lmd_dataset.skeleton import FOOT_JOINTS
 
     w = _weights(weights)
     if x0_pred.shape != x0_true.shape:

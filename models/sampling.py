@@ -141,7 +141,7 @@ class GuidedCondition:
         flags: the ``k`` distinct ``(drop_music, drop_lyrics)`` conditions, in block order.
         rows: guidance row (``"full"``, ``"music"``, ``"uncond"``) -> index into ``flags`` (rows
             whose conditions coincide share a block).
-        cache: :class:`~models.denoiser.ConditionCache` of the ``k * B`` rows, or None for a
+        cache: :class:`~justlmd.models.denoiser.ConditionCache` of the ``k * B`` rows, or None for a
             denoiser without ``encode_condition`` (it then gets ``expanded`` and the drop flags).
         expanded: the ``k * B``-row :class:`Conditioning` when ``cache`` is None; else None (the
             cache holds all a step needs, so the expanded inputs are not kept alive).
@@ -180,7 +180,7 @@ def prepare_guidance(
     """Expand ``cond`` into the guidance rows ``(g, g_l)`` needs and encode them once.
 
     Only the rows the weights use are kept, and rows with identical effective conditions are
-    merged (module docstring). With an :class:`~models.denoiser.LMDDenoiser` the condition
+    merged (module docstring). With an :class:`~justlmd.models.denoiser.LMDDenoiser` the condition
     encoder runs here, once, instead of at every diffusion step.
 
     Args:
@@ -324,7 +324,7 @@ def predict_x0(
     conditions stay the same over many steps, prepare them once instead.
 
     Args:
-        denoiser: an :class:`~models.denoiser.LMDDenoiser` (or anything with its forward).
+        denoiser: an :class:`~justlmd.models.denoiser.LMDDenoiser` (or anything with its forward).
         x_t: ``(B, T, C)`` model input (already through the scheduler's ``scale_model_input``).
         t: scalar or ``(B,)`` time step.
         cond: the batch's :class:`Conditioning`.
@@ -371,7 +371,7 @@ def sample(
     progress_bar: Callable[[Iterable], Iterable] | None = None,
     device: torch.device | str | None = None,
 ) -> torch.Tensor:
-    """Denoise a full sequence from noise with any scheduler of :func:`models.diffusion.make_scheduler`.
+    """Denoise a full sequence from noise with any scheduler of :func:`justlmd.models.diffusion.make_scheduler`.
 
     The guidance rows are prepared (and the conditions encoded) once,
     ``guided = prepare_guidance(denoiser, cond, g, g_l)``; then per step ``i`` with time step ``t``::
@@ -408,7 +408,7 @@ def sample(
     if prediction_type != "sample":
         raise ValueError(
             f"scheduler must be configured with prediction_type='sample' (the denoiser predicts x0), "
-            f"got {prediction_type!r}; build it with models.diffusion.make_scheduler"
+            f"got {prediction_type!r}; build it with justlmd.models.diffusion.make_scheduler"
         )
     b, n, _ = shape
     cond.validate(b, n)

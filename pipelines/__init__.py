@@ -1,8 +1,8 @@
 """``LMDPipeline`` (diffusers), training, evaluation and exporters.
 
 ``from pipelines import LMDPipeline``. diffusers records the pipeline's components by module
-path (``models.denoiser``, ``lmd_dataset.normalizer``) in ``model_index.json``. Names are
-imported lazily so ``pipelines.export`` does not pay for diffusers.
+path (``justlmd.models.denoiser``, ``justlmd.lmd_dataset.normalizer``) in ``model_index.json``. Names are
+imported lazily so ``justlmd.pipelines.export`` does not pay for diffusers.
 """
 
 __all__ = ["LMDPipeline", "LMDPipelineOutput", "load_pipeline"]

@@ -1,7 +1,7 @@
 """Few-step students distilled from a trained ``LMDPipeline`` (``justlmd train`` with ``mode: distill``).
 
 The teacher is an x0-predicting diffusion denoiser sampled with guided DDIM, 50 steps, up to three
-forward rows per step (``models.sampling``). The student starts as a copy of the teacher and is
+forward rows per step (``justlmd.models.sampling``). The student starts as a copy of the teacher and is
 trained on the same windows to reproduce the teacher's *guided* sampler with its guidance weights
 ``(g, g_l)`` folded in: one forward row per window and step. Two methods (``distill.method``):
 
@@ -66,7 +66,7 @@ def teacher_guided_x0(
         batch: ``music (B, T, Dm)``, ``lyrics (B, T, Dl)``, ``active (B, T)``.
         drop_music, drop_lyrics: ``(B,)`` bool: the sample's "full" condition lacks that input
             (the music-only row then equals the full row and the lyrics term vanishes, exactly
-            as in ``models.sampling`` when an input is missing).
+            as in ``justlmd.models.sampling`` when an input is missing).
     """
     b = x_t.shape[0]
     ones = torch.ones_like(drop_music)
@@ -86,10 +86,10 @@ def teacher_guided_x0(
 
 
 class DistillTrainer(Trainer):
-    """A :class:`~pipelines.training.Trainer` whose model is a student of ``cfg.distill.teacher``."""
+    """A :class:`~justlmd.pipelines.training.Trainer` whose model is a student of ``cfg.distill.teacher``."""
 
     def setup(self) -> None:
-        from models.diffusion import make_scheduler
+        from justlmd.models.diffusion import make_scheduler
 
         from .pipeline_lmd import load_pipeline
 
@@ -165,8 +165,8 @@ class DistillTrainer(Trainer):
         return c_skip * x_t + c_out * out
 
     def _loss(self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool) -> dict[str, Any]:
-        from models.diffusion import add_noise
-        from models.losses import diffusion_losses
+        from justlmd.models.diffusion import add_noise
+        from justlmd.models.losses import diffusion_losses
 
         dc = self.cfg.distill
         x0 = batch["x0"]

@@ -3,7 +3,7 @@
 For every song of the split the model dances to the song's music (and lyrics) over the span of
 the ground-truth motion (capped by ``--max-seconds``); generated and real motion are cut into
 the same 5 s segments (150 frames, 30 fps), on which the set metrics of
-:mod:`lmd_dataset.metrics` are computed:
+:mod:`justlmd.lmd_dataset.metrics` are computed:
 
 * FID_k / FID_g against the real segments of the same split, Div_k / Div_g (z-scored by the real
   set's statistics; a zero-std dimension is only centred, where Bailando divides by std + 1e-10)
@@ -14,7 +14,7 @@ the same 5 s segments (150 frames, 30 fps), on which the set metrics of
   beats from the BEAT column of the 35-d music features (librosa);
 * PFC (EDGE), mean over segments;
 * foot sliding (cm per planted frame) over whole songs;
-* beat lock (PLV of the motion beats to the song's beat grid, ``lmd_dataset.metrics.beat_lock``)
+* beat lock (PLV of the motion beats to the song's beat grid, ``justlmd.lmd_dataset.metrics.beat_lock``)
   and, as its baseline, to the next song's grid over the same span (``beat_lock_other``);
   beats from ``synth.json`` when present (LMD-Synth), else librosa's;
 * lyric-gesture accuracy over whole songs, on LMD-Synth only (``synth.json`` present).
@@ -44,7 +44,7 @@ def song_beat_frames(song: dict[str, Any], y: np.ndarray, sr: int, n: int) -> np
     """The song's beats as (fractional) frames of its motion: ``synth.json``'s beats (exact for
     MIDI songs, estimated for recordings) when the song folder has one, else librosa's beats
     (the BEAT column of the music features)."""
-    from lmd_dataset.music import BEAT, music_features_at
+    from justlmd.lmd_dataset.music import BEAT, music_features_at
 
     truth = Path(song["audio"]).parent / "synth.json"
     if truth.is_file():
@@ -60,7 +60,7 @@ def _segments(joints: np.ndarray, n: int = SEGMENT_FRAMES) -> list[tuple[int, np
 
 def load_songs(data_dir: str | Path, split: str, max_songs: int | None = None) -> list[dict[str, Any]]:
     """Rows of the builder's ``songs`` config for ``split`` (motion and lyrics, audio by path)."""
-    from lmd_dataset.builder import build_dataset
+    from justlmd.lmd_dataset.builder import build_dataset
 
     ds = build_dataset(data_dir, config_name="songs")
     if split not in ds:
@@ -106,17 +106,17 @@ def evaluate(
     import torch
     from tqdm.auto import tqdm
 
-    from lmd_dataset.lyrics import LyricLine
-    from lmd_dataset.metrics import evaluate_motion_set
-    from lmd_dataset.motion import smpl_to_joints
-    from lmd_dataset.music import BEAT, load_audio, music_features_at
+    from justlmd.lmd_dataset.lyrics import LyricLine
+    from justlmd.lmd_dataset.metrics import evaluate_motion_set
+    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.music import BEAT, load_audio, music_features_at
 
     songs = load_songs(data_dir, split, max_songs)
     if not songs:
         raise ValueError(f"{data_dir}: the {split!r} split has no songs")
     synthetic = all(s["synthetic"] for s in songs)
     pipe.set_progress_bar_config(disable=True)
-    from lmd_dataset.metrics import beat_lock, foot_sliding
+    from justlmd.lmd_dataset.metrics import beat_lock, foot_sliding
 
     systems = {"model": [], "model (music only)": [], "ground truth": [], "random": []}
     per_song: dict[str, dict[str, list[float]]] = {
@@ -177,7 +177,7 @@ def evaluate(
         for name, j in per.items():
             systems[name].extend(seg for _, seg in _segments(j))
             if synthetic:
-                from lmd_dataset.synth.gestures import lyric_gesture_accuracy
+                from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
 
                 acc = lyric_gesture_accuracy(j, lines, fps=fps, t0=song["motion_offset"])
                 if acc is not None:
@@ -252,14 +252,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lmd_dataset.io_utils import atomic_path
-    from lmd_dataset.metrics import format_table
+    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.metrics import format_table
 
     from .pipeline_lmd import load_pipeline
 
     pipe = load_pipeline(args.model)
     if args.scheduler:
-        from models.diffusion import make_scheduler
+        from justlmd.models.diffusion import make_scheduler
 
         pipe.scheduler = make_scheduler(args.scheduler)
     result = evaluate(

@@ -116,9 +116,9 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from lmd_dataset.lyrics import lyrics_from_any
-    from lmd_dataset.music import audio_duration
-    from lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.music import audio_duration
+    from justlmd.lmd_dataset.skeleton import FPS
 
     from ._inputs import check_lyric_times, check_number, check_whole, resolve_device
     from .export._common import check_destination
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         duration = edit["known"].num_frames / FPS if duration is None else duration
     device = resolve_device(args.device, "--device") if args.device else None
     if args.scheduler:
-        from models.diffusion import SCHEDULERS
+        from justlmd.models.diffusion import SCHEDULERS
 
         if args.scheduler.lower().strip() not in SCHEDULERS:
             raise ValueError(f"--scheduler {args.scheduler!r}: choose one of {', '.join(SCHEDULERS)}")
@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
 
     pipe = load_pipeline(model, device)
     if args.scheduler:
-        from models.diffusion import make_scheduler
+        from justlmd.models.diffusion import make_scheduler
 
         # Keep the noise schedule the model was trained with; only the sampler changes.
         cfg = pipe.scheduler.config
@@ -319,7 +319,7 @@ def _edit_mask(args: argparse.Namespace, known, start: float, duration: float):
     checked against the --from dance."""
     import math
 
-    from lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.skeleton import FPS
 
     from .editing import redance, resolve_mask
 
@@ -369,7 +369,7 @@ def _joined(known, motion, meta: dict, result):
     """The earlier dance followed by the continuation, as one Motion, and its metadata."""
     import numpy as np
 
-    from lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.motion import Motion
 
     prev = known.motion if known.motion is not None else Motion.from_features(known.features)
     joined = Motion(

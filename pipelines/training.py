@@ -27,8 +27,8 @@ import numpy as np
 import torch
 import yaml
 
-from lmd_dataset.motion import MOTION_DIM
-from lmd_dataset.music import BEAT
+from justlmd.lmd_dataset.motion import MOTION_DIM
+from justlmd.lmd_dataset.music import BEAT
 
 DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
 
@@ -44,7 +44,7 @@ class DataConfig:
     stride_frames: int = 15
     validation_fraction: float = 0.1
     cache_dir: str | None = None
-    music_recipe: str = "edge35"  # lmd_dataset.music.MUSIC_RECIPES; the model records it
+    music_recipe: str = "edge35"  # justlmd.lmd_dataset.music.MUSIC_RECIPES; the model records it
 
 
 @dataclass
@@ -55,7 +55,7 @@ class ModelConfig:
 
 @dataclass
 class DistillConfig:
-    """``mode: distill``: a few-step student from a trained pipeline (``pipelines.distillation``)."""
+    """``mode: distill``: a few-step student from a trained pipeline (``justlmd.pipelines.distillation``)."""
 
     teacher: str = "pipelines/pretrained/lmd-synth-tiny"  # pipeline folder of the teacher
     # "consistency": LCM-style consistency distillation on the teacher's DDIM grid (LCMScheduler);
@@ -200,7 +200,7 @@ def load_windows(
 
     Songs without audio give windows with ``has_music`` False and zero music features (their
     ``music`` column is None): they train on motion + lyrics only (see ``Trainer._loss``)."""
-    from lmd_dataset.builder import build_dataset
+    from justlmd.lmd_dataset.builder import build_dataset
 
     if dc.config not in ("clips", "sliced"):
         raise ValueError(f"data.config must be 'clips' (fixed windows) or 'sliced', got {dc.config!r}")
@@ -266,15 +266,15 @@ def batch_indices(n: int, batch: int, step: int, seed: int) -> np.ndarray:
 
 
 def build_denoiser(mc: ModelConfig, lyrics_dim: int, music_recipe: str = "edge35"):
-    from lmd_dataset.music import music_dim
-    from models.denoiser import LMDDenoiser
+    from justlmd.lmd_dataset.music import music_dim
+    from justlmd.models.denoiser import LMDDenoiser
 
     kw = {"music_dim": music_dim(music_recipe), "music_recipe": music_recipe, **(mc.overrides or {})}
     return LMDDenoiser.from_preset(mc.preset, lyrics_dim=lyrics_dim, **kw)
 
 
 def make_pipeline(denoiser, normalizer, music_normalizer, scheduler_name: str = "ddim"):
-    from models.diffusion import make_scheduler
+    from justlmd.models.diffusion import make_scheduler
 
     from .pipeline_lmd import LMDPipeline
 
@@ -314,8 +314,8 @@ class Trainer:
 
     # -------------------------------------------------------------- setup
     def setup(self) -> None:
-        from lmd_dataset.normalizer import MotionNormalizer
-        from models.diffusion import make_scheduler
+        from justlmd.lmd_dataset.normalizer import MotionNormalizer
+        from justlmd.models.diffusion import make_scheduler
 
         cfg = self.cfg
         torch.manual_seed(cfg.seed)
@@ -331,7 +331,7 @@ class Trainer:
 
     def _load_data(self) -> None:
         """Training/validation windows and the lyric-line embedding table."""
-        from lmd_dataset.text_encoder import LyricsEncoder
+        from justlmd.lmd_dataset.text_encoder import LyricsEncoder
 
         cfg = self.cfg
         self.texts: dict[str, int] = {}
@@ -448,8 +448,8 @@ class Trainer:
     def _loss(
         self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool
     ) -> dict[str, torch.Tensor]:
-        from models.diffusion import add_noise
-        from models.losses import diffusion_losses
+        from justlmd.models.diffusion import add_noise
+        from justlmd.models.losses import diffusion_losses
 
         x0 = batch["x0"]
         b = x0.shape[0]
@@ -499,11 +499,11 @@ class Trainer:
     def sample_metrics(self, model=None, num_windows: int | None = None) -> dict[str, float | None]:
         """Generate validation windows and score them: BAS against the music-feature beats and
         PFC (always), lyric-gesture accuracy (LMD-Synth: windows whose lines carry keywords)."""
-        from lmd_dataset.lyrics import LyricLine
-        from lmd_dataset.metrics import beat_align_score, physical_foot_contact
-        from lmd_dataset.motion import features_to_joints
-        from models.diffusion import make_scheduler
-        from models.sampling import Conditioning, sample
+        from justlmd.lmd_dataset.lyrics import LyricLine
+        from justlmd.lmd_dataset.metrics import beat_align_score, physical_foot_contact
+        from justlmd.lmd_dataset.motion import features_to_joints
+        from justlmd.models.diffusion import make_scheduler
+        from justlmd.models.sampling import Conditioning, sample
 
         ws = self.val_set or self.train_set
         model = model or self.accelerator.unwrap_model(self.model)
@@ -540,7 +540,7 @@ class Trainer:
             "sample_gesture_accuracy": None,
         }
         if ws.synthetic:
-            from lmd_dataset.synth.gestures import lyric_gesture_accuracy
+            from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
 
             accs = []
             for i, j in enumerate(joints):
@@ -695,7 +695,7 @@ class Trainer:
     def export(
         self, path: str | Path | None = None, summary: dict | None = None, metrics_table: str | None = None
     ) -> Path:
-        from lmd_dataset.io_utils import atomic_dir
+        from justlmd.lmd_dataset.io_utils import atomic_dir
 
         path = Path(path or self.cfg.export_dir or self.out / "pipeline")
         pipe = make_pipeline(
@@ -755,7 +755,7 @@ def model_card(
         *(
             [
                 f"- **Distilled student** of `{cfg.distill.teacher}` ({cfg.distill.method} distillation, "
-                f"`pipelines.distillation`): guidance {cfg.distill.guidance_scale} / lyrics guidance "
+                f"`justlmd.pipelines.distillation`): guidance {cfg.distill.guidance_scale} / lyrics guidance "
                 f"{cfg.distill.lyrics_guidance_scale} folded into the weights (one forward pass per step), "
                 f"{cfg.distill.num_inference_steps} steps by default"
                 + (
@@ -784,7 +784,7 @@ def model_card(
             else "See the dataset's card for what the training data covers."
         ),
         "- A small model trained briefly on a CPU; quality is far below published models trained on GPUs.",
-        f"- Music features: recipe `{cfg.data.music_recipe}` (`lmd_dataset.music`; librosa, no Jukebox).",
+        f"- Music features: recipe `{cfg.data.music_recipe}` (`justlmd.lmd_dataset.music`; librosa, no Jukebox).",
         "",
     ]
     return "\n".join(lines)
@@ -827,6 +827,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # torchrun / accelerate launch entry
-    parser = argparse.ArgumentParser(prog="python -m pipelines.training")
+    parser = argparse.ArgumentParser(prog="python -m justlmd.pipelines.training")
     add_arguments(parser)
     raise SystemExit(run(parser.parse_args()))

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lmd_dataset.motion import Motion
-from lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS
-from pipelines.export.bvh import write_bvh
-from pipelines.export.gltf import write_glb
+from justlmd.lmd_dataset.motion import Motion
+from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS
+from justlmd.pipelines.export.bvh import write_bvh
+from justlmd.pipelines.export.gltf import write_glb
 
 BLENDER = shutil.which("blender")
 pytestmark = pytest.mark.skipif(BLENDER is None, reason="blender is not installed")

@@ -21,14 +21,14 @@ import yaml
 from test_builder import FPS, make_song
 
 from justlmd.cli import main as cli_main
-from lmd_dataset.builder import (
+from justlmd.lmd_dataset.builder import (
     build_dataset,
     cache_fingerprint,
     clips_features,
     sliced_features,
     songs_features,
 )
-from lmd_dataset.lyrics import read_lyrics
+from justlmd.lmd_dataset.lyrics import read_lyrics
 
 
 def _raw_with_and_without_audio(root: Path) -> Path:
@@ -429,7 +429,7 @@ def _drop_music_calls(trainer) -> list:
 def test_training_without_any_audio_uses_the_null_music_condition(tmp_path):
     from test_training import _cfg, _losses
 
-    from pipelines.training import Trainer
+    from justlmd.pipelines.training import Trainer
 
     raw = tmp_path / "raw"
     for k, name in enumerate(("MuteA", "MuteB")):
@@ -453,7 +453,7 @@ def test_training_on_mixed_audio_fits_music_only_where_it_exists(mixed_raw, tmp_
     import torch
     from test_training import _cfg
 
-    from pipelines.training import Trainer
+    from justlmd.pipelines.training import Trainer
 
     trainer = Trainer(_cfg(tmp_path / "run", mixed_raw, tmp_path / "cache", max_steps=1), show_progress=False)
     trainer.setup()
@@ -478,7 +478,7 @@ def test_training_on_mixed_audio_fits_music_only_where_it_exists(mixed_raw, tmp_
 def test_trains_a_few_steps_on_the_real_sample_without_audio(sample_dir, tmp_path):
     from test_training import _cfg, _losses
 
-    from pipelines.training import Trainer
+    from justlmd.pipelines.training import Trainer
 
     raw = _sample_copy(sample_dir, tmp_path / "raw", seconds=20.0, lyrics_only=0)
     first = sorted(raw.glob("Songs_*/*"))[1:]
@@ -494,8 +494,8 @@ def test_trains_a_few_steps_on_the_real_sample_without_audio(sample_dir, tmp_pat
 
 def test_evaluation_refuses_songs_without_audio(mixed_raw, tmp_path, monkeypatch):
     """Evaluation generates from the music: a clear error, not a TypeError on audio None."""
-    import lmd_dataset.builder as builder
-    from pipelines.evaluation import load_songs
+    import justlmd.lmd_dataset.builder as builder
+    from justlmd.pipelines.evaluation import load_songs
 
     real = builder.build_dataset
     monkeypatch.setattr(

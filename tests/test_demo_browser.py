@@ -44,7 +44,7 @@ from selenium.webdriver.support import expected_conditions as EC  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 from test_demo import SMALL_VIDEO, model_dir_or_stand_in  # noqa: E402
 
-from demo import app  # noqa: E402
+from justlmd.demo import app  # noqa: E402
 
 
 def _free_port() -> int:

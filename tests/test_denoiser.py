@@ -11,7 +11,7 @@ import time
 import pytest
 import torch
 
-from models import (
+from justlmd.models import (
     PRESETS,
     ConditionCache,
     Conditioning,
@@ -655,7 +655,7 @@ def test_scheduler_errors_and_add_noise():
 
 def _clip(t: int = 32, seed: int = 0) -> torch.Tensor:
     """Raw 151-d features of a smooth synthetic motion (swaying joints, drifting pelvis)."""
-    from lmd_dataset.motion import encode_motion
+    from justlmd.lmd_dataset.motion import encode_motion
 
     g = torch.Generator().manual_seed(seed)
     phase = torch.rand(72, generator=g) * 2 * math.pi
@@ -669,7 +669,7 @@ def _clip(t: int = 32, seed: int = 0) -> torch.Tensor:
 
 
 def _normalizer(features: torch.Tensor):
-    from lmd_dataset.normalizer import MotionNormalizer
+    from justlmd.lmd_dataset.normalizer import MotionNormalizer
 
     return MotionNormalizer().fit(features)
 

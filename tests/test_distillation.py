@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipelines.training import Trainer, load_config
+from justlmd.pipelines.training import Trainer, load_config
 
 TINY_MODEL = {
     "d_model": 32,
@@ -48,7 +48,7 @@ def _cfg(out: Path, data: Path, cache: Path, **over):
 @pytest.fixture(scope="module")
 def synth_dir(tmp_path_factory) -> Path:
     """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
-    from lmd_dataset.synth.generate import generate_dataset
+    from justlmd.lmd_dataset.synth.generate import generate_dataset
 
     out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
     generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
@@ -66,7 +66,7 @@ def teacher(tmp_path_factory, synth_dir) -> Path:
 
 
 def _distill(out: Path, synth_dir: Path, teacher: Path, method: str = "consistency", **over):
-    from pipelines.distillation import DistillTrainer
+    from justlmd.pipelines.distillation import DistillTrainer
 
     cfg = _cfg(
         out,
@@ -87,8 +87,8 @@ def _losses(out: Path) -> list[float]:
 
 
 def test_teacher_guided_x0_is_the_pipeline_guidance_formula(teacher):
-    from pipelines import LMDPipeline
-    from pipelines.distillation import teacher_guided_x0
+    from justlmd.pipelines import LMDPipeline
+    from justlmd.pipelines.distillation import teacher_guided_x0
 
     den = LMDPipeline.from_pretrained(str(teacher)).denoiser.eval()
     g = torch.Generator().manual_seed(0)
@@ -118,8 +118,8 @@ def test_teacher_guided_x0_is_the_pipeline_guidance_formula(teacher):
 def test_consistency_student_exports_an_lcm_pipeline_with_folded_guidance(tmp_path, synth_dir, teacher):
     from diffusers import LCMScheduler
 
-    from pipelines import LMDPipeline
-    from pipelines._inputs import LMDWarning
+    from justlmd.pipelines import LMDPipeline
+    from justlmd.pipelines._inputs import LMDWarning
 
     trainer = _distill(tmp_path / "run", synth_dir, teacher)
     trainer.setup()
@@ -202,7 +202,7 @@ def test_distillation_resumes_exactly(tmp_path, synth_dir, teacher):
 def test_guidance_distillation_samples_with_ddim(tmp_path, synth_dir, teacher):
     from diffusers import DDIMScheduler
 
-    from pipelines import LMDPipeline
+    from justlmd.pipelines import LMDPipeline
 
     trainer = _distill(tmp_path / "run", synth_dir, teacher, method="guidance", max_steps=2)
     trainer.setup()
@@ -221,7 +221,7 @@ def test_bad_distillation_settings_are_named(tmp_path, synth_dir, teacher):
     with pytest.raises(ValueError, match="itself a distilled student"):
         _distill(tmp_path / "c", synth_dir, path).setup()
     with pytest.raises(ValueError, match="mode must be"):
-        from pipelines.training import run
+        from justlmd.pipelines.training import run
 
         class Args:
             config = None

@@ -16,15 +16,15 @@ import pytest
 import soundfile
 import torch
 
-from lmd_dataset.motion import Motion, features_to_joints
-from lmd_dataset.music import music_features
-from lmd_dataset.normalizer import MotionNormalizer
-from lmd_dataset.rotations import rot6d_to_matrix
-from lmd_dataset.text_encoder import LyricsEncoder
-from models import make_scheduler
-from models.diffusion import add_noise
-from pipelines import LMDPipeline
-from pipelines.editing import (
+from justlmd.lmd_dataset.motion import Motion, features_to_joints
+from justlmd.lmd_dataset.music import music_features
+from justlmd.lmd_dataset.normalizer import MotionNormalizer
+from justlmd.lmd_dataset.rotations import rot6d_to_matrix
+from justlmd.lmd_dataset.text_encoder import LyricsEncoder
+from justlmd.models import make_scheduler
+from justlmd.models.diffusion import add_noise
+from justlmd.pipelines import LMDPipeline
+from justlmd.pipelines.editing import (
     BODY_PARTS,
     EditMask,
     joint_channels,
@@ -169,7 +169,7 @@ def test_mask_errors_name_the_argument():
 def test_known_motion_kinds_agree(known, tmp_path):
     ref = known.features()
     npz = known.save_npz(tmp_path / "d.npz", metadata={"audio_start": 3.5, "fps": 30.0})
-    from pipelines.export.bvh import write_bvh
+    from justlmd.pipelines.export.bvh import write_bvh
 
     bvh = write_bvh(tmp_path / "d.bvh", known)
     kinds = {
@@ -428,7 +428,7 @@ def test_demo_edit_part(tmp_path):
     gr = pytest.importorskip("gradio")
     from test_demo import model_dir_or_stand_in
 
-    from demo import app
+    from justlmd.demo import app
 
     runner = app.build_demo(
         model_dir_or_stand_in(tmp_path), output_root=tmp_path / "out", video_size=(320, 240)
@@ -478,7 +478,7 @@ def bundled_redance():
     """The bundled model: a free 6 s dance (seed 0) and its middle 2 s re-danced (seed 1)."""
     if not (BUNDLED / "model_index.json").is_file():
         pytest.skip("the bundled model is missing")
-    from pipelines import load_pipeline
+    from justlmd.pipelines import load_pipeline
 
     p = load_pipeline(BUNDLED)
     p.set_progress_bar_config(disable=True)

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lmd_dataset.lyrics import LyricLine
-from lmd_dataset.motion import Motion
-from lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
-from pipelines.export.bvh import BVH_ROTATION_ORDER, BvhFormatError, read_bvh, write_bvh
-from pipelines.export.gltf import glb_node_count, write_glb
+from justlmd.lmd_dataset.lyrics import LyricLine
+from justlmd.lmd_dataset.motion import Motion
+from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from justlmd.pipelines.export.bvh import BVH_ROTATION_ORDER, BvhFormatError, read_bvh, write_bvh
+from justlmd.pipelines.export.gltf import glb_node_count, write_glb
 
 MM = 1e-3
 needs_ffmpeg = pytest.mark.skipif(
@@ -284,7 +284,7 @@ def test_npz_round_trip_aist_keys(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_same_joints(tmp_path: Path) -> None:
-    from lmd_dataset.easymocap import canonicalize, load_smplfull, smplfit_to_motion, write_smplfull
+    from justlmd.lmd_dataset.easymocap import canonicalize, load_smplfull, smplfit_to_motion, write_smplfull
 
     raw = make_dance(60, seed=2)
     poses, trans, _ = canonicalize(raw.poses, raw.trans)
@@ -298,14 +298,14 @@ def test_json_round_trip_same_joints(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_real_sample(tmp_path: Path, sample_motion_songs: list[Path]) -> None:
-    from lmd_dataset.easymocap import load_smplfull, smplfit_to_motion, write_smplfull
+    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion, write_smplfull
 
     song = sample_motion_songs[0]
     src = next(iter(sorted(song.glob("**/smplfull.json"))))
     m = smplfit_to_motion(load_smplfull(src)).slice(0, 90)
     # canonical form is per sequence: re-canonicalising a slice moves it, so compare the full-file
     # route through our writer on a canonical slice
-    from lmd_dataset.easymocap import canonicalize
+    from justlmd.lmd_dataset.easymocap import canonicalize
 
     poses, trans, _ = canonicalize(m.poses, m.trans)
     m = Motion(poses=poses, trans=trans, betas=m.betas)
@@ -353,7 +353,7 @@ def _tone(seconds: float, sr: int = 16000) -> tuple[np.ndarray, int]:
 
 @needs_ffmpeg
 def test_video_streams_frames_and_duration(tmp_path: Path) -> None:
-    from pipelines.export.video import render_video
+    from justlmd.pipelines.export.video import render_video
 
     m = make_dance(60)
     lyrics = [LyricLine("hello there", 0.5, 1.5), LyricLine("second line", 1.5, 2.6)]
@@ -377,7 +377,7 @@ def test_video_streams_frames_and_duration(tmp_path: Path) -> None:
 
 @needs_ffmpeg
 def test_video_frame_k_shows_motion_frame_k(tmp_path: Path) -> None:
-    from pipelines.export.video import render_frame, render_video
+    from justlmd.pipelines.export.video import render_frame, render_video
 
     m = make_dance(45, amplitude=0.8)
     path = render_video(tmp_path / "v.mp4", m, width=160, height=120)
@@ -394,7 +394,7 @@ def test_video_frame_k_shows_motion_frame_k(tmp_path: Path) -> None:
 
 
 def test_video_caption_follows_lyric_timing() -> None:
-    from pipelines.export.video import render_frame
+    from justlmd.pipelines.export.video import render_frame
 
     m = make_dance(40)
     lines = [LyricLine("caption here", 0.5, 1.0)]  # song time
@@ -412,7 +412,7 @@ def test_video_caption_follows_lyric_timing() -> None:
 
 
 def test_audio_segment_pads_before_the_song() -> None:
-    from pipelines.export.video import _audio_segment
+    from justlmd.pipelines.export.video import _audio_segment
 
     seg = _audio_segment(np.ones((100, 2), np.float32), 100, "song", -0.2, 1.0, 30.0)
     assert seg.shape == (100, 2)
@@ -424,7 +424,7 @@ def test_audio_segment_pads_before_the_song() -> None:
 @needs_ffmpeg
 def test_video_mannequin_style(tmp_path: Path) -> None:
     pytest.importorskip("mannequin")
-    from pipelines.export.video import render_video
+    from justlmd.pipelines.export.video import render_video
 
     m = make_dance(30, amplitude=0.8)
     path = render_video(tmp_path / "b.mp4", m, width=128, height=96, style="mannequin")
@@ -438,7 +438,7 @@ def test_video_mannequin_style(tmp_path: Path) -> None:
 
 @needs_ffmpeg
 def test_video_audio_is_cut_at_the_offset(tmp_path: Path) -> None:
-    from pipelines.export.video import render_video
+    from justlmd.pipelines.export.video import render_video
 
     sr = 18000  # the JustLMD release rate, which AAC cannot store: it is resampled to 48 kHz
     audio = np.zeros(int(3.0 * sr), np.float32)
@@ -474,7 +474,7 @@ def test_video_audio_is_cut_at_the_offset(tmp_path: Path) -> None:
 
 @needs_ffmpeg
 def test_video_errors_leave_nothing_behind(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from pipelines.export import video
+    from justlmd.pipelines.export import video
 
     m = make_dance(60)
     with pytest.raises(ValueError, match=r"2\.000 s of audio from offset 0\.500 s"):
@@ -577,7 +577,7 @@ def _audio_onset(path: Path, sr: int) -> float:
 
 
 def test_npz_metadata_round_trip_keeps_aist_keys(tmp_path: Path) -> None:
-    from lmd_dataset.motion import NPZ_METADATA_KEY, read_npz_metadata
+    from justlmd.lmd_dataset.motion import NPZ_METADATA_KEY, read_npz_metadata
 
     m = make_dance(30)
     meta = {
@@ -626,7 +626,7 @@ def test_cli_mp4_plays_the_excerpt_recorded_in_the_npz(tmp_path: Path, capsys, m
     assert _audio_onset(tmp_path / "b.mp4", sr) == pytest.approx(0.2, abs=0.03)
 
     # captions: the recorded lyrics, at the recorded offset (unless --lyrics is given)
-    from pipelines.export import video
+    from justlmd.pipelines.export import video
 
     seen = []
     monkeypatch.setattr(video, "render_video", lambda out, motion, **kw: seen.append(kw) or Path(out))
@@ -646,7 +646,7 @@ def test_cli_mp4_plays_the_excerpt_recorded_in_the_npz(tmp_path: Path, capsys, m
 
     # npz -> npz keeps the metadata; other formats refuse --audio-offset
     assert _cli(str(src), "--to", "npz", "--out", str(tmp_path / "copy.npz")) == 0
-    from lmd_dataset.motion import read_npz_metadata
+    from justlmd.lmd_dataset.motion import read_npz_metadata
 
     assert read_npz_metadata(tmp_path / "copy.npz") == meta
     assert _cli(str(src), "--to", "bvh", "--audio-offset", "2") == 2
@@ -680,7 +680,7 @@ def test_video_frames_match_the_pil_reference(style: str, k: int) -> None:
         pytest.importorskip("mannequin")
     from PIL import Image
 
-    from pipelines.export.video import render_frame
+    from justlmd.pipelines.export.video import render_frame
 
     motion, lyrics = _reference_scene()
     ref = np.asarray(Image.open(REFERENCE_FRAMES / f"{style}_320x240_f{k}.png").convert("RGB"), np.int16)
@@ -698,8 +698,8 @@ def test_video_yuv_matches_ffmpeg_conversion() -> None:
     colours convert identically."""
     if shutil.which("ffmpeg") is None:
         pytest.skip("no ffmpeg")
-    from pipelines.export import _raster
-    from pipelines.export.video import render_frame
+    from justlmd.pipelines.export import _raster
+    from justlmd.pipelines.export.video import render_frame
 
     motion, lyrics = _reference_scene()
     rgb = np.asarray(render_frame(motion, 15, lyrics=lyrics, width=320, height=240))
@@ -720,7 +720,7 @@ def test_video_yuv_matches_ffmpeg_conversion() -> None:
 
 
 def test_video_yuv_rows_of_the_fused_pass_equal_the_plain_conversion() -> None:
-    from pipelines.export import video
+    from justlmd.pipelines.export import video
 
     motion, lyrics = _reference_scene()
     r = video._make_renderer(motion, 160, 120, lyrics, 0.0, "stick", 2, None)
@@ -738,7 +738,7 @@ def test_video_sky_rows_are_skipped_exactly(style: str, monkeypatch: pytest.Monk
     them only where the dancer is. The frames are the same as with every row processed."""
     if style == "mannequin":
         pytest.importorskip("mannequin")
-    from pipelines.export import video
+    from justlmd.pipelines.export import video
 
     motion = make_dance(90, amplitude=0.8)
     r = video._make_renderer(motion, 320, 240, None, 0.0, style, 2, None)
@@ -753,7 +753,7 @@ def test_video_sky_rows_are_skipped_exactly(style: str, monkeypatch: pytest.Monk
 
 @needs_ffmpeg
 def test_video_reports_per_frame_progress(tmp_path: Path) -> None:
-    from pipelines.export.video import render_video
+    from justlmd.pipelines.export.video import render_video
 
     calls: list[tuple[int, int]] = []
     render_video(
@@ -767,7 +767,7 @@ def test_video_dual_mono_audio_is_stored_once_and_stereo_kept(tmp_path: Path) ->
     """The song is encoded in its own ffmpeg beside the drawing and muxed afterwards: a stereo file
     whose channels are identical is stored as mono (the same sound), real stereo stays stereo,
     and the progress callback is still called once per frame in order."""
-    from pipelines.export.video import render_video
+    from justlmd.pipelines.export.video import render_video
 
     mono, sr = _tone(2.0)
     other = np.roll(mono, 37)

@@ -1,4 +1,4 @@
-"""Foot-contact clean-up (``lmd_dataset.foot_lock``) and its use by ``LMDPipeline`` / the CLI.
+"""Foot-contact clean-up (``justlmd.lmd_dataset.foot_lock``) and its use by ``LMDPipeline`` / the CLI.
 
 The sliding foot is LMD-Synth's own dance (its feet are planted exactly, ``dance.planted``) with a
 drift added to the pelvis, so every planted foot slides by the drift; the lock must pin it again.
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from lmd_dataset.foot_lock import (
+from justlmd.lmd_dataset.foot_lock import (
     clean_contacts,
     contact_segments,
     foot_lock,
@@ -23,11 +23,11 @@ from lmd_dataset.foot_lock import (
     lock_matrices,
     two_bone_ik,
 )
-from lmd_dataset.kinematics import forward_kinematics
-from lmd_dataset.metrics import foot_sliding, physical_foot_contact
-from lmd_dataset.motion import decode_motion, encode_motion, features_to_joints, smpl_to_joints
-from lmd_dataset.rotations import axis_angle_to_matrix
-from lmd_dataset.skeleton import REST_OFFSETS
+from justlmd.lmd_dataset.kinematics import forward_kinematics
+from justlmd.lmd_dataset.metrics import foot_sliding, physical_foot_contact
+from justlmd.lmd_dataset.motion import decode_motion, encode_motion, features_to_joints, smpl_to_joints
+from justlmd.lmd_dataset.rotations import axis_angle_to_matrix
+from justlmd.lmd_dataset.skeleton import REST_OFFSETS
 
 torch.set_num_threads(1)
 
@@ -44,7 +44,7 @@ BONES = {
 @pytest.fixture(scope="module")
 def planted_song():
     """A 20 s LMD-Synth dance: (poses (T, 72) float64, trans (T, 3), planted (T, 2) bool)."""
-    from lmd_dataset.synth.generate import synthesize
+    from justlmd.lmd_dataset.synth.generate import synthesize
 
     song = synthesize(1, 20)
     planted = np.asarray(song.dance.planted, dtype=bool)
@@ -122,7 +122,7 @@ def test_a_sliding_planted_foot_is_locked(planted_song):
     assert after[:, [7, 8], 1].min() >= min(0.0, before[:, [7, 8], 1].min()) - 1e-9
     g0 = axis_angle_to_matrix(torch.as_tensor(p0))
     g1 = axis_angle_to_matrix(torch.as_tensor(p1))
-    from lmd_dataset.kinematics import global_rotations
+    from justlmd.lmd_dataset.kinematics import global_rotations
 
     r0, r1 = global_rotations(g0).numpy(), global_rotations(g1).numpy()
     held = info.contact[:, 0]
@@ -237,7 +237,7 @@ def test_unreachable_targets_stay_finite_and_clamped(planted_song):
 
 
 def test_ik_reaches_reachable_targets_and_keeps_the_knee_plane(planted_song):
-    from lmd_dataset.kinematics import global_rotations
+    from justlmd.lmd_dataset.kinematics import global_rotations
 
     poses, trans, planted = planted_song
     rot = axis_angle_to_matrix(torch.as_tensor(poses).reshape(-1, 24, 3))
@@ -328,7 +328,7 @@ def test_fast_enough(planted_song):
 def bundled():
     if not (BUNDLED / "model_index.json").is_file():
         pytest.skip("the bundled model is not present")
-    from pipelines import load_pipeline
+    from justlmd.pipelines import load_pipeline
 
     pipe = load_pipeline(BUNDLED)
     pipe.set_progress_bar_config(disable=True)
@@ -338,8 +338,8 @@ def bundled():
 @pytest.fixture(scope="module")
 def synth_audio(tmp_path_factory):
     """(path of a 12 s LMD-Synth song, its dance's first frame in seconds)."""
-    from lmd_dataset.synth import music
-    from lmd_dataset.synth.generate import synthesize
+    from justlmd.lmd_dataset.synth import music
+    from justlmd.lmd_dataset.synth.generate import synthesize
 
     song = synthesize(7, 12)
     path = tmp_path_factory.mktemp("foot_lock") / "song.wav"
@@ -393,7 +393,7 @@ def test_cli_no_foot_lock_flag(monkeypatch, tmp_path, bundled, synth_audio):
     import sys
 
     from justlmd.cli import main
-    from pipelines import generate_cli
+    from justlmd.pipelines import generate_cli
 
     parser = argparse.ArgumentParser()
     generate_cli.add_arguments(parser)

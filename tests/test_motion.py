@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from lmd_dataset import rotations as R
-from lmd_dataset.easymocap import (
+from justlmd.lmd_dataset import rotations as R
+from justlmd.lmd_dataset.easymocap import (
     canonicalize,
     load_smplfull,
     motion_to_smplfull,
@@ -19,8 +19,8 @@ from lmd_dataset.easymocap import (
     smplfit_to_motion,
     write_smplfull,
 )
-from lmd_dataset.kinematics import forward_kinematics
-from lmd_dataset.motion import (
+from justlmd.lmd_dataset.kinematics import forward_kinematics
+from justlmd.lmd_dataset.motion import (
     MOTION_DIM,
     Motion,
     decode_motion,
@@ -29,8 +29,8 @@ from lmd_dataset.motion import (
     foot_contacts,
     smpl_to_joints,
 )
-from lmd_dataset.normalizer import MotionNormalizer
-from lmd_dataset.skeleton import PARENTS, REST_OFFSETS, rest_joint_positions
+from justlmd.lmd_dataset.normalizer import MotionNormalizer
+from justlmd.lmd_dataset.skeleton import PARENTS, REST_OFFSETS, rest_joint_positions
 
 
 def _random_axis_angles(n: int, seed: int = 0) -> torch.Tensor:

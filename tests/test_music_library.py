@@ -1,4 +1,4 @@
-"""lmd_dataset.music_library: beat-grid loading/validation, manifest round trip, track list,
+"""justlmd.lmd_dataset.music_library: beat-grid loading/validation, manifest round trip, track list,
 and (when scripts/fetch_music.sh has been run) the fetched library in data/music."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lmd_dataset import music_library as ml
+from justlmd.lmd_dataset import music_library as ml
 
 REPO = Path(__file__).resolve().parents[1]
 MUSIC = Path(os.environ.get("JUSTLMD_MUSIC_DIR", REPO / "data" / "music"))

@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_music import click_track
 
-from lmd_dataset.music import (
+from justlmd.lmd_dataset.music import (
     BAR_PHASE,
     BEAT,
     BEAT_PHASE,
@@ -102,7 +102,7 @@ def test_silence_has_zero_phase_columns():
 
 def test_downbeat_estimate_on_midi_songs(tmp_path):
     """LMD-Synth's MIDI songs change chord on every bar line: the estimate must find the bar."""
-    from lmd_dataset.synth import music as sm
+    from justlmd.lmd_dataset.synth import music as sm
 
     found = []
     for seed, tempo in ((1, 96.0), (2, 124.0)):
@@ -119,7 +119,7 @@ def test_downbeat_estimate_on_midi_songs(tmp_path):
 
 
 def test_saved_model_names_recipe_and_old_configs_load_as_edge35(tmp_path):
-    from models.denoiser import LMDDenoiser
+    from justlmd.models.denoiser import LMDDenoiser
 
     m = LMDDenoiser.from_preset("tiny", music_dim=41, music_recipe="beat41", lyrics_dim=16).eval()
     m.save_pretrained(tmp_path / "new")

@@ -22,16 +22,16 @@ import pytest
 import soundfile
 import torch
 
-from lmd_dataset.foot_lock import lock_features
-from lmd_dataset.lyrics import LyricLine, LyricsFormatError
-from lmd_dataset.motion import decode_motion, encode_motion, features_to_joints
-from lmd_dataset.music import music_features
-from lmd_dataset.normalizer import MotionNormalizer
-from lmd_dataset.text_encoder import LyricsEncoder
-from models import SCHEDULERS, LMDDenoiser, make_scheduler
-from models.denoiser import LMDDenoiserOutput
-from pipelines import LMDPipeline, LMDPipelineOutput, load_pipeline
-from pipelines.pipeline_lmd import window_starts
+from justlmd.lmd_dataset.foot_lock import lock_features
+from justlmd.lmd_dataset.lyrics import LyricLine, LyricsFormatError
+from justlmd.lmd_dataset.motion import decode_motion, encode_motion, features_to_joints
+from justlmd.lmd_dataset.music import music_features
+from justlmd.lmd_dataset.normalizer import MotionNormalizer
+from justlmd.lmd_dataset.text_encoder import LyricsEncoder
+from justlmd.models import SCHEDULERS, LMDDenoiser, make_scheduler
+from justlmd.models.denoiser import LMDDenoiserOutput
+from justlmd.pipelines import LMDPipeline, LMDPipelineOutput, load_pipeline
+from justlmd.pipelines.pipeline_lmd import window_starts
 
 torch.set_num_threads(1)
 
@@ -258,7 +258,11 @@ def test_save_load_round_trip_offline(pipe, saved_dir, audio4):
     for component in ("denoiser", "scheduler", "normalizer", "music_normalizer"):
         assert any(f.startswith(component + "/") for f in files), (component, files)
     assert not any(f.startswith(("text_encoder", "tokenizer")) for f in files), files
-    weights = [f for f in files if not f.endswith((".json", ".txt", ".md"))]
+    # The only code file: diffusers' custom-pipeline pointer, a one-line import of this package.
+    from justlmd.pipelines.pipeline_lmd import PIPELINE_SHIM
+
+    assert (saved_dir / "lmd_pipeline.py").read_text() == PIPELINE_SHIM
+    weights = [f for f in files if not f.endswith((".json", ".txt", ".md")) and f != "lmd_pipeline.py"]
     assert weights and all(f.endswith(".safetensors") for f in weights), files
     assert not any(f.endswith((".bin", ".pkl", ".pickle", ".pt", ".ckpt")) for f in files)
     # The packaged MiniLM (~90 MB) is not copied: the whole folder is the tiny model only.
@@ -355,8 +359,8 @@ def test_an_audio_path_decodes_only_the_excerpt_and_its_music_context(pipe, tmp_
     """A 4 s excerpt from 20 s of a 40 s file: the pipeline reads [10, 34) s (the excerpt and
     EXCERPT_CONTEXT_S = 10 s each side), and its music features are those of the whole array
     analysed with the same context (and of whole-track features where the window is the track)."""
-    import lmd_dataset.music as music_mod
-    import pipelines.pipeline_lmd as pl
+    import justlmd.lmd_dataset.music as music_mod
+    import justlmd.pipelines.pipeline_lmd as pl
 
     y = song(40.0, seed=3)
     path = tmp_path / "long.wav"
@@ -914,7 +918,7 @@ def test_generators_must_match_the_number_of_dances(pipe, audio4):
 
 
 def test_lyrics_outside_the_excerpt_warn_with_where_they_are(pipe, tmp_path):
-    from pipelines._inputs import LMDWarning
+    from justlmd.pipelines._inputs import LMDWarning
 
     audio = song(6.0)
     late = "[00:04.00] wave your hand\n[00:05.00] clap along\n"
@@ -937,7 +941,7 @@ def test_lyrics_outside_the_excerpt_warn_with_where_they_are(pipe, tmp_path):
 
 
 def test_silent_audio_warning_says_what_the_dance_follows(pipe):
-    from pipelines._inputs import LMDWarning
+    from justlmd.pipelines._inputs import LMDWarning
 
     silent = np.zeros(4 * SR, np.float32)
     with pytest.warns(LMDWarning) as rec:
@@ -949,7 +953,7 @@ def test_silent_audio_warning_says_what_the_dance_follows(pipe):
 
 
 def test_devices_this_machine_lacks_are_clear_errors(pipe, saved_dir, monkeypatch):
-    import pipelines.pipeline_lmd as pl
+    import justlmd.pipelines.pipeline_lmd as pl
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     monkeypatch.setattr(torch.backends.mps, "is_available", lambda: False)
@@ -969,7 +973,7 @@ def test_devices_this_machine_lacks_are_clear_errors(pipe, saved_dir, monkeypatc
 
 
 def test_float16_on_cpu_is_one_clear_warning(normalizers, capfd):
-    from pipelines._inputs import LMDWarning
+    from justlmd.pipelines._inputs import LMDWarning
 
     fresh = [MotionNormalizer(n.config.dim).fit(torch.stack([n.data_min, n.data_max])) for n in normalizers]
     p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *fresh)
@@ -983,7 +987,7 @@ def test_float16_on_cpu_is_one_clear_warning(normalizers, capfd):
 
 
 def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files, saved_dir, capsys):
-    import pipelines.pipeline_lmd as pl
+    import justlmd.pipelines.pipeline_lmd as pl
 
     def no_model(*a, **k):
         raise AssertionError("the model was loaded before the inputs were checked")
@@ -1031,7 +1035,7 @@ def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files
 
 
 def test_cli_npz_records_the_excerpt_for_export_and_edits(monkeypatch, tmp_path, files, saved_dir, capsys):
-    from lmd_dataset.motion import Motion, read_npz_metadata
+    from justlmd.lmd_dataset.motion import Motion, read_npz_metadata
 
     out = tmp_path / "d.npz"
     argv = ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--out", str(out)]

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lmd_dataset.synth import gestures
-from lmd_dataset.synth.generate import TEST_DIR, TRAIN_DIR, generate_dataset, plan_dataset, synthesize
-from lmd_dataset.synth.lyrics import KEYWORD_FORMS, KEYWORDS, filler_line, keyword_line, keyword_of
+from justlmd.lmd_dataset.synth import gestures
+from justlmd.lmd_dataset.synth.generate import TEST_DIR, TRAIN_DIR, generate_dataset, plan_dataset, synthesize
+from justlmd.lmd_dataset.synth.lyrics import KEYWORD_FORMS, KEYWORDS, filler_line, keyword_line, keyword_of
 
 SEED = 7
 HOURS = 60.0 / 3600.0  # two songs of 30 s
@@ -51,7 +51,7 @@ def _smpl_path(song: Path) -> Path:
 @pytest.fixture(scope="module")
 def songs(synth_set: Path) -> list[dict]:
     """Per song: its folder, synth.json, the motion read back from smplfull.json and its joints."""
-    from lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
 
     out = []
     for sj in _songs(synth_set):
@@ -67,7 +67,7 @@ def songs(synth_set: Path) -> list[dict]:
 def test_layout_and_keys(synth_set: Path, songs: list[dict]) -> None:
     import soundfile as sf
 
-    from lmd_dataset.lyrics import parse_lrc, sliced_groups
+    from justlmd.lmd_dataset.lyrics import parse_lrc, sliced_groups
 
     assert (synth_set / "README.md").is_file() and "synthetic" in (
         synth_set / "README.md"
@@ -147,7 +147,7 @@ def test_beats_match_librosa(songs: list[dict]) -> None:
     """
     import soundfile as sf
 
-    from lmd_dataset.music import beat_frames
+    from justlmd.lmd_dataset.music import beat_frames
 
     for s in songs:
         t = s["truth"]
@@ -202,7 +202,7 @@ def test_gestures_own_output_vs_shuffled(songs: list[dict]) -> None:
 
 
 def test_feet_planted_do_not_slide(songs: list[dict]) -> None:
-    from lmd_dataset.metrics import foot_sliding
+    from justlmd.lmd_dataset.metrics import foot_sliding
 
     for s in songs:
         song = synthesize(s["truth"]["seed"], s["truth"]["requested_seconds"])
@@ -243,8 +243,8 @@ def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
     in half time above ``HALF_TIME_BPM``), most accent beats have one, the BAS of the metrics
     module is high, and the beat lock (PLV of the motion beats' phases in the beat grid) is high
     against the song's own beats and low against the other song's."""
-    from lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
-    from lmd_dataset.synth.dance import HALF_TIME_BPM
+    from justlmd.lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
+    from justlmd.lmd_dataset.synth.dance import HALF_TIME_BPM
 
     grids = [(np.asarray(s["truth"]["beats"]) - s["truth"]["t0"]) * 30 for s in songs]
     for i, s in enumerate(songs):
@@ -270,7 +270,7 @@ def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
 
 
 def test_keywords_and_vocabulary() -> None:
-    from lmd_dataset.synth.lyrics import GESTURE_DESCRIPTIONS, KEYWORD_TEMPLATES
+    from justlmd.lmd_dataset.synth.lyrics import GESTURE_DESCRIPTIONS, KEYWORD_TEMPLATES
 
     assert len(KEYWORDS) >= 16 and len(set(KEYWORDS)) == len(KEYWORDS)
     assert KEYWORDS[:8] == ("up", "down", "clap", "wave", "point", "no", "fly", "left")  # class ids kept
@@ -304,7 +304,7 @@ def test_detectors_on_bad_input_and_no_keywords() -> None:
     bad[3, 2, 1] = np.nan
     with pytest.raises(ValueError, match="frame 3"):
         gestures.detect_gesture(bad, 0, 5)
-    from lmd_dataset.skeleton import rest_joint_positions
+    from justlmd.lmd_dataset.skeleton import rest_joint_positions
 
     still = np.repeat(rest_joint_positions()[None], 60, axis=0)
     assert gestures.lyric_gesture_accuracy(still, [{"text": "we dance", "start": 0.0, "end": 2.0}]) is None
@@ -323,7 +323,7 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys) -> None:
 def test_loads_through_the_builder(synth_set: Path, songs: list[dict], tmp_path: Path) -> None:
     """A fresh set loads through the JustLMD builder like a release folder, synthetic-flagged,
     with the motion, the motion offset (first LRC stamp) and the lyrics of the ground truth."""
-    builder = pytest.importorskip("lmd_dataset.builder")
+    builder = pytest.importorskip("justlmd.lmd_dataset.builder")
     ds = builder.build_dataset(synth_set, config_name="songs", cache_dir=tmp_path / "cache")
     rows = {r["id"]: r for split in ds.values() for r in split}
     assert set(ds) == {"train", "test"}
@@ -341,8 +341,8 @@ def test_loads_through_the_builder(synth_set: Path, songs: list[dict], tmp_path:
 def test_choruses_repeat_music_with_varied_lyrics() -> None:
     """Every chorus plays the same phrase; its lyrics repeat only in part (the paper's argument
     that lyrics break the music's repetition)."""
-    from lmd_dataset.synth import music
-    from lmd_dataset.synth.lyrics import write_lyrics
+    from justlmd.lmd_dataset.synth import music
+    from justlmd.lmd_dataset.synth.lyrics import write_lyrics
 
     kept = changed = 0
     for seed in range(5):

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from lmd_dataset.metrics import beat_f_measure, beat_lock
-from lmd_dataset.synth import music as sm
-from lmd_dataset.synth.recording import (
+from justlmd.lmd_dataset.metrics import beat_f_measure, beat_lock
+from justlmd.lmd_dataset.synth import music as sm
+from justlmd.lmd_dataset.synth.recording import (
     UnusableRecording,
     analyse_recording,
     find_recordings,
@@ -44,7 +44,7 @@ def test_analysis_finds_the_beats_bars_sections_and_loudness(recording):
     path, truth = recording
     a = analyse_recording(path)
     assert a.tempo == pytest.approx(TEMPO, rel=0.03)
-    # The tracker marks beats one frame late (onset envelope latency, lmd_dataset.music).
+    # The tracker marks beats one frame late (onset envelope latency, justlmd.lmd_dataset.music).
     ref = truth.beat_times()
     ref = ref[(ref > a.beats[0] - 0.1) & (ref < a.beats[-1] + 0.1)]
     assert beat_f_measure(a.beats - 1 / 30, ref) > 0.9
@@ -71,7 +71,7 @@ def test_plan_from_recording_is_on_the_estimated_grid(recording):
 
 
 def test_song_folder_from_a_recording(recording, tmp_path):
-    from lmd_dataset.synth.generate import generate_song
+    from justlmd.lmd_dataset.synth.generate import generate_song
 
     path, _ = recording
     out = tmp_path / "rec0000"
@@ -83,7 +83,7 @@ def test_song_folder_from_a_recording(recording, tmp_path):
     info = sf.info(str(out / "audio.wav"))
     assert (info.samplerate, info.channels, info.subtype) == (18000, 2, "PCM_16")
     # The dance moves on the beats it was choreographed to.
-    from lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
 
     joints = smplfit_to_motion(load_smplfull(out / "smplfull.json")).joints()
     beats = (np.asarray(truth["beats"]) - truth["t0"]) * 30.0
@@ -91,7 +91,7 @@ def test_song_folder_from_a_recording(recording, tmp_path):
 
 
 def test_dataset_mixes_midi_and_recordings_and_skips_bad_files(recording, tmp_path):
-    from lmd_dataset.synth.generate import generate_dataset
+    from justlmd.lmd_dataset.synth.generate import generate_dataset
 
     path, _ = recording
     music = path.parent.parent

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipelines.training import Trainer, load_config
+from justlmd.pipelines.training import Trainer, load_config
 
 TINY_MODEL = {
     "d_model": 32,
@@ -28,7 +28,7 @@ TINY_MODEL = {
 @pytest.fixture(scope="module")
 def synth_dir(tmp_path_factory) -> Path:
     """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
-    from lmd_dataset.synth.generate import generate_dataset
+    from justlmd.lmd_dataset.synth.generate import generate_dataset
 
     out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
     generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
@@ -108,7 +108,7 @@ def test_resume_reaches_the_same_loss_as_an_uninterrupted_run(tmp_path, synth_di
 def test_training_exports_a_loadable_pipeline_with_a_model_card(tmp_path, synth_dir):
     import torch
 
-    from pipelines import LMDPipeline
+    from justlmd.pipelines import LMDPipeline
 
     trainer = Trainer(_cfg(tmp_path / "run", synth_dir, tmp_path / "cache"), show_progress=False)
     trainer.setup()
@@ -188,7 +188,7 @@ def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     ]  # fmt: skip
     env = {**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-           "--master_port", str(_free_port()), "-m", "pipelines.training", "--config", "configs/lmd_synth_tiny.yaml",
+           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.training", "--config", "configs/lmd_synth_tiny.yaml",
            "--no-progress", *overrides]  # fmt: skip
     proc = subprocess.run(
         cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1]
@@ -205,7 +205,7 @@ def test_trains_a_few_steps_on_the_real_motion_sample(tmp_path, sample_motion_so
     redistributable): a generated click track long enough for the motion."""
     import soundfile
 
-    from lmd_dataset.lyrics import read_lyrics
+    from justlmd.lmd_dataset.lyrics import read_lyrics
 
     raw = tmp_path / "raw" / "Songs_2020"
     for song in sample_motion_songs[:1]:

@@ -1,7 +1,7 @@
 """LMD-Synth dance: SMPL motion (30 fps, y-up, ground at y = 0) that dances to a planned song.
 
 How it is built (all times on the song's beat grid, ``SongPlan.beat_phase``: exact for MIDI
-songs, estimated and not uniform for recordings; see ``lmd_dataset.synth.music``):
+songs, estimated and not uniform for recordings; see ``justlmd.lmd_dataset.synth.music``):
 
 * **Timing.** Every frame has a beat phase ``phi`` (beats since beat 0). The whole body moves on a
   *warped* phase ``phi_w = floor(phi) + e(frac(phi))`` where ``e`` eases in and out of each beat
@@ -92,7 +92,7 @@ _OFF = REST_OFFSETS
 
 
 # ----------------------------------------------------------------------------------------------
-# Small rotation helpers (numpy in and out); all go through lmd_dataset.rotations.
+# Small rotation helpers (numpy in and out); all go through justlmd.lmd_dataset.rotations.
 
 
 def _axis_batch(axis: str, a) -> np.ndarray:

@@ -5,7 +5,7 @@ One song folder holds exactly what a release song folder holds, plus a ground-tr
 * ``audio.wav`` — the rendered song (stereo, 18 kHz, 16-bit), a short silence and intro first;
 * ``lyrics.lrc`` — one ``[mm:ss.xxx] text`` row per line, then an empty stamp where the singing
   ends (the release's silence marker);
-* ``sliced.json`` — the release's 6 s lyric groups (``lmd_dataset.lyrics.sliced_groups``);
+* ``sliced.json`` — the release's 6 s lyric groups (``justlmd.lmd_dataset.lyrics.sliced_groups``);
 * ``smplfull.json`` — the dance as an EasyMocap fit in camera space (a camera 2.2-2.9 m away,
   pitched down by 1-5 deg, so readers must level the ground as for the real fits); motion frame 0
   is the first LRC stamp, as in the release;
@@ -13,7 +13,7 @@ One song folder holds exactly what a release song folder holds, plus a ground-tr
   audio's clock), ``sections``, ``lines`` (``text``, ``start``, ``end``, ``gesture`` or null),
   ``synthetic: true``, ``seed`` and generation details (``t0``, ``num_frames``, ``fps``, ...).
 
-The motion stored is already canonical (``lmd_dataset.easymocap.canonicalize``), so reading the
+The motion stored is already canonical (``justlmd.lmd_dataset.easymocap.canonicalize``), so reading the
 fit back (``smplfit_to_motion``) gives the generated motion to float32 precision.
 
 A data set (:func:`generate_dataset`) puts train/validation songs in ``Songs_Synth/`` and a
@@ -90,11 +90,11 @@ def synthesize(
 
     The random streams of music, lyrics, dance and camera are independent children of ``seed``.
     With ``recording`` (a real audio file) the plan comes from the audio's estimated beats,
-    bars, sections and loudness (:mod:`lmd_dataset.synth.recording`, first ``max_seconds``
+    bars, sections and loudness (:mod:`justlmd.lmd_dataset.synth.recording`, first ``max_seconds``
     only) instead of a MIDI arrangement; ``duration_s`` and ``tempo`` are then ignored.
 
     Raises:
-        lmd_dataset.synth.recording.UnusableRecording: the recording has no usable pulse.
+        justlmd.lmd_dataset.synth.recording.UnusableRecording: the recording has no usable pulse.
     """
     import torch
 
@@ -446,7 +446,7 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
 - songs: {len(songs)} ({n_train} in `{TRAIN_DIR}/`, {n_test} held out in `{TEST_DIR}/`)
 - audio: {hours:.3f} h; motion: {motion_h:.3f} h at 30 fps
 - lyric lines: {lines}, of which {kw} call for a gesture
-- gesture detectors (`lmd_dataset.synth.gestures.lyric_gesture_accuracy`) on this set: the
+- gesture detectors (`justlmd.lmd_dataset.synth.gestures.lyric_gesture_accuracy`) on this set: the
   called-for gesture, and no other, is found on {acc} of the keyword lines; with the gestures
   shuffled among each song's keyword lines (20 permutations): {acc_shuffled}, where chance (the
   permutations leaving a line's gesture unchanged) is {chance}

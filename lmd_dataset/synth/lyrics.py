@@ -2,7 +2,7 @@
 
 Gesture keywords (one per line at most; ``keyword_of`` finds it; synonyms in
 :data:`KEYWORD_FORMS` map to one class). The gesture the dancer performs for the whole line, and
-what the detector in ``lmd_dataset.synth.gestures`` looks for (whole-body gestures move the legs
+what the detector in ``justlmd.lmd_dataset.synth.gestures`` looks for (whole-body gestures move the legs
 and the root too):
 
 =========  ====================================================  ==============================================
@@ -36,7 +36,7 @@ back       step back, upper body leaning back                     shoulders behi
 right      right arm extended out to the side, left arm down      right wrist far out, left wrist not
 =========  ====================================================  ==============================================
 
-Exact thresholds: ``lmd_dataset.synth.gestures``.
+Exact thresholds: ``justlmd.lmd_dataset.synth.gestures``.
 
 Lines without a keyword use filler vocabulary that shares no word form with the keywords or
 their synonyms (checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;

@@ -3,7 +3,7 @@
 A song is planned on a bar grid (4/4, constant tempo 80-160 BPM): a short silent lead-in, then
 sections (intro, verse, chorus, bridge, outro) that repeat. Each section type has one melody and
 one chord progression per song, so every chorus is musically the same phrase (the lyrics of the
-repeats vary; see ``lmd_dataset.synth.lyrics``). The arrangement is written with ``pretty_midi``:
+repeats vary; see ``justlmd.lmd_dataset.synth.lyrics``). The arrangement is written with ``pretty_midi``:
 drums on the General MIDI percussion channel (10), a bass line, chords or pads and a lead
 melody, in one of several grooves and instrument sets. It is rendered to WAV by the system
 ``fluidsynth`` command with the small General MIDI soundfont shipped inside ``pretty_midi``

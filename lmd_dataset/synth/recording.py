@@ -4,7 +4,7 @@
 estimates, all on the audio's clock in seconds:
 
 * **beats and downbeats** with the beat tracker of the music features
-  (:func:`lmd_dataset.music.estimate_beat_grid`, so the dancer moves on exactly the beats the
+  (:func:`justlmd.lmd_dataset.music.estimate_beat_grid`, so the dancer moves on exactly the beats the
   model's ``beat41`` features mark), 4/4 assumed; the grid starts at the first downbeat;
 * **sections** by novelty on a bar-synchronous self-similarity matrix of MFCC + chroma
   (checkerboard kernel of 4 bars, boundaries at novelty peaks at least 4 bars apart), each
@@ -14,7 +14,7 @@ estimates, all on the audio's clock in seconds:
 * **energy**: the loudness (RMS, dB) around each beat, mapped to 0..1 between the song's 5th
   and 95th percentiles.
 
-:func:`plan_from_recording` turns that into a :class:`~lmd_dataset.synth.music.SongPlan` with
+:func:`plan_from_recording` turns that into a :class:`~justlmd.lmd_dataset.synth.music.SongPlan` with
 ``source="recording"`` and the estimated ``beat_grid`` / ``energy``, which the lyric writer
 and the choreographer use like a MIDI plan. Recordings with no usable pulse (fewer than 16
 beats, or beat intervals too irregular) raise :class:`UnusableRecording` with the reason.

@@ -29,14 +29,14 @@ import numpy as np
 import pygltflib as gl
 import torch
 
-from lmd_dataset.io_utils import atomic_path
-from lmd_dataset.rotations import axis_angle_to_quaternion
-from lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from justlmd.lmd_dataset.io_utils import atomic_path
+from justlmd.lmd_dataset.rotations import axis_angle_to_quaternion
+from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
 
 from ._common import check_destination
 
 if TYPE_CHECKING:
-    from lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.motion import Motion
 
 __all__ = ["write_glb", "glb_node_count"]
 
@@ -190,7 +190,7 @@ def write_glb(
     gltf = gl.GLTF2()
     gltf.asset = gl.Asset(
         version="2.0",
-        generator="justlmd pipelines.export.gltf",
+        generator="justlmd justlmd.pipelines.export.gltf",
         extras={
             "units": "metres",
             "up": "+y",
