@@ -29,7 +29,7 @@ import os
 
 import numpy as np
 
-from lmd_dataset.music import _default_numba_cache
+from justlmd.lmd_dataset.music import _default_numba_cache
 
 # A writable cache keeps the compiled kernels across runs (first compile: a few seconds).
 os.environ.setdefault("NUMBA_CACHE_DIR", _default_numba_cache())
