@@ -155,7 +155,8 @@ def _cpu_seconds() -> float:
 
 def make_songs(root: Path, seconds: list[float], seed: int) -> list[dict]:
     """LMD-Synth songs (synthetic) of about ``seconds`` each; returns their facts and ground truth."""
-    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
     from justlmd.lmd_dataset.synth.generate import generate_song
 
     songs = []

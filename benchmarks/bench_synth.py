@@ -185,8 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     import soundfile as sf
 
     from justlmd.lmd_dataset import metrics
-    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull
     from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
     from justlmd.lmd_dataset.music import beat_frames
     from justlmd.lmd_dataset.synth import gestures
     from justlmd.lmd_dataset.synth.generate import GENERATOR_VERSION, generate_dataset, synthesize

@@ -5,10 +5,10 @@ a temporary folder and its ``clips`` windows are built once into a shared ``data
 the timed runs only read it. Then the same short run (``--steps`` optimiser steps of the bundled
 training config: same model, same global batch) is launched as separate commands:
 
-* ``1 proc x 1 thread``: ``OMP_NUM_THREADS=1 python -m justlmd.pipelines.training ...``
+* ``1 proc x 1 thread``: ``OMP_NUM_THREADS=1 python -m justlmd.pipelines.train_cli ...``
 * ``1 proc x 2 threads``: the same with ``OMP_NUM_THREADS=2`` (one process using both cores);
 * ``2 procs x 1 thread``: ``ACCELERATE_USE_CPU=true OMP_NUM_THREADS=1 torchrun --nproc_per_node 2
-  -m justlmd.pipelines.training ...`` (gloo DDP; each rank takes half of the global batch).
+  -m justlmd.pipelines.train_cli ...`` (gloo DDP; each rank takes half of the global batch).
 
 Throughput = global batch x steps / seconds, from the trainer's ``log.csv`` (``wall_seconds`` per
 step), skipping the first ``--skip`` steps (allocator and oneDNN warm-up); setup (data, MiniLM,
@@ -133,7 +133,14 @@ def run_variant(name: str, args, data: Path, cache: Path, work: Path, batch: int
         "HF_DATASETS_OFFLINE": "1",
         "PYTHONPATH": str(REPO),
     }
-    train = ["-m", "justlmd.pipelines.training", "--config", str(args.config), "--no-progress", "--no-export"]
+    train = [
+        "-m",
+        "justlmd.pipelines.train_cli",
+        "--config",
+        str(args.config),
+        "--no-progress",
+        "--no-export",
+    ]
     if v["procs"] == 1:
         cmd = [sys.executable, *train]
     else:

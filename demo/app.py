@@ -1,6 +1,7 @@
 """JustLMD Gradio demo (a Hugging Face Space entry): a song and its lyrics in, a 3D dance out.
 
-Run it with ``justlmd demo`` (or ``python demo/app.py``); tests build it with
+Run it with ``justlmd demo`` / ``python -m justlmd.demo.cli`` (options), or ``python demo/app.py``
+(the environment's defaults); tests build it with
 :func:`build_demo`. One request at a time goes through the model (``queue`` concurrency 1,
 bounded waiting line); every request writes into its own temporary folder:
 
@@ -39,11 +40,12 @@ from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING, Any  # noqa: E402
 
-# ``python demo/app.py`` from a checkout (or a Space holding the packages next to demo/): make the
-# project's packages importable without an install.
-for _root in (Path(__file__).resolve().parents[1], Path(__file__).resolve().parent):
-    if (_root / "lmd_dataset").is_dir() and str(_root) not in sys.path:
-        sys.path.insert(0, str(_root))
+# ``python demo/app.py`` from a checkout without an install: make ``justlmd`` importable (the
+# repository root holds ``justlmd/``). Installed, this file's grandparent is ``justlmd/`` itself
+# and nothing is added (its subpackages must not become top-level modules).
+_root = Path(__file__).resolve().parents[1]
+if (_root / "justlmd" / "__init__.py").is_file() and str(_root) not in sys.path:
+    sys.path.insert(0, str(_root))
 
 import gradio as gr  # noqa: E402
 import numpy as np  # noqa: E402
@@ -1137,19 +1139,13 @@ def launch_demo(
     demo.launch(server_name=host, server_port=port, share=share, **LAUNCH_KWARGS)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python demo/app.py [--host --port --share --model]`` (a Space runs this file)."""
-    import argparse
-
-    try:
-        from justlmd.demo.cli import add_arguments, run
-    except ImportError:  # a Space holding demo/'s files at its root
-        from cli import add_arguments, run  # type: ignore[no-redef]
-
-    parser = argparse.ArgumentParser(description="JustLMD Gradio demo")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python demo/app.py``: the demo with the defaults the environment gives ($JUSTLMD_MODEL,
+    # $GRADIO_SERVER_NAME, $GRADIO_SERVER_PORT). Options live in ``python -m justlmd.demo.cli``
+    # (``justlmd demo``), which imports this module; this one never imports it back.
+    if len(sys.argv) > 1:
+        sys.exit(
+            "demo/app.py takes no options (it reads $JUSTLMD_MODEL, $GRADIO_SERVER_NAME, "
+            "$GRADIO_SERVER_PORT); use `python -m justlmd.demo.cli --help` or `justlmd demo --help`"
+        )
+    launch_demo()

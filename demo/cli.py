@@ -1,13 +1,19 @@
 """``justlmd demo [--host 127.0.0.1] [--port 7860] [--share] [--model DIR]``: serve the web demo.
 
-The model is ``--model DIR``, else ``$JUSTLMD_MODEL``, else the bundled LMD-Synth model
-(``pipelines/pretrained/lmd-synth-tiny``). The server listens on 127.0.0.1 unless told otherwise.
+The same without the ``justlmd`` command: ``python -m justlmd.demo.cli [options]`` (:func:`main`;
+a Space's ``app.py`` calls it). The model is ``--model DIR``, else ``$JUSTLMD_MODEL``, else the
+bundled LMD-Synth model (``pipelines/pretrained/lmd-synth-tiny``). The server listens on
+``$GRADIO_SERVER_NAME`` / ``$GRADIO_SERVER_PORT`` when set, else 127.0.0.1:7860.
+
+This module imports :mod:`justlmd.demo.app` (and gradio) only when it runs; ``app`` never
+imports it back.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,10 +64,7 @@ def run(args: argparse.Namespace) -> int:
         from justlmd.pipelines._inputs import resolve_device
 
         resolve_device(args.device, "--device")
-    try:
-        from justlmd.demo.app import launch_demo
-    except ImportError:  # a Space holding demo/'s files at its root
-        from app import launch_demo  # type: ignore[no-redef]
+    from justlmd.demo.app import launch_demo
 
     launch_demo(
         model=args.model,
@@ -73,3 +76,20 @@ def run(args: argparse.Namespace) -> int:
         max_seconds=args.max_seconds,
     )
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m justlmd.demo.cli [--host --port --share --model ...]``; user errors (a bad
+    folder, a bad port) are one line on stderr and exit status 2, as with ``justlmd demo``."""
+    parser = argparse.ArgumentParser(prog="python -m justlmd.demo.cli", description="JustLMD Gradio demo")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, FileNotFoundError, NotADirectoryError, PermissionError) as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

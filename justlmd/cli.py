@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "add a new song from a video (or audio), an EasyMocap fit and an LRC",
     ),
     "train": (
-        "justlmd.pipelines.training",
+        "justlmd.pipelines.train_cli",
         "train the denoiser with accelerate and export a pipeline folder",
     ),
     "generate": ("justlmd.pipelines.generate_cli", "generate a dance for a song and its lyrics"),
@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "export a motion file to mp4, bvh, npz, EasyMocap json or glb",
     ),
     "demo": ("justlmd.demo.cli", "launch the Gradio web demo"),
+    "space": ("justlmd.demo.space", "assemble a Hugging Face Space folder for the demo"),
 }
 
 

@@ -394,8 +394,9 @@ def load_song(source: SongSource) -> LoadedSong:
         audio's end (the line is named), an undecodable audio file, or audio that ends before
         the motion does. Without audio only the motion and the lyrics are checked.
     """
-    from .easymocap import load_smplfull, smplfit_to_motion
+    from .easymocap import load_smplfull
     from .lyrics import read_lyrics
+    from .motion import smplfit_to_motion
 
     if source.audio is not None:
         sr, n_samples, channels = _audio_info(source)

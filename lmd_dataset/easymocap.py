@@ -3,6 +3,11 @@
 The release stores, per frame, SMPL ``poses`` (72, first 3 zero), global orientation ``Rh`` and
 translation ``Th`` in OpenCV camera space (x right, y down, z forward). The canonical JustLMD
 world is SMPL's y-up, metres, ground at y = 0 (see ``canonicalize``).
+
+This module works on arrays and sits below :mod:`justlmd.lmd_dataset.motion`: it never imports
+``Motion``. To get a ``Motion`` from a file use ``Motion.load("smplfull.json")`` or
+``justlmd.lmd_dataset.motion.smplfit_to_motion(load_smplfull(path))``; the writers take any
+object with ``poses``, ``trans``, ``betas`` and ``num_frames`` (a ``Motion``).
 """
 
 from __future__ import annotations
@@ -11,18 +16,30 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from .io_utils import atomic_path
-from .motion import Motion, smpl_to_joints
+from .kinematics import smpl_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .skeleton import FOOT_JOINTS, FPS, SMPL_PELVIS_REST
 
 # 180 degrees about x: camera (y down, z forward) <-> world (y up, z toward the camera).
 FLIP_X = np.diag([1.0, -1.0, -1.0])
 DEFAULT_K = [[864.0, 0.0, 640.0], [0.0, 864.0, 360.0], [0.0, 0.0, 1.0]]
+
+
+class MotionLike(Protocol):
+    """What the writers read from a motion (``justlmd.lmd_dataset.motion.Motion`` has it)."""
+
+    poses: np.ndarray  # (T, 72) axis-angle, canonical y-up world
+    trans: np.ndarray  # (T, 3) pelvis position, metres
+    betas: np.ndarray | None
+
+    @property
+    def num_frames(self) -> int: ...
 
 
 @dataclass
@@ -236,15 +253,8 @@ def canonicalize(
     return poses, trans, {"tilt_deg": tilt, "floor_shift": floor, "xz_shift": xz.tolist()}
 
 
-def smplfit_to_motion(fit: SmplFit) -> Motion:
-    """Camera-space fit -> canonical ``Motion`` (y-up, levelled, ground at 0, x/z centred)."""
-    poses, trans = camera_to_world(fit)
-    poses, trans, _ = canonicalize(poses, trans, fit.fps)
-    return Motion(poses=poses, trans=trans, fps=fit.fps, betas=fit.betas)
-
-
 def motion_to_smplfull(
-    motion: Motion,
+    motion: MotionLike,
     camera_distance: float = 2.5,
     camera_height: float = 1.0,
     tilt_deg: float = 0.0,
@@ -289,7 +299,7 @@ def motion_to_smplfull(
     return out
 
 
-def write_smplfull(path: str | Path, motion: Motion, **kwargs) -> Path:
+def write_smplfull(path: str | Path, motion: MotionLike, **kwargs) -> Path:
     """Write ``motion`` as an EasyMocap ``smplfull.json`` (atomic). kwargs: see ``motion_to_smplfull``."""
     path = Path(path)
     data = motion_to_smplfull(motion, **kwargs)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from .rotations import axis_angle_to_matrix
@@ -57,3 +58,16 @@ def forward_kinematics(
         pos.append(pos[p] + (glob[p] @ off.unsqueeze(-1)).squeeze(-1))
         glob.append(glob[p] @ local[..., j, :, :])
     return torch.stack(pos, -2)
+
+
+def smpl_to_joints(poses, trans):
+    """SMPL parameters (..., T, 72), (..., T, 3) -> joint positions (..., T, 24, 3).
+
+    numpy in, numpy out; a torch tensor in, a tensor out (differentiable).
+    """
+    was_np = not isinstance(poses, torch.Tensor)
+    p = torch.as_tensor(np.asarray(poses)) if was_np else poses
+    t = torch.as_tensor(np.asarray(trans)) if not isinstance(trans, torch.Tensor) else trans
+    mats = axis_angle_to_matrix(p.reshape(*p.shape[:-1], NUM_JOINTS, 3))
+    joints = forward_kinematics(mats, t.to(p.dtype))
+    return joints.detach().cpu().numpy() if was_np else joints

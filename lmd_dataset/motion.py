@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .easymocap import SmplFit, camera_to_world, canonicalize, load_smplfull
 from .io_utils import atomic_path
-from .kinematics import forward_kinematics
+from .kinematics import forward_kinematics, smpl_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
 from .skeleton import FOOT_JOINTS, FPS, NUM_JOINTS
 
@@ -105,14 +106,6 @@ def features_to_joints(features):
     _check_features(f)
     mats = rot6d_to_matrix(f[..., ROT_SLICE].reshape(*f.shape[:-1], NUM_JOINTS, 6))
     return _back(forward_kinematics(mats, f[..., ROOT_SLICE]), was_np)
-
-
-def smpl_to_joints(poses, trans):
-    """SMPL parameters (..., T, 72), (..., T, 3) -> joint positions (..., T, 24, 3)."""
-    p, was_np = _to_torch(poses)
-    t, _ = _to_torch(trans)
-    mats = axis_angle_to_matrix(p.reshape(*p.shape[:-1], NUM_JOINTS, 3))
-    return _back(forward_kinematics(mats, t.to(p.dtype)), was_np)
 
 
 def validate_smpl(poses, trans, source: str = "motion") -> None:
@@ -238,8 +231,6 @@ class Motion:
         if not path.is_file():
             raise FileNotFoundError(f"motion file not found: {path}")
         if path.suffix.lower() == ".json":
-            from .easymocap import load_smplfull, smplfit_to_motion
-
             return smplfit_to_motion(load_smplfull(path))
         if path.suffix.lower() != ".npz":
             raise ValueError(f"{path}: expected a .npz (AIST++ keys) or an EasyMocap .json motion file")
@@ -259,6 +250,14 @@ class Motion:
             betas = data["betas"] if "betas" in data else None
         validate_smpl(poses, trans, str(path))
         return cls(poses=poses, trans=trans, fps=fps, betas=betas)
+
+
+def smplfit_to_motion(fit: SmplFit) -> Motion:
+    """EasyMocap camera-space fit (:func:`justlmd.lmd_dataset.easymocap.load_smplfull`) ->
+    canonical ``Motion`` (y-up, levelled, ground at 0, x/z centred)."""
+    poses, trans = camera_to_world(fit)
+    poses, trans, _ = canonicalize(poses, trans, fit.fps)
+    return Motion(poses=poses, trans=trans, fps=fit.fps, betas=fit.betas)
 
 
 def read_npz_metadata(path: str | Path) -> dict:

@@ -357,7 +357,7 @@ def load_known_motion(motion, name: str = "motion") -> KnownMotion:
         fps, NaN / inf values (with the first bad frame), a wrong shape, a BVH with another
         skeleton, an unreadable file.
     """
-    from .pipeline_lmd import LMDPipelineOutput
+    from .outputs import LMDPipelineOutput
 
     if isinstance(motion, str | os.PathLike):
         return _from_path(Path(motion), name)

@@ -17,14 +17,12 @@ import numbers
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from diffusers import DiffusionPipeline
-from diffusers.utils import BaseOutput
 from diffusers.utils.torch_utils import randn_tensor
 
 # diffusers resolves a saved component's module ("justlmd.lmd_dataset.normalizer", "justlmd.models.denoiser" in
@@ -33,7 +31,7 @@ import justlmd.lmd_dataset.normalizer  # noqa: F401
 import justlmd.models.denoiser  # noqa: F401
 from justlmd.lmd_dataset.foot_lock import lock_features
 from justlmd.lmd_dataset.lyrics import LyricLine, lyrics_from_any
-from justlmd.lmd_dataset.motion import MOTION_DIM, Motion, decode_motion, features_to_joints
+from justlmd.lmd_dataset.motion import MOTION_DIM, decode_motion, features_to_joints
 from justlmd.lmd_dataset.music import (
     EXCERPT_CONTEXT_S,
     MUSIC_DIM,
@@ -58,6 +56,7 @@ from ._inputs import (
 )
 from ._inputs import warn as _warn
 from .editing import BORDER_FRAMES, border_fade, load_known_motion, resolve_mask, stitch_borders
+from .outputs import LMDPipelineOutput
 
 OUTPUT_TYPES = ("smpl", "np", "pt", "joints", "features")
 #: Module names of components in folders saved before the ``justlmd`` namespace.
@@ -70,40 +69,6 @@ PIPELINE_SHIM = (
     "from justlmd.pipelines.pipeline_lmd import LMDPipeline  # noqa: F401\n"
 )
 MIN_AUDIO_SECONDS = 1.0
-
-
-@dataclass
-class LMDPipelineOutput(BaseOutput):
-    """Generated dances (N = number of dances, T = frames at ``fps``).
-
-    Attributes:
-        poses: (N, T, 72) SMPL axis-angle, joint 0 = global orientation, y-up world.
-        trans: (N, T, 3) pelvis position, metres, ground at y = 0.
-        joints: (N, T, 24, 3) joint positions, metres.
-        features: (N, T, 151) motion features (de-normalised); after the foot lock when it is on
-            (``foot_lock=True`` and output_type other than "features": the locked leg rotations,
-            the predicted contacts), so the SMPL fields decode exactly these features.
-        fps: frames per second (30).
-        lyrics: the lyric lines used, times in seconds on the audio's clock.
-        start: audio time (s) of frame 0.
-    """
-
-    poses: np.ndarray | torch.Tensor | None
-    trans: np.ndarray | torch.Tensor | None
-    joints: np.ndarray | torch.Tensor | None
-    features: np.ndarray | torch.Tensor | None
-    fps: float
-    lyrics: list[LyricLine]
-    start: float = 0.0
-
-    def motion(self, index: int = 0) -> Motion:
-        """Dance ``index`` as a :class:`justlmd.lmd_dataset.motion.Motion` (for the exporters)."""
-        if self.poses is None or self.trans is None:
-            raise ValueError("this output holds no SMPL parameters (output_type 'joints' or 'features')")
-        p, t = self.poses[index], self.trans[index]
-        if isinstance(p, torch.Tensor):
-            p, t = p.cpu().numpy(), t.cpu().numpy()
-        return Motion(poses=p, trans=t, fps=self.fps)
 
 
 def window_starts(num_frames: int, window: int, hop: int) -> list[int]:

@@ -12,7 +12,6 @@ the same path as an uninterrupted one.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -791,42 +790,11 @@ def model_card(
 
 
 # ------------------------------------------------------------------------------------------ CLI
+# ``justlmd train`` / ``python -m justlmd.pipelines.train_cli`` (pipelines/train_cli.py): it picks
+# the Trainer or the DistillTrainer, so it sits above both modules.
 
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="YAML training config (default: %(default)s)")
-    p.add_argument("overrides", nargs="*", help="config overrides, e.g. max_steps=200 data.data_dir=DIR")
-    p.add_argument("--no-export", action="store_true", help="do not write the pipeline folder at the end")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
-def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, args.overrides)
-    if cfg.mode not in ("train", "distill"):
-        raise ValueError(f"mode must be 'train' or 'distill', got {cfg.mode!r}")
-    if cfg.mode == "distill":
-        from .distillation import DistillTrainer
-
-        trainer: Trainer = DistillTrainer(cfg, show_progress=not args.no_progress)
-    else:
-        trainer = Trainer(cfg, show_progress=not args.no_progress)
-    trainer.setup()
-    summary = trainer.train()
-    summary["command"] = " ".join(["justlmd train --config", str(args.config), *args.overrides])
-    if trainer.accelerator.is_main_process:
-        summary["final_validation"] = trainer.validate()
-        summary.update(trainer.sample_metrics())
-        if not args.no_export:
-            path = trainer.export(summary=summary)
-            summary["pipeline"] = str(path)
-        (Path(cfg.output_dir) / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-        print(json.dumps({k: v for k, v in summary.items() if k != "last"}, indent=2, default=str))
-    trainer.accelerator.wait_for_everyone()
-    trainer.accelerator.end_training()
-    return 0
-
-
-if __name__ == "__main__":  # torchrun / accelerate launch entry
-    parser = argparse.ArgumentParser(prog="python -m justlmd.pipelines.training")
-    add_arguments(parser)
-    raise SystemExit(run(parser.parse_args()))
+if __name__ == "__main__":
+    raise SystemExit(
+        "python -m justlmd.pipelines.training: the launch entry is now "
+        "`python -m justlmd.pipelines.train_cli` (torchrun / accelerate launch -m justlmd.pipelines.train_cli ...)"
+    )

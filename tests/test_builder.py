@@ -31,10 +31,10 @@ from justlmd.lmd_dataset.builder import (
     find_songs,
     is_validation_song,
 )
-from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion, write_smplfull
+from justlmd.lmd_dataset.easymocap import load_smplfull, write_smplfull
 from justlmd.lmd_dataset.hub_export import CITATION, FIELD_DOCS, export_to_hub_layout
 from justlmd.lmd_dataset.lyrics import LyricLine, LyricWord, parse_timestamp, read_lyrics, write_lrc
-from justlmd.lmd_dataset.motion import Motion
+from justlmd.lmd_dataset.motion import Motion, smplfit_to_motion
 from justlmd.lmd_dataset.music import load_audio, music_features
 
 FPS = 30

@@ -221,7 +221,7 @@ def test_bad_distillation_settings_are_named(tmp_path, synth_dir, teacher):
     with pytest.raises(ValueError, match="itself a distilled student"):
         _distill(tmp_path / "c", synth_dir, path).setup()
     with pytest.raises(ValueError, match="mode must be"):
-        from justlmd.pipelines.training import run
+        from justlmd.pipelines.train_cli import run
 
         class Args:
             config = None

@@ -284,7 +284,8 @@ def test_npz_round_trip_aist_keys(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_same_joints(tmp_path: Path) -> None:
-    from justlmd.lmd_dataset.easymocap import canonicalize, load_smplfull, smplfit_to_motion, write_smplfull
+    from justlmd.lmd_dataset.easymocap import canonicalize, load_smplfull, write_smplfull
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
 
     raw = make_dance(60, seed=2)
     poses, trans, _ = canonicalize(raw.poses, raw.trans)
@@ -298,7 +299,8 @@ def test_json_round_trip_same_joints(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_real_sample(tmp_path: Path, sample_motion_songs: list[Path]) -> None:
-    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion, write_smplfull
+    from justlmd.lmd_dataset.easymocap import load_smplfull, write_smplfull
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
 
     song = sample_motion_songs[0]
     src = next(iter(sorted(song.glob("**/smplfull.json"))))

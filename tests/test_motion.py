@@ -16,7 +16,6 @@ from justlmd.lmd_dataset.easymocap import (
     load_smplfull,
     motion_to_smplfull,
     parse_smplfull,
-    smplfit_to_motion,
     write_smplfull,
 )
 from justlmd.lmd_dataset.kinematics import forward_kinematics
@@ -28,6 +27,7 @@ from justlmd.lmd_dataset.motion import (
     features_to_joints,
     foot_contacts,
     smpl_to_joints,
+    smplfit_to_motion,
 )
 from justlmd.lmd_dataset.normalizer import MotionNormalizer
 from justlmd.lmd_dataset.skeleton import PARENTS, REST_OFFSETS, rest_joint_positions

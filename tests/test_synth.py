@@ -51,7 +51,8 @@ def _smpl_path(song: Path) -> Path:
 @pytest.fixture(scope="module")
 def songs(synth_set: Path) -> list[dict]:
     """Per song: its folder, synth.json, the motion read back from smplfull.json and its joints."""
-    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
 
     out = []
     for sj in _songs(synth_set):

@@ -83,7 +83,8 @@ def test_song_folder_from_a_recording(recording, tmp_path):
     info = sf.info(str(out / "audio.wav"))
     assert (info.samplerate, info.channels, info.subtype) == (18000, 2, "PCM_16")
     # The dance moves on the beats it was choreographed to.
-    from justlmd.lmd_dataset.easymocap import load_smplfull, smplfit_to_motion
+    from justlmd.lmd_dataset.easymocap import load_smplfull
+    from justlmd.lmd_dataset.motion import smplfit_to_motion
 
     joints = smplfit_to_motion(load_smplfull(out / "smplfull.json")).joints()
     beats = (np.asarray(truth["beats"]) - truth["t0"]) * 30.0

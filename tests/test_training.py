@@ -188,7 +188,7 @@ def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     ]  # fmt: skip
     env = {**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.training", "--config", "configs/lmd_synth_tiny.yaml",
+           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.train_cli", "--config", "configs/lmd_synth_tiny.yaml",
            "--no-progress", *overrides]  # fmt: skip
     proc = subprocess.run(
         cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1]

@@ -14,7 +14,7 @@ One song folder holds exactly what a release song folder holds, plus a ground-tr
   ``synthetic: true``, ``seed`` and generation details (``t0``, ``num_frames``, ``fps``, ...).
 
 The motion stored is already canonical (``justlmd.lmd_dataset.easymocap.canonicalize``), so reading the
-fit back (``smplfit_to_motion``) gives the generated motion to float32 precision.
+fit back (``motion.smplfit_to_motion``) gives the generated motion to float32 precision.
 
 A data set (:func:`generate_dataset`) puts train/validation songs in ``Songs_Synth/`` and a
 held-out test split in ``Songs_Test/`` (a fraction of the songs, 10 % by default; there, like in
