@@ -69,6 +69,8 @@ VIDEO_SIZE = (640, 480)
 LYRICS_TYPES = (".lrc", ".srt", ".txt", ".json")
 BODIES = {"mannequin": "mannequin", "stick figure": "stick"}
 DEFAULT_SCHEDULER = "model default"
+#: The sampler choice that runs the distilled few-step student instead of the diffusion model.
+FAST_SAMPLER = "fast: distilled student"
 #: The demo's edits of the current dance (the Edit part of the page).
 EDIT_MODES = (
     "Re-dance a time span",
@@ -125,6 +127,32 @@ def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
             "LMDPipeline.save_pretrained or justlmd train (justlmd demo --model DIR, or set JUSTLMD_MODEL)"
         )
     return path.resolve()
+
+
+def _fast_pipeline(
+    fast_model: LMDPipeline | str | os.PathLike | bool | None, model_path: Path | None, device: str | None
+) -> LMDPipeline | None:
+    """The distilled student the demo offers (see :func:`build_demo`'s ``fast_model``)."""
+    from justlmd.pipelines.generate_cli import DEFAULT_MODEL, fast_model_path
+    from justlmd.pipelines.pipeline_lmd import LMDPipeline
+
+    if fast_model is False:
+        return None
+    if isinstance(fast_model, LMDPipeline):
+        pipe = fast_model
+    elif fast_model is None or fast_model is True:
+        bundled = fast_model_path()
+        is_default = model_path is not None and Path(model_path).resolve() == DEFAULT_MODEL.resolve()
+        if bundled is None or not (is_default or fast_model is True):
+            return None
+        pipe = get_pipeline(bundled, device)
+    else:
+        pipe = get_pipeline(fast_model, device)
+    if not pipe.distillation:
+        raise ValueError(
+            f"{getattr(pipe, 'name_or_path', fast_model)}: not a distilled student (no distillation in its denoiser config)"
+        )
+    return pipe
 
 
 def _warm_up(pipe: LMDPipeline) -> None:
@@ -291,6 +319,8 @@ class DanceDemo:
         output_root: where the per-request folders go.
         model_name: shown in the page's footer.
         video_size: (width, height) of the video in pixels.
+        fast_pipe: a distilled few-step student of ``pipe`` (``pipe.distillation`` set), run
+            when the sampler is :data:`FAST_SAMPLER`; None: that choice is refused.
     """
 
     def __init__(
@@ -300,8 +330,15 @@ class DanceDemo:
         output_root: Path = OUTPUT_ROOT,
         model_name: str = "",
         video_size: tuple[int, int] = VIDEO_SIZE,
+        fast_pipe: LMDPipeline | None = None,
     ):
+        if fast_pipe is not None and not fast_pipe.distillation:
+            raise ValueError(
+                "fast_pipe must be a distilled student (its denoiser config has no 'distillation')"
+            )
         self.pipe = pipe
+        self.fast_pipe = fast_pipe
+        self.fast_model_name = str(getattr(fast_pipe, "name_or_path", "") or "distilled student")
         self.max_seconds = float(max_seconds)
         self.output_root = Path(output_root)
         self.model_name = model_name
@@ -508,8 +545,26 @@ class DanceDemo:
             )
         timings["read"] = time.perf_counter() - t
 
-        with self._lock:
-            self.pipe.scheduler = self._scheduler(scheduler)
+        fast = scheduler == FAST_SAMPLER
+        if fast and self.fast_pipe is None:
+            raise _user_error(
+                "This demo has no distilled student: choose another sampler.", title="Bad setting"
+            )
+        pipe = self.fast_pipe if fast else self.pipe
+        if fast:
+            # The student's own step count and folded guidance; the Steps and guidance fields
+            # belong to the diffusion model.
+            steps = int(pipe.distillation.get("num_inference_steps", 4))
+            sample_kw: dict = {"num_inference_steps": steps}
+        else:
+            sample_kw = {
+                "num_inference_steps": steps,
+                "guidance_scale": float(guidance),
+                "lyrics_guidance_scale": float(lyrics_guidance),
+            }
+        with _run_lock(pipe):
+            if not fast:
+                pipe.scheduler = self._scheduler(scheduler)
             t = time.perf_counter()
             step_ends: list[float] = []
 
@@ -522,14 +577,12 @@ class DanceDemo:
             try:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
-                    out = self.pipe(
+                    out = pipe(
                         {"array": y, "sampling_rate": sr, "path": _display_name(song)},
                         lines or None,
                         start=start,
                         duration=duration,
-                        num_inference_steps=steps,
-                        guidance_scale=float(guidance),
-                        lyrics_guidance_scale=float(lyrics_guidance),
+                        **sample_kw,
                         generator=torch.Generator().manual_seed(seed),
                         callback_on_step_end=on_step,
                         **edit_kw,
@@ -537,7 +590,8 @@ class DanceDemo:
             except ValueError as exc:
                 raise _user_error(_clean(str(exc), song), title="Cannot generate") from exc
             finally:
-                self.pipe.scheduler = self._model_scheduler
+                if not fast:
+                    pipe.scheduler = self._model_scheduler
             # What the pipeline warns about (silence, lyrics outside the excerpt) goes to the status.
             notes += [_clean(str(w.message), song) for w in caught if issubclass(w.category, LMDWarning)]
             t_end = time.perf_counter()
@@ -576,8 +630,10 @@ class DanceDemo:
         motion.save_npz(
             npz,
             metadata=npz_metadata(
-                out, written_by="justlmd demo", audio=_display_name(song), model=self.model_name,
-                seed=seed, steps=steps, guidance=float(guidance), lyrics_guidance=float(lyrics_guidance),
+                out, written_by="justlmd demo", audio=_display_name(song),
+                model=self.fast_model_name if fast else self.model_name, seed=seed, steps=steps,
+                guidance=float(pipe.distillation["guidance_scale"]) if fast else float(guidance),
+                lyrics_guidance=float(pipe.distillation["lyrics_guidance_scale"]) if fast else float(lyrics_guidance),
                 scheduler=scheduler or DEFAULT_SCHEDULER,
             ),
         )  # fmt: skip
@@ -900,6 +956,7 @@ def build_demo(
     output_root: Path = OUTPUT_ROOT,
     examples_dir: Path = EXAMPLES_DIR,
     video_size: tuple[int, int] = VIDEO_SIZE,
+    fast_model: LMDPipeline | str | os.PathLike | bool | None = None,
 ) -> gr.Blocks:
     """The demo as a ``gr.Blocks`` (queue set up; call ``.launch(**LAUNCH_KWARGS)``).
 
@@ -912,6 +969,9 @@ def build_demo(
         output_root: parent of the per-request output folders.
         examples_dir: folder with ``examples.json`` (see ``demo/make_examples.py``).
         video_size: (width, height) of the rendered video in pixels (even numbers).
+        fast_model: a distilled student (loaded, or its folder) offered as the sampler
+            :data:`FAST_SAMPLER` and selected by default; None: the bundled student when the
+            model is the bundled default model; False: none.
 
     The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
@@ -931,9 +991,11 @@ def build_demo(
         pipe, model_name, model_path = get_pipeline(path, device), path.name, path
     on_gpu = pipe.device.type == "cuda"
     cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
+    fast_pipe = _fast_pipeline(fast_model, model_path, device)
     runner = DanceDemo(
-        pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size
-    )
+        pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size,
+        fast_pipe=fast_pipe,
+    )  # fmt: skip
     examples = load_examples(examples_dir)
     keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
 
@@ -1001,7 +1063,17 @@ def build_demo(
                     with gr.Row():
                         seed = gr.Number(value=0, precision=0, label="Seed")
                         scheduler = gr.Dropdown(
-                            [DEFAULT_SCHEDULER, *SCHEDULERS], value=DEFAULT_SCHEDULER, label="Scheduler"
+                            ([FAST_SAMPLER] if fast_pipe is not None else [])
+                            + [DEFAULT_SCHEDULER, *SCHEDULERS],
+                            value=FAST_SAMPLER if fast_pipe is not None else DEFAULT_SCHEDULER,
+                            label="Sampler",
+                            info=(
+                                f"'{FAST_SAMPLER}': {fast_pipe.distillation['num_inference_steps']} steps, "
+                                "guidance built in (Steps and guidance above apply to the others)"
+                                if fast_pipe is not None
+                                else None
+                            ),
+                            elem_id="jl-sampler",
                         )
                     body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
                 button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
@@ -1127,6 +1199,7 @@ def launch_demo(
     device: str | None = None,
     queue_size: int = DEFAULT_QUEUE_SIZE,
     max_seconds: float | None = None,
+    fast_model: str | os.PathLike | bool | None = None,
 ) -> None:
     """Load the model, build the demo and serve it until interrupted (``justlmd demo``).
 
@@ -1135,7 +1208,9 @@ def launch_demo(
     """
     path = resolve_model_path(model)
     print(f"JustLMD demo: loading {path} ...", flush=True)
-    demo = build_demo(path, device=device, queue_size=queue_size, max_seconds=max_seconds)
+    demo = build_demo(
+        path, device=device, queue_size=queue_size, max_seconds=max_seconds, fast_model=fast_model
+    )
     demo.launch(server_name=host, server_port=port, share=share, **LAUNCH_KWARGS)
 
 

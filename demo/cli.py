@@ -38,6 +38,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="pipeline folder (default: $JUSTLMD_MODEL, else the bundled LMD-Synth model)",
     )
+    fast = parser.add_mutually_exclusive_group()
+    fast.add_argument(
+        "--fast-model",
+        default=None,
+        help="a distilled few-step student offered as the default sampler (default: the bundled "
+        "student, when the model is the bundled one)",
+    )
+    fast.add_argument(
+        "--no-fast-model", action="store_true", help="offer only the diffusion model's samplers"
+    )
     parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
     parser.add_argument(
         "--queue-size",
@@ -74,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         queue_size=args.queue_size,
         max_seconds=args.max_seconds,
+        fast_model=False if args.no_fast_model else args.fast_model,
     )
     return 0
 

@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "pretrained" / "lmd-synth-tiny"
+#: The bundled few-step student of DEFAULT_MODEL (``justlmd train`` mode distill; see its README).
+FAST_MODEL = Path(__file__).resolve().parent / "pretrained" / "lmd-synth-tiny-fast"
 
 
 def default_model_path() -> Path:
@@ -36,6 +38,11 @@ def default_model_path() -> Path:
             "LMDPipeline.save_pretrained or justlmd train)"
         )
     return DEFAULT_MODEL
+
+
+def fast_model_path() -> Path | None:
+    """The bundled distilled student of the default model, or None when it is not installed."""
+    return FAST_MODEL if (FAST_MODEL / "model_index.json").is_file() else None
 
 
 def npz_metadata(result, index: int = 0, **settings) -> dict:
@@ -58,16 +65,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output .npz (AIST++ keys smpl_poses, smpl_trans, fps)")
     p.add_argument("--model", default=None, help="pipeline folder (default: the bundled LMD-Synth model)")
     p.add_argument(
+        "--fast",
+        action="store_true",
+        help="use the bundled distilled student (few steps, guidance built in) instead of --model",
+    )
+    p.add_argument(
         "--start",
         type=float,
         default=None,
         help="audio time (s) of the first frame (default 0, or where the --from dance starts / ends with --continue)",
     )
     p.add_argument("--duration", type=float, default=None, help="seconds to generate (default: to the end)")
-    p.add_argument("--steps", type=int, default=50, help="inference steps (default: %(default)s)")
-    p.add_argument("--guidance", type=float, default=2.0, help="guidance scale (default: %(default)s)")
     p.add_argument(
-        "--lyrics-guidance", type=float, default=1.0, help="extra lyrics guidance (default: %(default)s)"
+        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
+    )
+    p.add_argument(
+        "--guidance",
+        type=float,
+        default=None,
+        help="guidance scale (default 2; a distilled model's is built in)",
+    )
+    p.add_argument(
+        "--lyrics-guidance",
+        type=float,
+        default=None,
+        help="extra lyrics guidance (default 1; built into a distilled model)",
     )
     p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
@@ -133,9 +155,11 @@ def run(args: argparse.Namespace) -> int:
         check_destination(out)
     except PermissionError as exc:
         raise PermissionError(f"--out: {exc}") from None
-    steps = check_whole("--steps", args.steps)
-    guidance = check_number("--guidance", args.guidance)
-    lyrics_guidance = check_number("--lyrics-guidance", args.lyrics_guidance)
+    steps = None if args.steps is None else check_whole("--steps", args.steps)
+    guidance = None if args.guidance is None else check_number("--guidance", args.guidance)
+    lyrics_guidance = (
+        None if args.lyrics_guidance is None else check_number("--lyrics-guidance", args.lyrics_guidance)
+    )
     num_dances = check_whole("--num-dances", getattr(args, "num_dances", 1))
     outs = (
         [out]
@@ -159,7 +183,16 @@ def run(args: argparse.Namespace) -> int:
 
         if args.scheduler.lower().strip() not in SCHEDULERS:
             raise ValueError(f"--scheduler {args.scheduler!r}: choose one of {', '.join(SCHEDULERS)}")
-    model = Path(args.model) if args.model else default_model_path()
+    if getattr(args, "fast", False):
+        if args.model:
+            raise ValueError(
+                "--fast picks the bundled distilled student: leave out --model (or pass the student as --model)"
+            )
+        if fast_model_path() is None:
+            raise FileNotFoundError(f"--fast: the bundled distilled student is missing at {FAST_MODEL}")
+        model = FAST_MODEL
+    else:
+        model = Path(args.model) if args.model else default_model_path()
     if not (model / "model_index.json").is_file():
         # diffusers would raise an OSError (a traceback) or try the hub for a missing folder.
         raise FileNotFoundError(
@@ -215,6 +248,13 @@ def run(args: argparse.Namespace) -> int:
         **_edit_kwargs(edit),
     )
     seconds = time.time() - t0
+    # What was actually run: the model's own step count and (for a student) its folded guidance.
+    d = pipe.distillation or {}
+    steps = steps if steps is not None else int(d.get("num_inference_steps", 50))
+    guidance = float(d["guidance_scale"]) if d else (2.0 if guidance is None else guidance)
+    lyrics_guidance = (
+        float(d["lyrics_guidance_scale"]) if d else (1.0 if lyrics_guidance is None else lyrics_guidance)
+    )
     edit_info = {}
     if edit:
         edit_info = {"edit": edit["kind"], "from": str(args.from_motion)}

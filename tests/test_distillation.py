@@ -230,3 +230,39 @@ def test_bad_distillation_settings_are_named(tmp_path, synth_dir, teacher):
             no_export = True
 
         run(Args())
+
+
+@pytest.fixture(scope="module")
+def student_dir(tmp_path_factory, synth_dir, teacher) -> Path:
+    root = tmp_path_factory.mktemp("student")
+    trainer = _distill(root / "run", synth_dir, teacher, max_steps=1)
+    trainer.setup()
+    return trainer.export(summary=trainer.train())
+
+
+def test_demo_offers_the_student_as_its_default_sampler(tmp_path, synth_dir, teacher, student_dir):
+    gr = pytest.importorskip("gradio")
+    from justlmd.demo import app
+    from justlmd.lmd_dataset.motion import read_npz_metadata
+    from justlmd.pipelines import LMDPipeline
+
+    demo = app.build_demo(teacher, fast_model=student_dir, output_root=tmp_path / "out", video_size=(96, 72))
+    runner = demo.runner
+    assert runner.fast_pipe is not None and runner.fast_pipe.distillation["method"] == "consistency"
+    sampler = next(c for c in demo.config["components"] if c.get("props", {}).get("elem_id") == "jl-sampler")
+    assert sampler["props"]["value"] == app.FAST_SAMPLER
+    song = next((synth_dir / "Songs_Synth").iterdir())
+    res = runner.generate(
+        str(song / "audio.wav"), None, None, start=4.0, duration=2.0, steps=50, scheduler=app.FAST_SAMPLER,
+        body="stick figure",
+    )  # fmt: skip
+    meta = read_npz_metadata(res.npz)
+    # The student's own 4 steps and folded guidance, whatever the Steps field says.
+    assert meta["steps"] == 4 and meta["guidance"] == 2.0 and meta["lyrics_guidance"] == 1.0
+    assert "student" in meta["model"] or str(student_dir.name) in meta["model"]
+    # Without a student the choice is refused with a message; a non-distilled "student" is an error.
+    plain = app.DanceDemo(LMDPipeline.from_pretrained(str(teacher)), output_root=tmp_path / "o2")
+    with pytest.raises(gr.Error, match="no distilled student"):
+        plain.generate(str(song / "audio.wav"), duration=2.0, scheduler=app.FAST_SAMPLER)
+    with pytest.raises(ValueError, match="distilled student"):
+        app.DanceDemo(plain.pipe, fast_pipe=plain.pipe)
