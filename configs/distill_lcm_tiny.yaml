@@ -6,10 +6,10 @@
 mode: distill
 output_dir: runs/distill-lcm-tiny
 seed: 0
-max_steps: 3000
-time_limit_minutes: 75
+max_steps: 4000
+time_limit_minutes: 55
 batch_size: 32
-learning_rate: 5.0e-5
+learning_rate: 1.0e-4
 weight_decay: 0.0
 warmup_steps: 100
 ema_decay: 0.999

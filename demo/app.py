@@ -349,9 +349,9 @@ class DanceDemo:
 
     # ---------------------------------------------------------------------------- inputs
 
-    def _read_song(self, song: str | None) -> tuple[np.ndarray, np.ndarray, int]:
-        """(mono samples for the model, all channels (C, N) for the video, sample rate)."""
-        from justlmd.lmd_dataset.music import load_audio
+    def _song_length(self, song: str | None) -> tuple[Path, float]:
+        """The upload's path and length in seconds (from its header where the format has one)."""
+        from justlmd.lmd_dataset.music import audio_duration
 
         if song is None or (isinstance(song, str) and not song.strip()):
             raise _user_error(
@@ -362,16 +362,35 @@ class DanceDemo:
         if not path.is_file():
             raise _user_error(f"The song file {path.name} was not found (upload it again).", title="No audio")
         try:
-            channels, sr = load_audio(path, mono=False)
+            return path, float(audio_duration(path))
         except Exception as exc:  # any decoder failure is the same thing to a user
-            raise _user_error(
-                f"Could not read the song {path.name}: {_clean(str(exc), path)}. "
-                f"Use a wav, mp3, ogg or flac file.",
-                title="Unreadable audio",
-            ) from exc
+            raise self._unreadable(path, exc) from exc
+
+    @staticmethod
+    def _unreadable(path: Path, exc: Exception) -> Exception:
+        return _user_error(
+            f"Could not read the song {path.name}: {_clean(str(exc), path)}. Use a wav, mp3, ogg or flac file.",
+            title="Unreadable audio",
+        )
+
+    def _read_span(
+        self, path: Path, start: float, duration: float
+    ) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """``(mono, channels (C, N), sr, offset)`` of the excerpt plus the music features' context
+        on each side, ``offset`` = song time (s) of its first sample. Only that span is decoded
+        where the container seeks (wav, flac, ogg), so a long upload costs what the excerpt does."""
+        from justlmd.lmd_dataset.music import EXCERPT_CONTEXT_S, load_audio_span
+
+        try:
+            channels, sr, offset, _ = load_audio_span(
+                path, max(0.0, start - EXCERPT_CONTEXT_S), start + duration + EXCERPT_CONTEXT_S, mono=False
+            )
+        except Exception as exc:
+            raise self._unreadable(path, exc) from exc
+        channels = np.atleast_2d(channels)
         # The same mix as load_audio(mono=True); the video keeps the song's channels (stereo).
         y = np.ascontiguousarray(channels.mean(axis=0), dtype=np.float32)
-        return y, channels, sr
+        return y, channels, sr, float(offset)
 
     def _read_lyrics(
         self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
@@ -526,12 +545,12 @@ class DanceDemo:
         notes: list[str] = []
         report(0.0, "Reading the song")
         t = time.perf_counter()
-        y, channels, sr = self._read_song(song)
-        audio_seconds = y.shape[-1] / sr
+        song_path, audio_seconds = self._song_length(song)
         edit_kw: dict = {}
         if edit is not None:
             start, duration, edit_kw = self._edit_request(edit, audio_seconds, notes)
         start, duration = self._excerpt(audio_seconds, start, duration, notes)
+        y, channels, sr, offset = self._read_span(song_path, start, duration)
         lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
         steps = _whole(steps, "Steps", 1, MAX_STEPS)
         seed = 0 if seed is None else _whole(seed, "Seed", -(2**63), 2**63 - 1)
@@ -578,7 +597,7 @@ class DanceDemo:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     out = pipe(
-                        {"array": y, "sampling_rate": sr, "path": _display_name(song)},
+                        str(song_path),  # the pipeline decodes just the span it needs too
                         lines or None,
                         start=start,
                         duration=duration,
@@ -617,7 +636,7 @@ class DanceDemo:
         report(0.67, f"Rendering the video: frame 0/{frames}")
         t = time.perf_counter()
         video = render_video(
-            folder / f"{stem}.mp4", motion, audio=(channels, sr), lyrics=used, audio_offset=start,
+            folder / f"{stem}.mp4", motion, audio=(channels, sr), lyrics=used, audio_offset=start - offset,
             width=self.video_size[0], height=self.video_size[1], style=body_style, progress=on_frame,
         )  # fmt: skip
         timings["video"] = time.perf_counter() - t
@@ -641,10 +660,12 @@ class DanceDemo:
 
         report(0.97, "Drawing the timeline")
         t = time.perf_counter()
-        beats = beat_frames(y, sr).astype(np.float64) / FPS
+        # On the decoded span (song time = span time + offset): the plot shows the excerpt only.
+        beats = beat_frames(y, sr).astype(np.float64) / FPS + offset
         plot = timeline_plot(
-            folder / "timeline.png", y, sr, start, motion.num_frames / FPS, beats, used, motion.joints()
-        )
+            folder / "timeline.png", y, sr, start, motion.num_frames / FPS, beats, used, motion.joints(),
+            audio_offset=offset,
+        )  # fmt: skip
         timings["plot"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t_all
         report(1.0, "Done")
@@ -828,10 +849,12 @@ def timeline_plot(
     lines: list[LyricLine],
     joints: np.ndarray | None = None,
     fps: float = 30.0,
+    audio_offset: float = 0.0,
 ) -> Path:
     """A PNG of the excerpt ``[start, start + duration)`` (song time, seconds): lyric lines as
     labelled bars on top; below, the music's loudness, its beats (``beats``, seconds) and the
-    dancer's mean joint speed (``joints`` (T, 24, 3) metres at ``fps``), each scaled to [0, 1]."""
+    dancer's mean joint speed (``joints`` (T, 24, 3) metres at ``fps``), each scaled to [0, 1].
+    ``audio`` may be a span of the song starting at song time ``audio_offset`` (seconds)."""
     from matplotlib.figure import Figure  # no pyplot: thread-safe, no GUI backend
 
     end = start + duration
@@ -855,7 +878,7 @@ def timeline_plot(
     # Loudness: RMS in 1/fps windows, normalised.
     mono = audio if audio.ndim == 1 else audio.mean(axis=0)
     hop = max(1, int(round(sr / fps)))
-    a0, a1 = int(start * sr), int(end * sr)
+    a0, a1 = max(0, int((start - audio_offset) * sr)), max(0, int((end - audio_offset) * sr))
     seg = mono[a0:a1]
     n = len(seg) // hop
     if n > 0:

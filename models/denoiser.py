@@ -355,9 +355,10 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
             Configs saved before recipes existed load as ``"edge35"``.
         distillation: None for a diffusion model (the teacher). For a few-step student distilled
             from one (``justlmd.pipelines.distillation``): ``{"method", "guidance_scale",
-            "lyrics_guidance_scale", "num_inference_steps", "teacher"}`` -- the guidance weights
-            folded into its weights (one forward pass per step instead of up to three) and the
-            step count it was trained for. The pipeline reads it for its defaults.
+            "lyrics_guidance_scale", "num_inference_steps", "teacher"}`` and optionally ``"eta"``
+            -- the guidance weights folded into its weights (one forward pass per step instead of
+            up to three), the step count it was trained for and its DDIM eta. The pipeline reads
+            it for its defaults.
     """
 
     _supports_gradient_checkpointing = True

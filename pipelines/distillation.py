@@ -125,6 +125,7 @@ class DistillTrainer(Trainer):
                 "lyrics_guidance_scale": float(dc.lyrics_guidance_scale),
                 "num_inference_steps": int(dc.num_inference_steps),
                 "teacher": str(dc.teacher),
+                **({} if dc.eta is None else {"eta": float(dc.eta)}),
             }
         )
         self.model = student

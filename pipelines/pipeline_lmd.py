@@ -384,7 +384,7 @@ class LMDPipeline(DiffusionPipeline):
         lyrics_guidance_scale: float | None = None,
         num_dances_per_prompt: int = 1,
         generator: torch.Generator | list[torch.Generator] | None = None,
-        eta: float = 1.0,
+        eta: float | None = None,
         output_type: str = "smpl",
         return_dict: bool = True,
         window_batch_size: int = 16,
@@ -415,7 +415,8 @@ class LMDPipeline(DiffusionPipeline):
             lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none; default 1).
             num_dances_per_prompt: N dances for the same inputs.
             generator: torch generator(s) for reproducibility.
-            eta: DDIM stochasticity (1 as in EDGE); ignored by other schedulers.
+            eta: DDIM stochasticity (default 1 as in EDGE, or a distilled student's own, e.g. 0.5
+                for the bundled fast student); ignored by other schedulers.
             output_type: "smpl"/"np" (numpy), "pt" (torch), "joints" or "features" (only that).
             return_dict: return an :class:`LMDPipelineOutput` (else a tuple of its fields).
             window_batch_size: windows per forward pass (memory bound).
@@ -470,6 +471,8 @@ class LMDPipeline(DiffusionPipeline):
         )
         num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
         window_batch_size = check_whole("window_batch_size", window_batch_size)
+        if eta is None:
+            eta = float((self.distillation or {}).get("eta", 1.0))
         eta = check_number("eta", eta, minimum=0.0)
         start = check_number("start", start, unit=" of seconds")
         if duration is not None:

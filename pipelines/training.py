@@ -64,6 +64,7 @@ class DistillConfig:
     guidance_scale: float = 2.0  # the teacher's guidance folded into the student
     lyrics_guidance_scale: float = 1.0
     num_inference_steps: int = 4  # the student's default step count
+    eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
     original_steps: int = 50  # teacher DDIM grid (trailing: 999, 979, ..., 19)
     target_ema_decay: float = 0.95  # consistency target network
 

@@ -266,3 +266,35 @@ def test_demo_offers_the_student_as_its_default_sampler(tmp_path, synth_dir, tea
         plain.generate(str(song / "audio.wav"), duration=2.0, scheduler=app.FAST_SAMPLER)
     with pytest.raises(ValueError, match="distilled student"):
         app.DanceDemo(plain.pipe, fast_pipe=plain.pipe)
+
+
+def test_the_bundled_fast_student_runs_one_row_per_window_and_step():
+    from diffusers import DDIMScheduler
+
+    from justlmd.pipelines.generate_cli import DEFAULT_MODEL, fast_model_path
+    from justlmd.pipelines.pipeline_lmd import load_pipeline
+
+    path = fast_model_path()
+    assert path is not None, "pipelines/pretrained/lmd-synth-tiny-fast is part of the package"
+    pipe = load_pipeline(path)
+    teacher = load_pipeline(DEFAULT_MODEL)
+    d = pipe.distillation
+    assert d["method"] == "guidance" and d["num_inference_steps"] == 4
+    assert isinstance(pipe.scheduler, DDIMScheduler)
+    # The teacher's inputs exactly: same music recipe and normalisers.
+    assert pipe.music_recipe == teacher.music_recipe
+    torch.testing.assert_close(pipe.normalizer.data_max, teacher.normalizer.data_max)
+    card = (path / "README.md").read_text()
+    assert "SYNTHETIC" in card and "distilled" in card.lower()
+    rows: list[int] = []
+    pipe.denoiser.register_forward_pre_hook(
+        lambda m, args, kw: rows.append(int(args[0].shape[0])), with_kwargs=True
+    )
+    sr = 22050
+    t = np.arange(3 * sr) / sr
+    clicks = (np.sin(2 * np.pi * 440 * t) * (np.mod(t, 0.5) < 0.05)).astype(np.float32)
+    out = pipe(
+        clicks, [("wave your hand", 0.5, 2.5)], sampling_rate=sr, generator=torch.Generator().manual_seed(0)
+    )
+    assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
+    assert rows == [1, 1, 1, 1]
