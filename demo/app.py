@@ -570,17 +570,12 @@ class DanceDemo:
                 "This demo has no distilled student: choose another sampler.", title="Bad setting"
             )
         pipe = self.fast_pipe if fast else self.pipe
-        if fast:
-            # The student's own step count and folded guidance; the Steps and guidance fields
-            # belong to the diffusion model.
-            steps = int(pipe.distillation.get("num_inference_steps", 4))
-            sample_kw: dict = {"num_inference_steps": steps}
-        else:
-            sample_kw = {
-                "num_inference_steps": steps,
-                "guidance_scale": float(guidance),
-                "lyrics_guidance_scale": float(lyrics_guidance),
-            }
+        # The student runs its own steps and folded guidance: the Steps and guidance fields
+        # belong to the diffusion model.
+        sample_kw = (
+            pipe.sampler_settings() if fast else pipe.sampler_settings(steps, guidance, lyrics_guidance)
+        )
+        steps = sample_kw["num_inference_steps"]
         with _run_lock(pipe):
             if not fast:
                 pipe.scheduler = self._scheduler(scheduler)
@@ -651,8 +646,7 @@ class DanceDemo:
             metadata=npz_metadata(
                 out, written_by="justlmd demo", audio=_display_name(song),
                 model=self.fast_model_name if fast else self.model_name, seed=seed, steps=steps,
-                guidance=float(pipe.distillation["guidance_scale"]) if fast else float(guidance),
-                lyrics_guidance=float(pipe.distillation["lyrics_guidance_scale"]) if fast else float(lyrics_guidance),
+                guidance=sample_kw["guidance_scale"], lyrics_guidance=sample_kw["lyrics_guidance_scale"],
                 scheduler=scheduler or DEFAULT_SCHEDULER,
             ),
         )  # fmt: skip

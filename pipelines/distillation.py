@@ -151,15 +151,7 @@ class DistillTrainer(Trainer):
         return c_skip.view(-1, 1, 1), c_out.view(-1, 1, 1)
 
     def _student(self, model, x_t, t, batch, drop_m, drop_l) -> torch.Tensor:
-        out = model(
-            x_t,
-            t,
-            music=batch["music"],
-            lyrics=batch["lyrics"],
-            lyrics_active=batch["active"],
-            drop_music=drop_m,
-            drop_lyrics=drop_l,
-        ).sample.float()
+        out = self._forward(model, x_t, t, batch, drop_m, drop_l)
         if self.cfg.distill.method != "consistency":
             return out
         c_skip, c_out = self._boundary(t)
@@ -172,13 +164,7 @@ class DistillTrainer(Trainer):
         dc = self.cfg.distill
         x0 = batch["x0"]
         b, dev = x0.shape[0], x0.device
-        if train:
-            drop_m = (torch.rand(b, generator=gen) < self.cfg.drop_music_prob).to(dev)
-            drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(dev)
-        else:
-            drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=dev)
-        if "has_music" in batch:  # windows of songs without audio: always the null music condition
-            drop_m = drop_m | ~batch["has_music"]
+        drop_m, drop_l = self._drop_masks(batch, gen, train)
         noise = torch.randn(x0.shape, generator=gen).to(dev)
         abar = self.scheduler.alphas_cumprod.to(dev, torch.float32)
         if dc.method == "consistency":

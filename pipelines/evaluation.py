@@ -130,6 +130,8 @@ def evaluate(
     gt_joints = []
     for song in songs:
         gt_joints.append(smpl_to_joints(song["poses"].astype(np.float64), song["trans"].astype(np.float64)))
+    # What the model samples with (its own defaults; a student's folded guidance), resolved once.
+    run = pipe.sampler_settings(num_inference_steps, guidance_scale, lyrics_guidance_scale)
     for i, song in enumerate(tqdm(songs, desc=f"evaluate {split}", disable=not show_progress)):
         fps = 30.0
         n = gt_joints[i].shape[0]
@@ -143,18 +145,11 @@ def evaluate(
             sampling_rate=sr,
             start=song["motion_offset"],
             duration=duration,
-            num_inference_steps=num_inference_steps,
-            guidance_scale=guidance_scale,
+            **run,
             output_type="joints",
         )
         t0 = time.time()
-        full = pipe(
-            y,
-            lines,
-            lyrics_guidance_scale=lyrics_guidance_scale,
-            generator=torch.Generator().manual_seed(seed + i),
-            **kw,
-        ).joints[0]
+        full = pipe(y, lines, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
         gen_seconds += time.time() - t0
         # No lyrics: the full and music-only guidance rows coincide, so g_l has no effect here.
         music_only = pipe(y, None, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
@@ -210,11 +205,8 @@ def evaluate(
         "segments": len(real),
         "synthetic": synthetic,
         "settings": {
-            "num_inference_steps": num_inference_steps
-            or (getattr(pipe, "distillation", None) or {}).get("num_inference_steps", 50),
-            "guidance_scale": guidance_scale,
-            "lyrics_guidance_scale": lyrics_guidance_scale,
-            "distillation": getattr(pipe, "distillation", None),
+            **run,
+            "distillation": pipe.distillation,
             "seed": seed,
             "max_seconds": max_seconds,
             "faithful": faithful,

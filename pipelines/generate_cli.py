@@ -233,28 +233,27 @@ def run(args: argparse.Namespace) -> int:
             if k in cfg
         }
         pipe.scheduler = make_scheduler(args.scheduler, **schedule)
+    # What this model runs with (its own steps and, for a student, its folded guidance; other
+    # guidance for a student warns here, once), recorded in the npz as such.
+    run = pipe.sampler_settings(steps, guidance, lyrics_guidance)
+    steps, guidance, lyrics_guidance = (
+        run["num_inference_steps"],
+        run["guidance_scale"],
+        run["lyrics_guidance_scale"],
+    )
     t0 = time.time()
     result = pipe(
         args.song,
         args.lyrics,
         start=start,
         duration=duration,
-        num_inference_steps=steps,
-        guidance_scale=guidance,
-        lyrics_guidance_scale=lyrics_guidance,
+        **run,
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
         num_dances_per_prompt=num_dances,
         **_edit_kwargs(edit),
     )
     seconds = time.time() - t0
-    # What was actually run: the model's own step count and (for a student) its folded guidance.
-    d = pipe.distillation or {}
-    steps = steps if steps is not None else int(d.get("num_inference_steps", 50))
-    guidance = float(d["guidance_scale"]) if d else (2.0 if guidance is None else guidance)
-    lyrics_guidance = (
-        float(d["lyrics_guidance_scale"]) if d else (1.0 if lyrics_guidance is None else lyrics_guidance)
-    )
     edit_info = {}
     if edit:
         edit_info = {"edit": edit["kind"], "from": str(args.from_motion)}

@@ -466,14 +466,16 @@ class LMDPipeline(DiffusionPipeline):
             raise ValueError(f"output_type must be one of {OUTPUT_TYPES}, got {output_type!r}")
         # Every number is checked before any work: a NaN guidance would otherwise run the whole
         # sampling and return NaN motion.
-        num_inference_steps, guidance_scale, lyrics_guidance_scale = self._sampler_settings(
-            num_inference_steps, guidance_scale, lyrics_guidance_scale
+        settings = self.sampler_settings(num_inference_steps, guidance_scale, lyrics_guidance_scale, eta)
+        num_inference_steps, eta = settings["num_inference_steps"], settings["eta"]
+        # A student's guidance is in its weights: its forward pass runs unguided (one row).
+        guidance_scale, lyrics_guidance_scale = (
+            (1.0, 0.0)
+            if self.distillation
+            else (settings["guidance_scale"], settings["lyrics_guidance_scale"])
         )
         num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
         window_batch_size = check_whole("window_batch_size", window_batch_size)
-        if eta is None:
-            eta = float((self.distillation or {}).get("eta", 1.0))
-        eta = check_number("eta", eta, minimum=0.0)
         start = check_number("start", start, unit=" of seconds")
         if duration is not None:
             if isinstance(duration, numbers.Real) and not math.isfinite(duration):
@@ -646,19 +648,38 @@ class LMDPipeline(DiffusionPipeline):
         d = getattr(self.denoiser.config, "distillation", None)
         return dict(d) if d else None
 
-    def _sampler_settings(self, steps, g, g_l) -> tuple[int, float, float]:
-        """Checked ``(steps, g, g_l)`` to sample with: defaults filled in; for a distilled student
-        the guidance is already in its weights, so the forward pass runs unguided (g=1, g_l=0)."""
-        d = self.distillation
+    def sampler_settings(
+        self,
+        num_inference_steps: int | None = None,
+        guidance_scale: float | None = None,
+        lyrics_guidance_scale: float | None = None,
+        eta: float | None = None,
+    ) -> dict[str, Any]:
+        """What a call with these arguments samples with (None = this model's default): checked
+        ``num_inference_steps``, ``guidance_scale``, ``lyrics_guidance_scale`` (for a distilled
+        student the weights folded into it: other values warn and are ignored) and ``eta``.
+        A diffusion model's defaults are 50 / 2 / 1 / 1; a student's come from :attr:`distillation`.
+        """
+        d = self.distillation or {}
+        steps = num_inference_steps
         if steps is None:
             steps = int(d.get("num_inference_steps", 4)) if d else 50
         steps = check_whole("num_inference_steps", steps)
-        if g is not None:
-            g = check_number("guidance_scale", g)
-        if g_l is not None:
-            g_l = check_number("lyrics_guidance_scale", g_l)
+        g = None if guidance_scale is None else check_number("guidance_scale", guidance_scale)
+        g_l = (
+            None
+            if lyrics_guidance_scale is None
+            else check_number("lyrics_guidance_scale", lyrics_guidance_scale)
+        )
+        eta = check_number("eta", float(d.get("eta", 1.0)) if eta is None else eta, minimum=0.0)
         if not d:
-            return steps, 2.0 if g is None else g, 1.0 if g_l is None else g_l
+            g, g_l = (2.0 if g is None else g), (1.0 if g_l is None else g_l)
+            return {
+                "num_inference_steps": steps,
+                "guidance_scale": g,
+                "lyrics_guidance_scale": g_l,
+                "eta": eta,
+            }
         folded = (float(d.get("guidance_scale", 1.0)), float(d.get("lyrics_guidance_scale", 0.0)))
         for name, given, own in (("guidance_scale", g, folded[0]), ("lyrics_guidance_scale", g_l, folded[1])):
             if given is not None and abs(given - own) > 1e-9:
@@ -667,7 +688,12 @@ class LMDPipeline(DiffusionPipeline):
                     f"{folded[0]:g} / lyrics guidance {folded[1]:g} folded into its weights; use the "
                     "teacher pipeline for other guidance settings"
                 )
-        return steps, 1.0, 0.0
+        return {
+            "num_inference_steps": steps,
+            "guidance_scale": folded[0],
+            "lyrics_guidance_scale": folded[1],
+            "eta": eta,
+        }
 
     def _denoise(
         self,

@@ -456,14 +456,29 @@ class Trainer:
         t = torch.randint(0, self.scheduler.config.num_train_timesteps, (b,), generator=gen).to(x0.device)
         noise = torch.randn(x0.shape, generator=gen).to(x0.device)
         x_t = add_noise(self.scheduler, x0, noise, t)
+        drop_m, drop_l = self._drop_masks(batch, gen, train)
+        pred = self._forward(self.model, x_t, t, batch, drop_m, drop_l)
+        return diffusion_losses(pred, x0, self.normalizer, weights=self.cfg.loss_weights)
+
+    def _drop_masks(
+        self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(drop_music, drop_lyrics)`` ``(B,)`` bool: condition dropout when training (none when
+        validating); windows without audio always take the learned null-music condition."""
+        b, dev = batch["x0"].shape[0], batch["x0"].device
         if train:
-            drop_m = (torch.rand(b, generator=gen) < self.cfg.drop_music_prob).to(x0.device)
-            drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(x0.device)
+            drop_m = (torch.rand(b, generator=gen) < self.cfg.drop_music_prob).to(dev)
+            drop_l = (torch.rand(b, generator=gen) < self.cfg.drop_lyrics_prob).to(dev)
         else:
-            drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=x0.device)
-        if "has_music" in batch:  # windows without audio: always the learned null-music condition
+            drop_m = drop_l = torch.zeros(b, dtype=torch.bool, device=dev)
+        if "has_music" in batch:
             drop_m = drop_m | ~batch["has_music"]
-        pred = self.model(
+        return drop_m, drop_l
+
+    @staticmethod
+    def _forward(model, x_t, t, batch: dict[str, torch.Tensor], drop_m, drop_l) -> torch.Tensor:
+        """The denoiser's float32 x0 prediction for a batch of :meth:`_tensors` under the drops."""
+        return model(
             x_t,
             t,
             music=batch["music"],
@@ -471,8 +486,7 @@ class Trainer:
             lyrics_active=batch["active"],
             drop_music=drop_m,
             drop_lyrics=drop_l,
-        ).sample
-        return diffusion_losses(pred.float(), x0, self.normalizer, weights=self.cfg.loss_weights)
+        ).sample.float()
 
     # -------------------------------------------------------------- validation
     @torch.no_grad()

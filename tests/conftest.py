@@ -33,3 +33,13 @@ def sample_motion_songs(sample_dir: Path) -> list[Path]:
     if not songs:
         pytest.skip("no smplfull.json in the sample")
     return songs
+
+
+@pytest.fixture(scope="session")
+def synth_dir(tmp_path_factory) -> Path:
+    """Three 30 s LMD-Synth songs (synthetic, seed 11), made once per test session; read only."""
+    from justlmd.lmd_dataset.synth.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
+    generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
+    return out

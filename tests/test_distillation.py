@@ -3,7 +3,6 @@ and the pipeline's handling of a distilled model."""
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
@@ -11,48 +10,15 @@ import numpy as np
 import pytest
 import torch
 
-from justlmd.pipelines.training import Trainer, load_config
+# One tiny-run recipe for training and distillation tests (and the session's synth_dir).
+from test_training import _cfg as _train_cfg  # noqa: E402
+from test_training import _losses  # noqa: E402
 
-TINY_MODEL = {
-    "d_model": 32,
-    "num_layers": 2,
-    "num_heads": 2,
-    "ff_dim": 64,
-    "num_cond_layers": 1,
-    "patch_size": 3,
-}
+from justlmd.pipelines.training import Trainer
 
 
 def _cfg(out: Path, data: Path, cache: Path, **over):
-    overrides = [
-        f"output_dir={out}",
-        f"data.data_dir={data}",
-        f"data.cache_dir={cache}",
-        "data.stride_frames=30",
-        "data.validation_fraction=0.0",
-        "batch_size=4",
-        "max_steps=4",
-        "warmup_steps=1",
-        "log_every=1",
-        "val_every=0",
-        "val_batches=1",
-        "checkpoint_every=2",
-        "sample_windows=2",
-        "sample_steps=2",
-        "time_limit_minutes=null",
-        f"model.overrides={json.dumps(TINY_MODEL)}",
-    ] + [f"{k}={v}" for k, v in over.items()]
-    return load_config(None, overrides)
-
-
-@pytest.fixture(scope="module")
-def synth_dir(tmp_path_factory) -> Path:
-    """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
-    from justlmd.lmd_dataset.synth.generate import generate_dataset
-
-    out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
-    generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
-    return out
+    return _train_cfg(out, data, cache, **{"max_steps": 4, "warmup_steps": 1, "checkpoint_every": 2, **over})
 
 
 @pytest.fixture(scope="module")
@@ -77,13 +43,6 @@ def _distill(out: Path, synth_dir: Path, teacher: Path, method: str = "consisten
         **over,
     )
     return DistillTrainer(cfg, show_progress=False)
-
-
-def _losses(out: Path) -> list[float]:
-    import csv
-
-    with open(out / "log.csv") as fh:
-        return [float(r["train_total"]) for r in csv.DictReader(fh)]
 
 
 def test_teacher_guided_x0_is_the_pipeline_guidance_formula(teacher):
@@ -259,7 +218,7 @@ def test_demo_offers_the_student_as_its_default_sampler(tmp_path, synth_dir, tea
     meta = read_npz_metadata(res.npz)
     # The student's own 4 steps and folded guidance, whatever the Steps field says.
     assert meta["steps"] == 4 and meta["guidance"] == 2.0 and meta["lyrics_guidance"] == 1.0
-    assert "student" in meta["model"] or str(student_dir.name) in meta["model"]
+    assert Path(meta["model"]).resolve() == student_dir.resolve()  # the student, not the teacher
     # Without a student the choice is refused with a message; a non-distilled "student" is an error.
     plain = app.DanceDemo(LMDPipeline.from_pretrained(str(teacher)), output_root=tmp_path / "o2")
     with pytest.raises(gr.Error, match="no distilled student"):

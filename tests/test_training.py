@@ -25,16 +25,6 @@ TINY_MODEL = {
 }
 
 
-@pytest.fixture(scope="module")
-def synth_dir(tmp_path_factory) -> Path:
-    """Three 30 s LMD-Synth songs (synthetic), made once for this module."""
-    from justlmd.lmd_dataset.synth.generate import generate_dataset
-
-    out = tmp_path_factory.mktemp("synth") / "lmd-synth-tiny"
-    generate_dataset(out, seed=11, workers=1, tiny=True, progress=False)
-    return out
-
-
 def _cfg(out: Path, data: Path, cache: Path, **over):
     overrides = [
         f"output_dir={out}",
