@@ -377,6 +377,18 @@ TEMPO_RANGE = (60.0, 200.0)  # BPM searched by the beat41 tracker
 _CHROMA_POOL = None
 
 
+def _forget_chroma_pool() -> None:
+    # A forked child inherits the executor object but not its thread: submitting to it would
+    # wait forever (a dataset build or LMD-Synth with fork workers after the parent computed
+    # features). The child makes its own on first use.
+    global _CHROMA_POOL
+    _CHROMA_POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_chroma_pool)
+
+
 def _chroma_pool():
     """One worker thread for the CQT chroma (created on first use, shared by all calls)."""
     global _CHROMA_POOL

@@ -354,3 +354,20 @@ def test_load_audio_span_decodes_only_the_span(tmp_path):
         load_audio_span(tmp_path / "a.wav", 12.0, 13.0)
     with pytest.raises(FileNotFoundError, match="nope.ogg"):
         load_audio_span(tmp_path / "nope.ogg", 0.0, 1.0)
+
+
+def _features_shape(_):
+    y = np.random.default_rng(0).normal(0.0, 0.1, 22050 * 3).astype(np.float32)
+    return music_features(y, 22050).shape
+
+
+def test_music_features_work_in_a_forked_worker_after_the_parent_used_them():
+    """The CQT chroma runs on a worker thread; a fork child (dataset / LMD-Synth workers) must
+    not wait on the parent's thread, which it does not have."""
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    assert _features_shape(0) == (90, 35)  # the parent's worker thread now exists
+    with mp.get_context("fork").Pool(1) as pool:
+        assert pool.map_async(_features_shape, [0]).get(timeout=120) == [(90, 35)]
