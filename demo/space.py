@@ -122,7 +122,29 @@ def build_wheel(source: Path, out_dir: Path) -> Path:
     return wheels[-1]
 
 
+#: The checkout's lock of exact versions (``scripts/lock.sh``); absent in an installed wheel.
+LOCK_FILE = Path(__file__).resolve().parents[1] / "requirements.lock"
+
+
+def locked_versions(path: Path = LOCK_FILE) -> dict[str, str]:
+    """``{normalised name: version}`` of a pip constraints file (``name==version`` lines), {} when
+    there is no such file."""
+    if not path.is_file():
+        return {}
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\s*([A-Za-z0-9._-]+)\s*==\s*([^\s;#]+)", line)
+        if m:
+            out[re.sub(r"[-_.]+", "-", m.group(1)).lower()] = m.group(2)
+    return out
+
+
 def _installed(name: str) -> str:
+    """The version the Space gets: the lock's (one source with scripts/setup.sh), else the
+    installed one."""
+    locked = locked_versions().get(re.sub(r"[-_.]+", "-", name).lower())
+    if locked:
+        return locked
     try:
         return importlib.metadata.version(name)
     except importlib.metadata.PackageNotFoundError as exc:
@@ -131,8 +153,9 @@ def _installed(name: str) -> str:
 
 def requirements(metadata: str) -> list[str]:
     """``requirements.txt`` lines from a wheel's METADATA: every ``Requires-Dist`` without a
-    marker, and those of the ``demo`` extra, each pinned to the version installed here (a local
-    version label such as torch's ``+cpu`` dropped: the index decides the build)."""
+    marker, and those of the ``demo`` extra, each pinned to the version of ``requirements.lock``
+    (else the one installed here; a local version label such as torch's ``+cpu`` dropped: the
+    index decides the build)."""
     msg = email.parser.Parser().parsestr(metadata)
     lines = [f"--extra-index-url {TORCH_INDEX}"]
     seen: set[str] = set()
@@ -195,7 +218,7 @@ def assemble(out: Path, wheel: Path, force: bool = False) -> Path:
     )
     if old is not None:
         print(
-            f"justlmd space: warning: demo/README.md says sdk_version {old}; the Space gets the installed "
+            f"justlmd space: warning: demo/README.md says sdk_version {old}; the Space gets the locked "
             f"gradio {_installed('gradio')} (update demo/README.md)",
             file=sys.stderr,
         )

@@ -109,6 +109,19 @@ FIELD_DOCS: dict[str, str] = {
     "test `has_audio`.",
     "line_index": "Per-frame index (T,) int32 into this row's `lyrics` of the line sung at that frame "
     "(frame f is `start + f / 30`), -1 where no line is sung.",
+    # the aistpp config (justlmd.lmd_dataset.aistpp_builder)
+    "sequence": "AIST++ sequence name (`g{genre}_s{situation}_cAll_d{dancer}_m{music}_ch{choreo}`).",
+    "first_frame": "Index (30 fps) of this piece's first frame in its sequence (a sequence is cut at a "
+    "fitting glitch that could not be repaired).",
+    "dancer": "AIST++ dancer id (`d01` ... `d30`).",
+    "genre": "AIST++ genre code: BR break, PO pop, LO lock, MH middle hip-hop, LH LA-style hip-hop, HO house, "
+    "WA waack, KR krump, JS street jazz, JB ballet jazz.",
+    "situation": "`BM` basic dance (a short routine) or `FM` advanced / freestyle.",
+    "bpm": "Tempo of the music danced to (constant), beats per minute.",
+    "beat_phase": "Seconds from frame 0 to the first beat, estimated from the motion at the known tempo "
+    "(kinematic beats folded modulo the beat period; AIST++'s music is not included).",
+    "beat_plv": "Phase-locking value of the kinematic beats at that phase (0: none, 1: every one on it).",
+    "repaired_frames": "Frames replaced by interpolation over a short fitting glitch.",
 }
 
 CONFIG_DOCS = {
@@ -116,6 +129,8 @@ CONFIG_DOCS = {
     "clips": "fixed-length windows of the motion with the matching audio excerpt, music features and lyrics",
     "sliced": "the release's 6 s lyric-anchored groups of `sliced.json`, each a window starting at its key "
     "time, clipped to the motion",
+    "aistpp": "AIST++ real dance (no audio, no lyrics): one row per clean piece of a sequence, floor at y = 0, "
+    "beat phase estimated; test = the held-out dancers",
 }
 
 

@@ -38,6 +38,7 @@ from .builder import (
 
 CONFIGS = ("songs", "clips", "sliced")
 ALL = "all"
+AISTPP = "aistpp"  # --raw is an AIST++ folder (justlmd.lmd_dataset.aistpp_builder)
 #: The config ``load_dataset(<folder>)`` returns without a name in an all-configs export.
 DEFAULT_CONFIG = "songs"
 
@@ -53,10 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="output folder (Parquet shards + README.md)")
     parser.add_argument(
         "--config",
-        choices=(*CONFIGS, ALL),
+        choices=(*CONFIGS, ALL, AISTPP),
         default="songs",
         help="which config to build (default: songs); 'all' writes songs, clips and sliced into one "
-        "dataset folder (load_dataset(<out>, 'clips'))",
+        "dataset folder (load_dataset(<out>, 'clips')); 'aistpp' reads --raw as an AIST++ folder "
+        "(motions/*.npz: real dancers, no audio; test = held-out dancers)",
     )
     parser.add_argument(
         "--clip-frames",
@@ -238,6 +240,8 @@ def run(args: argparse.Namespace) -> int:
         raise FileExistsError(f"--out {out} exists and is not empty (pass --overwrite to replace it)")
     if out.resolve() == raw.resolve() or raw.resolve() in out.resolve().parents:
         raise ValueError(f"--out {out} must not be inside --raw {raw}")
+    if args.config == AISTPP:
+        return _run_aistpp(args, raw, out)
     configs = CONFIGS if args.config == ALL else (args.config,)
     params = {c: _params(args, c) for c in configs}
 
@@ -304,6 +308,36 @@ def run(args: argparse.Namespace) -> int:
         print(f"         or, run from {out.resolve().parent}: datasets.load_dataset({out.name!r}, 'clips')")
     else:
         print(f"  load with: datasets.load_dataset({str(out)!r})")
+    if args.push_to_hub:
+        _push(args, out)
+    return 0
+
+
+def _run_aistpp(args: argparse.Namespace, raw: Path, out: Path) -> int:
+    """``--config aistpp``: build :class:`~justlmd.lmd_dataset.aistpp_builder.AISTPP` and export it."""
+    import datasets
+
+    from .aistpp import CREDIT, HELD_OUT_DANCERS
+    from .aistpp_builder import AISTPP, CONFIG_NAME
+    from .hub_export import export_to_hub_layout
+
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="justlmd-prepare-") as cache:
+        builder = AISTPP(data_dir=str(raw.resolve()), cache_dir=cache)
+        builder.download_and_prepare()
+        dd = datasets.DatasetDict(builder.as_dataset())
+        export_to_hub_layout(
+            dd, out, CONFIG_NAME, max_shard_size=args.max_shard_size, overwrite=args.overwrite,
+            config_params={"held_out_dancers": list(HELD_OUT_DANCERS)}, license="cc-by-4.0",
+            pretty_name="AIST++ real dance (motion only, cleaned)", source=CREDIT,
+        )  # fmt: skip
+        report = _summary(CONFIG_NAME, dd, [])
+        del dd
+    print(f"justlmd prepare: config '{CONFIG_NAME}' from {raw} -> {out}")
+    print("\n".join(report))
+    print(f"  built and exported in {time.perf_counter() - t_start:.1f} s; no audio (AIST++'s music is not here)")
+    print(f"  load with: datasets.load_dataset({str(out)!r})")
+    print(f"  credit (CC BY 4.0): {CREDIT}")
     if args.push_to_hub:
         _push(args, out)
     return 0

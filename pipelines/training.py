@@ -50,6 +50,10 @@ class DataConfig:
 class ModelConfig:
     preset: str = "tiny"
     overrides: dict = field(default_factory=dict)
+    # A pipeline folder whose denoiser weights start the run (fine-tuning) and whose music
+    # normaliser is kept (so the music pathway sees the features it learned on); the motion
+    # normaliser is fitted on the new data. The denoiser's config must match preset + overrides.
+    init_from: str | None = None
 
 
 @dataclass
@@ -326,8 +330,28 @@ class Trainer:
         if self.train_set.has_music.any():
             self.music_normalizer.fit(self.train_set.music[self.train_set.has_music])
         self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
+        if cfg.model.init_from:
+            self._init_from(Path(cfg.model.init_from))
         self.scheduler = make_scheduler("ddpm")
         self._setup_optimisation()
+
+    def _init_from(self, folder: Path) -> None:
+        """Start from a trained pipeline's denoiser weights and music normaliser (fine-tuning)."""
+        from justlmd.lmd_dataset.normalizer import MotionNormalizer
+        from justlmd.models.denoiser import LMDDenoiser
+
+        if not (folder / "denoiser").is_dir():
+            raise FileNotFoundError(f"model.init_from: {folder} is not a pipeline folder (no denoiser/)")
+        src = LMDDenoiser.from_pretrained(str(folder / "denoiser"))
+        keys = ("d_model", "num_layers", "num_heads", "ff_dim", "patch_size", "music_dim", "lyrics_dim",
+                "motion_dim", "music_recipe")  # fmt: skip
+        diff = {k: (src.config.get(k), self.model.config.get(k)) for k in keys
+                if src.config.get(k) != self.model.config.get(k)}  # fmt: skip
+        if diff:
+            raise ValueError(f"model.init_from: {folder}/denoiser does not match the model config: {diff}")
+        self.model.load_state_dict(src.state_dict())
+        if (folder / "music_normalizer").is_dir():
+            self.music_normalizer = MotionNormalizer.from_pretrained(str(folder / "music_normalizer"))
 
     def _load_data(self) -> None:
         """Training/validation windows and the lyric-line embedding table."""

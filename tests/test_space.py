@@ -29,12 +29,12 @@ def _front_matter(text: str) -> dict[str, str]:
     return dict(line.split(":", 1) for line in m.group(1).splitlines() if ":" in line)
 
 
-def test_demo_readme_front_matter_is_the_installed_gradio():
-    """demo/README.md is the one source of the Space's front matter: it must name the gradio
-    the demo is tested with, and python 3.11."""
+def test_demo_readme_front_matter_is_the_locked_gradio():
+    """demo/README.md is the one source of the Space's front matter: it must name the gradio of
+    requirements.lock (what setup installs and the demo is tested with), and python 3.11."""
     fm = {k: v.strip() for k, v in _front_matter((REPO / "demo" / "README.md").read_text()).items()}
     assert fm["sdk"] == "gradio" and fm["app_file"] == "app.py"
-    assert fm["sdk_version"] == importlib.metadata.version("gradio")
+    assert fm["sdk_version"] == space.locked_versions()["gradio"]
     assert fm["python_version"].strip("\"'") == "3.11"
 
 
@@ -50,7 +50,7 @@ def test_space_readme_rewrites_only_sdk_version_and_refuses_a_readme_without_fro
         space.space_readme(text.replace("python_version: '3.11'\n", ""), "9.9.9")
 
 
-def test_requirements_come_from_the_wheel_metadata_pinned_to_what_is_installed():
+def test_requirements_come_from_the_wheel_metadata_pinned_to_the_lock():
     meta = (
         "Metadata-Version: 2.1\nName: justlmd\nVersion: 0.1.0\n"
         "Requires-Dist: torch>=2.2\nRequires-Dist: numpy>=1.24\n"
@@ -58,11 +58,11 @@ def test_requirements_come_from_the_wheel_metadata_pinned_to_what_is_installed()
     )
     lines = space.requirements(meta)
     assert lines[0] == "--extra-index-url https://download.pytorch.org/whl/cpu"
-    torch_v = importlib.metadata.version("torch").split("+")[0]
+    lock = space.locked_versions()
     assert lines[1:] == [
-        f"torch=={torch_v}",
-        f"numpy=={importlib.metadata.version('numpy')}",
-        f"gradio=={importlib.metadata.version('gradio')}",
+        f"torch=={lock['torch'].split('+')[0]}",
+        f"numpy=={lock['numpy']}",
+        f"gradio=={lock['gradio']}",
     ]  # the dev extra is not a Space's business
 
 
@@ -155,7 +155,7 @@ def test_the_space_folder_starts_the_demo_from_a_fresh_venv(tmp_path):
         assert (out / name).is_file(), name
     fm = {k: v.strip() for k, v in _front_matter((out / "README.md").read_text()).items()}
     assert (fm["sdk"], fm["app_file"]) == ("gradio", "app.py")
-    assert fm["sdk_version"] == importlib.metadata.version("gradio")
+    assert fm["sdk_version"] == space.locked_versions()["gradio"]
     reqs = (out / "requirements.txt").read_text().splitlines()
     assert f"torch=={importlib.metadata.version('torch').split('+')[0]}" in reqs
     assert "ffmpeg" in (out / "packages.txt").read_text().split()

@@ -1,6 +1,6 @@
 """``justlmd synth``: generate LMD-Synth, a synthetic music + timed-lyrics + dance set.
 
-justlmd synth --out DIR [--hours H] [--music DIR] --seed S [--workers N] [--tiny] [--vocals]
+justlmd synth --out DIR [--hours H] [--music DIR] [--aistpp DIR] --seed S [--workers N] [--tiny] [--vocals]
               [--min-seconds 30 --max-seconds 180] [--test-fraction 0.1] [--overwrite]
 """
 
@@ -56,6 +56,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--keyword-rate", type=float, default=0.6, help="probability that a lyric line calls for a gesture"
     )
+    parser.add_argument(
+        "--aistpp",
+        metavar="DIR",
+        default=None,
+        help="LMD-Synth 3: dance with real AIST++ dancers from this folder (motions/*.npz) instead of the "
+        "procedural dancer; credit AIST++ (CC BY 4.0) in anything made from it",
+    )
+    parser.add_argument(
+        "--exclude-dancers",
+        default=None,
+        help="with --aistpp: comma-separated dancer ids left out for evaluation (default d02,d05,d11,d23; "
+        "'' for none)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace songs already in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -100,4 +113,8 @@ def _generate(args: argparse.Namespace, hours: float) -> dict:
         progress=not args.quiet,
         music_dir=args.music,
         max_recording_seconds=args.max_recording_seconds,
+        aistpp_dir=args.aistpp,
+        exclude_dancers=None
+        if args.exclude_dancers is None
+        else tuple(d.strip() for d in args.exclude_dancers.split(",") if d.strip()),
     )

@@ -40,6 +40,7 @@ from . import music
 from .lyrics import GESTURE_DESCRIPTIONS, KEYWORDS, write_lyrics
 
 GENERATOR_VERSION = "lmd-synth-2"
+REAL_GENERATOR_VERSION = "lmd-synth-3"  # real AIST++ dancers (synth/real_dance.py)
 TRAIN_DIR, TEST_DIR = "Songs_Synth", "Songs_Test"
 DEFAULT_TEST_FRACTION = 0.1
 TINY_SONGS, TINY_SECONDS = 3, 30.0
@@ -85,13 +86,17 @@ def synthesize(
     tempo: float | None = None,
     recording: str | os.PathLike | None = None,
     max_seconds: float | None = None,
+    library=None,
 ) -> SynthSong:
     """Plan the music, write the lyrics and choreograph the dance of song ``seed`` (no files).
 
     The random streams of music, lyrics, dance and camera are independent children of ``seed``.
     With ``recording`` (a real audio file) the plan comes from the audio's estimated beats,
     bars, sections and loudness (:mod:`justlmd.lmd_dataset.synth.recording`, first ``max_seconds``
-    only) instead of a MIDI arrangement; ``duration_s`` and ``tempo`` are then ignored.
+    only) instead of a MIDI arrangement; ``duration_s`` and ``tempo`` are then ignored. With
+    ``library`` (a :class:`~justlmd.lmd_dataset.synth.real_dance.DanceLibrary`) real dancers dance
+    (LMD-Synth 3, :func:`~justlmd.lmd_dataset.synth.real_dance.choreograph_real`) instead of the
+    procedural dancer.
 
     Raises:
         justlmd.lmd_dataset.synth.recording.UnusableRecording: the recording has no usable pulse.
@@ -112,7 +117,12 @@ def synthesize(
     else:
         plan = music.plan_song(r_music, duration_s, tempo=tempo)
     lines = write_lyrics(plan, r_lyrics, keyword_rate=keyword_rate)
-    res = choreograph(plan, lines, r_dance)
+    if library is not None:
+        from .real_dance import choreograph_real
+
+        res = choreograph_real(plan, lines, r_dance, library)
+    else:
+        res = choreograph(plan, lines, r_dance)
     poses, trans, _ = canonicalize(res.poses, res.trans)
     motion = Motion(poses=poses, trans=trans, betas=np.zeros(10, dtype=np.float32))
     camera = (float(r_cam.uniform(2.2, 2.9)), float(r_cam.uniform(1.0, 5.0)))
@@ -130,6 +140,7 @@ def generate_song(
     recording: str | os.PathLike | None = None,
     max_seconds: float | None = None,
     recording_info: dict | None = None,
+    library=None,
 ) -> dict:
     """Write one song folder (see the module docstring) and return a summary dict.
 
@@ -144,13 +155,16 @@ def generate_song(
         recording: dance to this real recording instead of a MIDI song (its first
             ``max_seconds`` are converted to the release's audio format; ``vocals`` is ignored).
         recording_info: provenance recorded in ``synth.json`` (e.g. source package, licence).
+        library: dance with these real dancers (LMD-Synth 3) instead of the procedural dancer.
     """
     from ..easymocap import write_smplfull
     from ..lyrics import DEFAULT_LAST_LINE_SECONDS, LyricLine, format_lrc, sliced_groups
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    song = synthesize(seed, duration_s, keyword_rate, tempo, recording=recording, max_seconds=max_seconds)
+    song = synthesize(
+        seed, duration_s, keyword_rate, tempo, recording=recording, max_seconds=max_seconds, library=library
+    )
     plan, lines, res, motion = song.plan, song.lines, song.dance, song.motion
     distance, tilt = song.camera
     smpl_path = out / "output-smpl-3d" / "smplfull.json" if test_layout else out / "smplfull.json"
@@ -178,9 +192,10 @@ def generate_song(
     gestures = [ln.gesture for ln in lines]
     truth = {
         "synthetic": True,
-        "generator": GENERATOR_VERSION,
+        "generator": REAL_GENERATOR_VERSION if library is not None else GENERATOR_VERSION,
         "seed": int(seed),
         "source": plan.source,
+        "dancer": _dancer_info(res, library),
         # Beats, downbeats and sections of a recording are estimates from the audio; MIDI
         # songs' are exact (note-on times).
         "estimated": bool(is_rec),
@@ -237,6 +252,16 @@ def generate_song(
     }
 
 
+def _dancer_info(res, library) -> dict:
+    if library is None:
+        return {"kind": "procedural"}
+    from ..aistpp import CREDIT
+
+    genres = sorted({m[1] for m in res.bar_moves if m is not None})
+    pieces = sorted({m[0] for m in res.bar_moves if m is not None})
+    return {"kind": "aistpp", "genre": genres[0] if genres else None, "pieces": pieces, "credit": CREDIT}
+
+
 def _gesture_check(song: SynthSong, permutations: int = 20) -> dict:
     """Detector hits on the song's keyword lines (own gestures) and the mean hits with the
     gestures permuted among its keyword lines (seeded by the song, so deterministic)."""
@@ -277,6 +302,8 @@ class _Job:
     recording: str | None = None
     max_seconds: float | None = None
     recording_info: dict | None = None
+    aistpp: str | None = None
+    exclude_dancers: tuple[str, ...] = ()
 
 
 def _run_job(job: _Job, root: str) -> dict:
@@ -295,6 +322,7 @@ def _run_job(job: _Job, root: str) -> dict:
                 recording=job.recording,
                 max_seconds=job.max_seconds,
                 recording_info=job.recording_info,
+                library=_library(job),
             )
     except (UnusableRecording, ValueError, FileNotFoundError, OSError) as exc:
         if job.recording is None:
@@ -304,6 +332,14 @@ def _run_job(job: _Job, root: str) -> dict:
                 "recording": job.recording, "reason": str(exc)}  # fmt: skip
     summary.update(song=job.name, split=job.split, index=job.index, recording=job.recording)
     return summary
+
+
+def _library(job: _Job):
+    if job.aistpp is None:
+        return None
+    from .real_dance import library_for
+
+    return library_for(job.aistpp, job.exclude_dancers)
 
 
 def _manifest_info(music_dir: Path) -> dict[str, dict]:
@@ -390,7 +426,13 @@ def plan_dataset(
     ]
 
 
-def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
+def _credit() -> str:
+    from ..aistpp import CREDIT
+
+    return CREDIT
+
+
+def _readme(root: Path, seed: int, songs: list[dict], args: dict, real=None) -> str:
     n_train = sum(s["split"] == "train" for s in songs)
     n_test = len(songs) - n_train
     hours = sum(s["duration"] for s in songs) / 3600.0
@@ -438,10 +480,29 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict) -> str:
             "`pretty_midi`, the lyrics are template sentences and the\ndances are procedural SMPL motion. It is "
             "not JustLMD and contains no recorded music, lyrics\nor motion capture."
         )
+    version = GENERATOR_VERSION
+    if real is not None:
+        version = REAL_GENERATOR_VERSION
+        flat = " ".join(music_txt.split("\n"))
+        music_txt = (
+            flat.replace("the dances are procedural SMPL motion", "the dances are composed from real dance motion")
+            .replace("no recorded music, lyrics or motion capture", "no recorded lyrics")
+            .replace("no recorded lyrics or motion capture", "no recorded lyrics")
+            .replace("MUSIC_DIR", "MUSIC_DIR")
+        )
+        music_txt += (
+            "\n\n**Dancers: real people (AIST++).** Every dance is made of pieces of professional dancers' "
+            "SMPL fits from AIST++, chosen by tempo (one genre per song), time-warped so that the dancers' "
+            "beats land on the song's beats, joined at phrase boundaries with cross-fades, with the "
+            "procedural dancer's keyword gestures composited on keyword lines and the feet locked again "
+            f"(`justlmd.lmd_dataset.synth.real_dance`). Dancers left out (kept to evaluate on): "
+            f"{', '.join(real[1]) or 'none'}.\n\nCredit (CC BY 4.0): {_credit()}. The AIST Dance Video "
+            "Database's videos and music are not used."
+        )
     return f"""# LMD-Synth (synthetic data)
 
-**The dances and lyrics in this folder are synthetic.** It was generated by `justlmd synth`
-(LMD-Synth, {GENERATOR_VERSION}) with seed {seed}: {music_txt}
+**The lyrics, the songs' compositions and the dance compositions in this folder are synthetic.**
+It was generated by `justlmd synth` (LMD-Synth, {version}) with seed {seed}: {music_txt}
 
 - songs: {len(songs)} ({n_train} in `{TRAIN_DIR}/`, {n_test} held out in `{TEST_DIR}/`)
 - audio: {hours:.3f} h; motion: {motion_h:.3f} h at 30 fps
@@ -482,13 +543,18 @@ def generate_dataset(
     progress: bool = True,
     music_dir: str | os.PathLike | None = None,
     max_recording_seconds: float | None = 240.0,
+    aistpp_dir: str | os.PathLike | None = None,
+    exclude_dancers: tuple[str, ...] | None = None,
 ) -> dict:
     """Generate a data set under ``out`` (see the module docstring); returns a summary dict
     with ``songs`` (per-song summaries), ``skipped`` (recordings that could not be used, with
     the reason), ``seconds`` (audio) and ``wall_seconds``.
 
     ``hours`` of MIDI songs (0 for none) plus, with ``music_dir``, one song per real recording
-    under it (first ``max_recording_seconds`` of each), danced on its estimated beats.
+    under it (first ``max_recording_seconds`` of each), danced on its estimated beats. With
+    ``aistpp_dir`` (an AIST++ folder, :mod:`justlmd.lmd_dataset.aistpp`) every song is danced by
+    real dancers (LMD-Synth 3), leaving out ``exclude_dancers`` (default
+    :data:`~justlmd.lmd_dataset.aistpp.HELD_OUT_DANCERS`, kept for evaluation).
 
     Raises FileExistsError when ``out`` already holds a data set and ``overwrite`` is False;
     FileNotFoundError / ValueError for a missing ``music_dir`` or one without recordings.
@@ -497,6 +563,13 @@ def generate_dataset(
 
     root = Path(out)
     info: dict[str, dict] = {}
+    real = None
+    if aistpp_dir is not None:
+        from ..aistpp import HELD_OUT_DANCERS, sequence_files
+
+        sequence_files(aistpp_dir)  # fails early, naming the folder
+        excl = tuple(HELD_OUT_DANCERS if exclude_dancers is None else exclude_dancers)
+        real = (str(Path(aistpp_dir).resolve()), excl)
     for sub in (TRAIN_DIR, TEST_DIR):
         d = root / sub
         if d.exists() and any(d.iterdir()) and not overwrite:
@@ -508,12 +581,13 @@ def generate_dataset(
         if (hours == 0 and not tiny and music_dir is not None)
         else plan_dataset(hours, seed, min_seconds, max_seconds, test_fraction, tiny)
     )
-    jobs = [_Job(i, name, split, s, dur, vocals, keyword_rate) for i, name, split, s, dur in songs]
+    rk = {"aistpp": real[0], "exclude_dancers": real[1]} if real else {}
+    jobs = [_Job(i, name, split, s, dur, vocals, keyword_rate, **rk) for i, name, split, s, dur in songs]
     if music_dir is not None:
         info.update(_manifest_info(Path(music_dir)))
         for i, name, split, s, path in plan_recordings(music_dir, seed, test_fraction, len(jobs)):
             jobs.append(_Job(i, name, split, s, 0.0, False, keyword_rate, path, max_recording_seconds,
-                             info.get(Path(path).name)))  # fmt: skip
+                             info.get(Path(path).name), **rk))  # fmt: skip
     root.mkdir(parents=True, exist_ok=True)
     if overwrite:
         import shutil
@@ -555,13 +629,21 @@ def generate_dataset(
         args["vocals"] = True
     if music_dir is not None:
         args["music"] = "MUSIC_DIR"
+    if real is not None:
+        args["aistpp"] = "AISTPP_DIR"
+        if keyword_rate != 0.6:
+            args["keyword_rate"] = keyword_rate
     with atomic_path(root / "README.md") as tmp:
-        tmp.write_text(_readme(root, seed, results, args), encoding="utf-8")
+        tmp.write_text(_readme(root, seed, results, args, real), encoding="utf-8")
     manifest = {
         "synthetic": True,
-        "generator": GENERATOR_VERSION,
+        "generator": REAL_GENERATOR_VERSION if real else GENERATOR_VERSION,
         "seed": int(seed),
         "test_fraction": test_fraction,
+        "dancers": (
+            {"kind": "aistpp", "excluded_dancers": list(real[1]), "credit": _credit()}
+            if real else {"kind": "procedural"}
+        ),  # fmt: skip
         "songs": [
             {
                 k: r[k]
