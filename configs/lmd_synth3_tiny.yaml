@@ -3,12 +3,12 @@
 # starting from the LMD-Synth 2 model (its beat41 music pathway and gestures).
 # bash scripts/fetch_music.sh                      # the real recordings (Debian packages)
 # justlmd synth --out data/lmd-synth3 --hours 1 --music data/music/train --aistpp ../shared/aistpp \
-#   --seed 3 --keyword-rate 0.45                   # AIST++: CC BY 4.0, credit required
-# OMP_NUM_THREADS=2 justlmd train --config configs/lmd_synth3_tiny.yaml   (resume: add resume=latest)
+#   --seed 3 --keyword-rate 0.3                   # AIST++: CC BY 4.0, credit required
+# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth3_tiny.yaml   (resume: add resume=latest)
 output_dir: runs/lmd-synth3-tiny
 seed: 0
 max_steps: 8000
-time_limit_minutes: 50
+time_limit_minutes: 45
 batch_size: 32
 learning_rate: 3.0e-4
 weight_decay: 0.02

@@ -17,6 +17,12 @@ import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    import importlib.util
+
+    for name in ("gradio", "matplotlib"):
+        if importlib.util.find_spec(name) is None:
+            # justlmd.cli turns this into one line naming the 'demo' extra (also for --help).
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
     parser.add_argument(
         "--host",
         default=os.environ.get("GRADIO_SERVER_NAME", "127.0.0.1"),

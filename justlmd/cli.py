@@ -40,6 +40,26 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# Optional packages by import name -> the extra that installs them.
+EXTRAS: dict[str, str] = {
+    "gradio": "demo", "gradio_client": "demo", "matplotlib": "demo", "mannequin": "demo",
+    "selenium": "dev", "bvhio": "dev", "psutil": "dev", "pytest": "dev",
+}  # fmt: skip
+
+
+def missing_extra_message(command: str, exc: ModuleNotFoundError) -> str | None:
+    """One line naming the extra to install for a missing optional package, or None when the
+    missing module is not one of :data:`EXTRAS` (then it is a real bug or a broken install)."""
+    top = (exc.name or "").split(".")[0]
+    extra = EXTRAS.get(top)
+    if extra is None:
+        return None
+    return (
+        f"justlmd {command}: error: needs the '{top}' package of the '{extra}' extra: "
+        f'pip install "justlmd[{extra}]"'
+    )
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; only the sub-command named in ``argv`` (default ``sys.argv[1:]``) imports its module."""
     argv = sys.argv[1:] if argv is None else argv
@@ -51,7 +71,14 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         # Only import the module whose arguments are needed: ``justlmd synth --help`` must not
         # import torch-heavy training code.
         if argv and argv[0] == name:
-            importlib.import_module(module_name).add_arguments(p)
+            try:
+                importlib.import_module(module_name).add_arguments(p)
+            except ModuleNotFoundError as exc:
+                msg = missing_extra_message(name, exc)
+                if msg is None:
+                    raise
+                print(msg, file=sys.stderr)
+                raise SystemExit(2) from None
     return parser
 
 
@@ -62,12 +89,25 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
-    module = importlib.import_module(args._module)
+    try:
+        module = importlib.import_module(args._module)
+    except ModuleNotFoundError as exc:
+        msg = missing_extra_message(args.command, exc)
+        if msg is None:
+            raise
+        print(msg, file=sys.stderr)
+        return 2
     with warnings.catch_warnings():
         # A warning is one line naming the command, not Python's two lines pointing into a library.
         warnings.showwarning = _show_warning(args.command)
         try:
             return int(module.run(args) or 0)
+        except ModuleNotFoundError as exc:
+            msg = missing_extra_message(args.command, exc)
+            if msg is None:
+                raise
+            print(msg, file=sys.stderr)
+            return 2
         except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
             # User errors (bad file, bad field): one clear line, not a traceback.
             print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)

@@ -23,6 +23,10 @@ class MotionNormalizer(ModelMixin, ConfigMixin):
     they map to 0 and denormalise back exactly.
     """
 
+    # Loaded with torch_dtype=float16/bfloat16 (any diffusers load path) the min/max stay float32:
+    # in half precision they would move the de-normalised motion by millimetres.
+    _keep_in_fp32_modules = ["data_min", "data_max"]
+
     @register_to_config
     def __init__(self, dim: int = MOTION_DIM, eps: float = 1e-6):
         super().__init__()

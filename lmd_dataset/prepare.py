@@ -335,7 +335,9 @@ def _run_aistpp(args: argparse.Namespace, raw: Path, out: Path) -> int:
         del dd
     print(f"justlmd prepare: config '{CONFIG_NAME}' from {raw} -> {out}")
     print("\n".join(report))
-    print(f"  built and exported in {time.perf_counter() - t_start:.1f} s; no audio (AIST++'s music is not here)")
+    print(
+        f"  built and exported in {time.perf_counter() - t_start:.1f} s; no audio (AIST++'s music is not here)"
+    )
     print(f"  load with: datasets.load_dataset({str(out)!r})")
     print(f"  credit (CC BY 4.0): {CREDIT}")
     if args.push_to_hub:

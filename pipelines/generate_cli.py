@@ -63,11 +63,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("song", help="audio file (wav, mp3, ogg, flac)")
     p.add_argument("--lyrics", help="timed lyrics: .lrc, .srt, .json, or .txt (plain lines, spread evenly)")
     p.add_argument("--out", required=True, help="output .npz (AIST++ keys smpl_poses, smpl_trans, fps)")
-    p.add_argument("--model", default=None, help="pipeline folder (default: the bundled LMD-Synth model)")
     p.add_argument(
-        "--fast",
+        "--model",
+        default=None,
+        help="pipeline folder (default: the bundled distilled student lmd-synth-tiny-fast, the same default "
+        "as the demo: 4 DDIM steps with guidance built in, about 6x faster than the 50-step teacher at "
+        "close quality, see the README's Results; --teacher for the teacher)",
+    )
+    p.add_argument(
+        "--teacher",
         action="store_true",
-        help="use the bundled distilled student (few steps, guidance built in) instead of --model",
+        help="use the bundled 50-step teacher lmd-synth-tiny (guidance 2 / lyrics 1) instead of the student",
+    )
+    p.add_argument(
+        "--fast", action="store_true", help="the bundled distilled student (the default; kept for scripts)"
     )
     p.add_argument(
         "--start",
@@ -183,16 +192,21 @@ def run(args: argparse.Namespace) -> int:
 
         if args.scheduler.lower().strip() not in SCHEDULERS:
             raise ValueError(f"--scheduler {args.scheduler!r}: choose one of {', '.join(SCHEDULERS)}")
-    if getattr(args, "fast", False):
-        if args.model:
-            raise ValueError(
-                "--fast picks the bundled distilled student: leave out --model (or pass the student as --model)"
-            )
-        if fast_model_path() is None:
-            raise FileNotFoundError(f"--fast: the bundled distilled student is missing at {FAST_MODEL}")
-        model = FAST_MODEL
+    fast, teacher = getattr(args, "fast", False), getattr(args, "teacher", False)
+    if fast and teacher:
+        raise ValueError("--fast and --teacher pick different bundled models: give one")
+    if (fast or teacher) and args.model:
+        raise ValueError(
+            f"--{'fast' if fast else 'teacher'} picks a bundled model: leave out --model (or pass that folder as --model)"
+        )
+    if fast and fast_model_path() is None:
+        raise FileNotFoundError(f"--fast: the bundled distilled student is missing at {FAST_MODEL}")
+    if args.model:
+        model = Path(args.model)
+    elif teacher or fast_model_path() is None:
+        model = default_model_path()
     else:
-        model = Path(args.model) if args.model else default_model_path()
+        model = FAST_MODEL
     if not (model / "model_index.json").is_file():
         # diffusers would raise an OSError (a traceback) or try the hub for a missing folder.
         raise FileNotFoundError(

@@ -189,6 +189,8 @@ class LMDPipeline(DiffusionPipeline):
                         "trust_remote_code=True only if you trust it"
                     )
                 kwargs["trust_remote_code"] = True  # our own import line, nothing else
+        # With torch_dtype / dtype the normalisers' min/max still load as float32
+        # (MotionNormalizer._keep_in_fp32_modules), on this path and DiffusionPipeline's.
         try:
             return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
         finally:
@@ -215,6 +217,7 @@ class LMDPipeline(DiffusionPipeline):
         index = out / "model_index.json"
         config = json.loads(index.read_text(encoding="utf-8"))
         config["_class_name"] = [PIPELINE_MODULE, type(self).__name__]
+        config.pop("_name_or_path", None)  # the local folder it was loaded from: not part of the model
         index.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
     def to(self, *args, **kwargs):
@@ -232,9 +235,16 @@ class LMDPipeline(DiffusionPipeline):
                 device = arg
         if device is not None:
             resolve_device(device)
-        kwargs.setdefault("silence_dtype_warnings", True)
         quiet_diffusers_dtype_warning()
-        super().to(*args, **kwargs)
+        # Only the networks change precision: cast the normalisers' min/max to half precision and
+        # back and they would have lost their float32 digits.
+        if device is not None:
+            super().to(device, silence_dtype_warnings=True)
+        if dtype is not None:
+            for name in ("denoiser", "text_encoder"):
+                module = getattr(self, name, None)
+                if isinstance(module, torch.nn.Module):
+                    module.to(dtype=dtype)
         self.normalizer.float()
         self.music_normalizer.float()
         if device is not None or dtype is not None:
@@ -242,6 +252,22 @@ class LMDPipeline(DiffusionPipeline):
             if note:
                 _warn(note)
         return self
+
+    @property
+    def guidance_scale(self) -> float | None:
+        """The guidance scale of the current (or last) call."""
+        return getattr(self, "_guidance_scale", None)
+
+    @property
+    def num_timesteps(self) -> int | None:
+        """The number of denoising steps of the current (or last) call."""
+        return getattr(self, "_num_timesteps", None)
+
+    @property
+    def interrupt(self) -> bool:
+        """Set ``pipe._interrupt = True`` in a step callback to skip the remaining steps (diffusers'
+        convention); the output is then the model's last clean-motion (x0) estimate."""
+        return bool(getattr(self, "_interrupt", False))
 
     @property
     def window_frames(self) -> int:
@@ -254,10 +280,14 @@ class LMDPipeline(DiffusionPipeline):
         """Any supported audio input -> (mono float32 samples, sample rate, description).
 
         Accepts a path (wav/mp3/ogg/flac), a numpy array or torch tensor ((N,), (C, N) or
-        (N, C)) with ``sampling_rate``, or a ``{"array", "sampling_rate"}`` dict (``datasets``;
-        its optional ``"path"`` names the audio in messages).
+        (N, C)) with ``sampling_rate``, a ``{"array", "sampling_rate"}`` dict (``datasets``;
+        its optional ``"path"`` names the audio in messages), or a decoder object: what
+        ``datasets`` >= 4 returns for an ``Audio`` column (``ds[0]["audio"]``, indexable by
+        ``"array"`` / ``"sampling_rate"``) or a torchcodec ``AudioDecoder``.
         """
         label = None
+        if not isinstance(audio, str | os.PathLike | np.ndarray | torch.Tensor | dict):
+            audio, sampling_rate, label = _decoder_audio(audio, sampling_rate)
         if isinstance(audio, dict):
             if "array" not in audio or "sampling_rate" not in audio:
                 raise ValueError("an audio dict needs the keys 'array' and 'sampling_rate'")
@@ -497,6 +527,10 @@ class LMDPipeline(DiffusionPipeline):
             raise TypeError(
                 f"generator must be a torch.Generator or a list of them, got {type(generator).__name__}"
             )
+        from diffusers.callbacks import MultiPipelineCallbacks, PipelineCallback
+
+        if isinstance(callback_on_step_end, PipelineCallback | MultiPipelineCallbacks):
+            callback_on_step_end_tensor_inputs = callback_on_step_end.tensor_inputs
         tensor_inputs = callback_on_step_end_tensor_inputs or ["latents"]
         for name in tensor_inputs:
             if name not in self._callback_tensor_inputs:
@@ -637,7 +671,7 @@ class LMDPipeline(DiffusionPipeline):
         out = self._format(feats, output_type, used, start)
         self.maybe_free_model_hooks()
         if not return_dict:
-            return (out.poses, out.trans, out.joints, out.features)
+            return out.to_tuple()
         return out
 
     @property
@@ -742,6 +776,9 @@ class LMDPipeline(DiffusionPipeline):
         cond = cond.repeat(n).to(device, dtype)
 
         self.scheduler.set_timesteps(steps, device=device)
+        self._num_timesteps = len(self.scheduler.timesteps)
+        self._guidance_scale = g
+        self._interrupt = False
         latents = randn_tensor(
             (n, num_frames, MOTION_DIM), generator=generator, device=device, dtype=torch.float32
         )
@@ -775,8 +812,12 @@ class LMDPipeline(DiffusionPipeline):
             )
             for group in groups
         ]
+        last_x0 = None
         with self.progress_bar(total=len(timesteps)) as bar:
             for i, t in enumerate(timesteps):
+                if self.interrupt:
+                    bar.update()
+                    continue
                 model_in = self.scheduler.scale_model_input(latents, t)
                 x0 = torch.zeros_like(latents)
                 for c, (group, gc) in enumerate(zip(groups, guided)):
@@ -789,11 +830,15 @@ class LMDPipeline(DiffusionPipeline):
                 if edit is not None:
                     x0 = torch.where(keep, known, x0 + border_fade(keep, known - x0, BORDER_FRAMES))
                 latents = self.scheduler.step(x0, t, latents, **step_kwargs).prev_sample.float()
+                last_x0 = x0
                 if callback is not None:
                     local = {"latents": latents, "x0": x0}
                     result = callback(self, i, t, {k: local[k] for k in tensor_inputs}) or {}
                     latents = result.get("latents", latents)
                 bar.update()
+        if self.interrupt and last_x0 is not None:
+            # Stopped early: the model's last clean-motion estimate, not a half-noisy latent.
+            latents = last_x0.float()
         if edit is not None:
             latents = torch.where(keep, known, latents)
         return latents
@@ -817,6 +862,22 @@ class LMDPipeline(DiffusionPipeline):
             lines,
             start,
         )
+
+
+def _decoder_audio(audio, sampling_rate):
+    """(array, rate, label) of a decoder object (see :meth:`LMDPipeline.prepare_audio`)."""
+    if hasattr(audio, "get_all_samples"):  # torchcodec.decoders.AudioDecoder
+        samples = audio.get_all_samples()
+        return samples.data, int(samples.sample_rate), None
+    if hasattr(audio, "__getitem__"):
+        try:  # datasets' AudioDecoder: a["array"], a["sampling_rate"]
+            return np.asarray(audio["array"]), int(audio["sampling_rate"]), None
+        except (KeyError, TypeError, IndexError):
+            pass
+    raise TypeError(
+        "audio must be a path, numpy array, torch tensor, {'array', 'sampling_rate'} dict or an audio "
+        f"decoder (datasets' Audio column, torchcodec's AudioDecoder), got {type(audio).__name__}"
+    )
 
 
 def _cat_conditions(conds: list[Conditioning]) -> Conditioning:

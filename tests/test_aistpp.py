@@ -201,3 +201,19 @@ def test_prepare_exports_aistpp_as_a_dataset_folder_with_held_out_dancers_in_tes
     assert np.asarray(row["motion"]).shape == (180, 151) and row["bpm"] == 110
     card = (out / "README.md").read_text()
     assert "license: cc-by-4.0" in card and "AI Choreographer" in card
+
+
+def test_root_blend_rejoins_a_spinning_dancer_the_short_way():
+    """A real dancer doing 4 turns during a keyword line: fading the gesture out must not unwind
+    the 4 turns in the 13 frames of the fade (seen as a 178 deg turn in one frame)."""
+    from justlmd.lmd_dataset.synth.real_dance import _blend_root, _yaw_quat
+
+    n = 150
+    spin = _yaw_quat(np.linspace(0, -8 * np.pi, n))  # 4 turns in 5 s
+    still = _yaw_quat(np.full(n, 0.3))
+    w = np.clip(np.minimum(np.arange(n) / 13.0, (n - 1 - np.arange(n)) / 13.0), 0, 1)
+    q = _blend_root(spin, still, w)
+    dots = np.abs((q[1:] * q[:-1]).sum(-1)).clip(max=1.0)
+    per_frame = np.degrees(2 * np.arccos(dots))
+    assert per_frame.max() < 35.0  # the spin itself is 9.6 deg a frame; the fades add a little
+    np.testing.assert_allclose(np.abs((q[-1] * spin[-1]).sum()), 1.0, atol=1e-9)  # back on the dancer

@@ -209,12 +209,86 @@ def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
         outs["joints"].motion(0)
 
 
-def test_return_dict_false(pipe, audio4):
+def test_return_dict_false_is_the_output_as_a_tuple(pipe, audio4):
     ref = run(pipe, audio4)
     tup = run(pipe, audio4, return_dict=False)
-    assert isinstance(tup, tuple) and len(tup) == 4
-    for a, b in zip(tup, (ref.poses, ref.trans, ref.joints, ref.features)):
-        np.testing.assert_array_equal(a, b)
+    assert isinstance(tup, tuple) and len(tup) == len(ref.to_tuple())
+    for a, b in zip(tup, ref.to_tuple()):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+
+
+def test_interrupt_num_timesteps_guidance_scale_and_callback_objects(pipe, audio4):
+    from diffusers.callbacks import MultiPipelineCallbacks, PipelineCallback
+
+    seen = []
+
+    def stop_after_two(p, i, t, kw):
+        seen.append((i, p.num_timesteps, p.guidance_scale))
+        if i == 1:
+            p._interrupt = True
+        return kw
+
+    out = run(pipe, audio4, num_inference_steps=4, guidance_scale=1.5, callback_on_step_end=stop_after_two)
+    assert [s[0] for s in seen] == [0, 1] and seen[0][1:] == (4, 1.5)
+    assert pipe.interrupt and np.isfinite(out.features).all()  # the last x0 estimate
+    full = run(pipe, audio4, num_inference_steps=4, guidance_scale=1.5)
+    assert not pipe.interrupt and not np.allclose(out.features, full.features)
+
+    class Count(PipelineCallback):
+        tensor_inputs = ["latents", "x0"]
+
+        def callback_fn(self, pipeline, step_index, timestep, callback_kwargs):
+            seen.append(sorted(callback_kwargs))
+            return callback_kwargs
+
+    seen.clear()
+    run(pipe, audio4, callback_on_step_end=MultiPipelineCallbacks([Count(), Count()]))
+    assert seen and all(k == ["latents", "x0"] for k in seen) and len(seen) == 2 * STEPS
+
+
+def test_datasets_audio_decoder_and_dict_are_accepted(pipe, audio4, files):
+    class DecoderLike:  # what datasets >= 4 returns for an Audio column
+        def __getitem__(self, key):
+            return {"array": audio4, "sampling_rate": SR}[key]
+
+    ref = run(pipe, audio4)
+    a = pipe(DecoderLike(), LRC, num_inference_steps=STEPS, generator=gen(0))
+    b = pipe({"array": audio4, "sampling_rate": SR}, LRC, num_inference_steps=STEPS, generator=gen(0))
+    np.testing.assert_array_equal(a.features, ref.features)
+    np.testing.assert_array_equal(b.features, ref.features)
+    from torchcodec.decoders import AudioDecoder
+
+    c = pipe(AudioDecoder(str(files["song4"])), LRC, num_inference_steps=STEPS, generator=gen(0))
+    np.testing.assert_allclose(c.features, ref.features, atol=1e-4)
+    with pytest.raises(TypeError, match="audio decoder"):
+        pipe(object(), LRC, num_inference_steps=STEPS)
+
+
+def test_from_pretrained_in_half_precision_keeps_the_normalisers_float32(saved_dir):
+    from diffusers import DiffusionPipeline
+
+    ref = LMDPipeline.from_pretrained(saved_dir)
+    loaders = (
+        lambda d: LMDPipeline.from_pretrained(d, torch_dtype=torch.bfloat16),
+        lambda d: DiffusionPipeline.from_pretrained(d, dtype=torch.bfloat16, trust_remote_code=True),
+        lambda d: LMDPipeline.from_pretrained(d).to(torch.bfloat16),
+    )
+    for loader in loaders:
+        p = loader(saved_dir)
+        assert p.denoiser.dtype == torch.bfloat16
+        assert p.normalizer.data_min.dtype == torch.float32
+        assert p.music_normalizer.data_min.dtype == torch.float32
+        torch.testing.assert_close(p.normalizer.data_min, ref.normalizer.data_min, rtol=0, atol=0)
+        torch.testing.assert_close(p.normalizer.data_max, ref.normalizer.data_max, rtol=0, atol=0)
+
+
+def test_saved_folders_hold_no_local_path(saved_dir):
+    index = json.loads((saved_dir / "model_index.json").read_text())
+    assert "_name_or_path" not in index
+    assert str(saved_dir.parent) not in (saved_dir / "model_index.json").read_text()
 
 
 def test_num_dances_per_prompt(pipe, audio4):

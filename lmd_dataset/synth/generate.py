@@ -342,6 +342,24 @@ def _library(job: _Job):
     return library_for(job.aistpp, job.exclude_dancers)
 
 
+def _warm_up_before_fork(jobs: list[_Job]) -> None:
+    """Work every worker would repeat, done once in this process before the pool forks: the real
+    dance library is read once (the forked workers share it), and librosa's numba kernels are
+    compiled here. Two workers compiling the same kernels at once write numba's on-disk cache
+    concurrently, which was seen to leave a cache that segfaults every later process loading it."""
+    real = next((j for j in jobs if j.aistpp is not None), None)
+    if real is not None:
+        _library(real)
+    rec = next((j for j in jobs if j.recording is not None), None)
+    if rec is not None:
+        from .recording import UnusableRecording, analyse_recording
+
+        try:
+            analyse_recording(rec.recording, max_seconds=20.0)
+        except (UnusableRecording, ValueError, OSError):
+            pass  # the job itself reports it
+
+
 def _manifest_info(music_dir: Path) -> dict[str, dict]:
     """Provenance of the recordings under ``music_dir`` by file name, from a ``manifest.json``
     in that folder or its parent (as ``scripts/fetch_music.sh`` writes it), else empty."""
@@ -483,13 +501,12 @@ def _readme(root: Path, seed: int, songs: list[dict], args: dict, real=None) -> 
     version = GENERATOR_VERSION
     if real is not None:
         version = REAL_GENERATOR_VERSION
-        flat = " ".join(music_txt.split("\n"))
-        music_txt = (
-            flat.replace("the dances are procedural SMPL motion", "the dances are composed from real dance motion")
-            .replace("no recorded music, lyrics or motion capture", "no recorded lyrics")
-            .replace("no recorded lyrics or motion capture", "no recorded lyrics")
-            .replace("MUSIC_DIR", "MUSIC_DIR")
-        )
+        import re
+
+        music_txt = re.sub(r"the\s+dances\s+are\s+procedural\s+SMPL\s+motion",
+                           "the dances are composed from real dance motion", music_txt)  # fmt: skip
+        music_txt = re.sub(r"no\s+recorded\s+(music,\s+)?lyrics\s+or\s+motion\s+capture",
+                           lambda m: f"no recorded {m.group(1) or ''}lyrics", music_txt)  # fmt: skip
         music_txt += (
             "\n\n**Dancers: real people (AIST++).** Every dance is made of pieces of professional dancers' "
             "SMPL fits from AIST++, chosen by tempo (one genre per song), time-warped so that the dancers' "
@@ -603,6 +620,7 @@ def generate_dataset(
             results.append(_run_job(job, str(root)))
             bar.update(1)
     else:
+        _warm_up_before_fork(jobs)
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = [pool.submit(_run_job, job, str(root)) for job in jobs]
             for fut in as_completed(futures):
@@ -633,8 +651,16 @@ def generate_dataset(
         args["aistpp"] = "AISTPP_DIR"
         if keyword_rate != 0.6:
             args["keyword_rate"] = keyword_rate
+    readme = _readme(root, seed, results, args, real)
+    quality = None
+    if real is not None and results:
+        from .quality import card_section, real_dance_report
+        from .real_dance import library_for
+
+        quality = real_dance_report(root, library_for(*real))
+        readme += "\n" + card_section(quality)
     with atomic_path(root / "README.md") as tmp:
-        tmp.write_text(_readme(root, seed, results, args, real), encoding="utf-8")
+        tmp.write_text(readme, encoding="utf-8")
     manifest = {
         "synthetic": True,
         "generator": REAL_GENERATOR_VERSION if real else GENERATOR_VERSION,
@@ -642,7 +668,8 @@ def generate_dataset(
         "test_fraction": test_fraction,
         "dancers": (
             {"kind": "aistpp", "excluded_dancers": list(real[1]), "credit": _credit()}
-            if real else {"kind": "procedural"}
+            if real
+            else {"kind": "procedural"}
         ),  # fmt: skip
         "songs": [
             {
@@ -668,6 +695,8 @@ def generate_dataset(
         ],
         "skipped": skipped,
     }
+    if quality is not None:
+        manifest["quality"] = quality
     _dump_json(root / "manifest.json", manifest, indent=1)
     return {
         "songs": results,

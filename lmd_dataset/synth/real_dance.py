@@ -34,7 +34,9 @@ the procedural dancer (:func:`~justlmd.lmd_dataset.synth.dance.choreograph`), so
    keyword lines of 10 songs: 64 % with only the upper body composited for arm gestures, 100 % with the whole
    body). The 17 keywords and their detectors are unchanged
    (:mod:`justlmd.lmd_dataset.synth.gestures`).
-6. **Feet.** Foot contacts are read again from the finished dance (speed below 0.3 m/s,
+6. **No pops.** Any joint that still moves more than :data:`POP_LIMIT_M` in one frame (the
+   procedural gesture tracks jump at some line changes) has the jump spread over 9 frames.
+7. **Feet.** Foot contacts are read again from the finished dance (speed below 0.3 m/s,
    :func:`justlmd.lmd_dataset.motion.foot_contacts`) and locked with the two-bone IK of
    :func:`justlmd.lmd_dataset.foot_lock.foot_lock`, so warping and blending leave no sliding foot.
 """
@@ -61,6 +63,8 @@ CONTINUE_PROB = 0.75
 CANDIDATES = 16
 BLEND_FRAMES = 8  # frames either side of a join over which a new piece is cross-faded in
 GESTURE_EASE_S = 0.45  # seconds over which a gesture's weight rises before a line / falls after
+POP_LIMIT_M = 0.45  # a joint moving more than this in one frame (real hands' 99.9th percentile: 0.46 m) ...
+POP_HALF_FRAMES = 4  # ... is spread over this many frames either side
 EDGE_SKIP_S = 1.0  # seconds at each end of a piece not used (dancers stand still there)
 _MULTIPLES = (1.0, 2.0, 0.5)  # song beats per dancer beat, in order of preference
 
@@ -124,6 +128,28 @@ def _blend_track(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
         sgn = np.where((dot[a:b] * w[a:b, None]).sum(0) < 0, -1.0, 1.0)
         q1[a:b] *= sgn[None, :, None]
     return _slerp(q0, q1, w[:, None], shortest=False)
+
+
+def _blend_root(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Blend of two (N, 4) root-orientation tracks, continuous in time: the heading as an
+    unwrapped angle (the difference starts within +-180 deg and then follows both tracks, so a
+    spin of either dancer never flips the blend), the rest (tilt) by shortest-arc slerp."""
+    h0, h1 = _heading(q0), _heading(q1)
+    tilt0 = _qmul(_yaw_quat(-h0), q0)
+    tilt1 = _qmul(_yaw_quat(-h1), q1)
+    raw = np.unwrap(h1) - np.unwrap(h0)
+
+    def anchored(i: int) -> np.ndarray:  # the branch of the difference that is within 180 deg at frame i
+        return raw - raw[i] + (raw[i] + np.pi) % (2 * np.pi) - np.pi
+
+    d = anchored(0)
+    full = np.flatnonzero(w >= 1.0 - 1e-9)
+    if full.size:
+        # Fading out, anchor the difference at the end: a dancer who kept spinning during the
+        # line (a real pirouette: 4.6 turns in 4 s was seen) is rejoined the short way, not by
+        # unwinding every turn. At w = 1 either branch gives the same rotation.
+        d[full[-1] :] = anchored(len(w) - 1)[full[-1] :]
+    return _qmul(_yaw_quat(h0 + w * d), _slerp(tilt0, tilt1, w))
 
 
 def _yaw_quat(angle: np.ndarray) -> np.ndarray:
@@ -446,7 +472,7 @@ def _composite_gestures(
         root_p = _qmul(rq, pq[fr, 0])
         wf = w[fr]
         q[fr[:, None], legs] = _blend_track(q[fr[:, None], legs], pq[fr[:, None], legs], wf)
-        q[fr, 0] = _blend_track(q[fr, 0][:, None], root_p[:, None], wf)[:, 0]
+        q[fr, 0] = _blend_root(q[fr, 0], root_p, wf)
         # Travel of the procedural dancer from the line's start, turned into the real heading.
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dz = pt[fr, 0] - pt[f0, 0], pt[fr, 2] - pt[f0, 2]
@@ -455,6 +481,29 @@ def _composite_gestures(
         t[fr[:, None], [0, 2]] = t[f0, [0, 2]] + (1 - wf)[:, None] * real_dxz + wf[:, None] * travel
         t[fr, 1] = (1 - wf) * t[fr, 1] + wf * pt[fr, 1]
     return q, t
+
+
+def _smooth_pops(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Spread every one-frame jump of a joint above :data:`POP_LIMIT_M` over
+    2 * :data:`POP_HALF_FRAMES` + 1 frames (slerp / lerp between the frames either side). The
+    procedural dancer's own gesture tracks jump at some line changes (0.63 m in a frame was
+    measured); real dancers do not. Returns (poses, trans, jumps smoothed)."""
+    from ..aistpp import _interpolate
+    from ..kinematics import smpl_to_joints
+
+    poses, trans = poses.copy(), trans.copy()
+    n, fixed = len(poses), 0
+    for _ in range(3):
+        j = smpl_to_joints(poses, trans)
+        bad = np.flatnonzero(np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) > POP_LIMIT_M)
+        if bad.size == 0:
+            break
+        for f in bad:
+            a, b = max(0, int(f) - POP_HALF_FRAMES), min(n - 1, int(f) + 1 + POP_HALF_FRAMES)
+            if b - a >= 2:
+                _interpolate(poses, trans, a, b)
+                fixed += 1
+    return poses, trans, fixed
 
 
 def choreograph_real(
@@ -484,6 +533,7 @@ def choreograph_real(
     proc = choreograph(plan, lines, r_proc, fps=fps)
     q, t = _composite_gestures(q, t, proc, lines, times)
     poses = _quat_to_aa(q).reshape(num_frames, 72)
+    poses, t, _ = _smooth_pops(poses, t)
     contacts = foot_contacts(smpl_to_joints(poses, t))
     poses, t = foot_lock(poses, t, contacts.astype(np.float64))
     joints = smpl_to_joints(poses, t)
