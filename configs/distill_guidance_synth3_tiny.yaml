@@ -8,7 +8,7 @@ mode: distill
 output_dir: runs/distill-guidance-synth3-tiny
 seed: 0
 max_steps: 4000
-time_limit_minutes: 30
+time_limit_minutes: 22
 batch_size: 32
 learning_rate: 1.0e-4
 weight_decay: 0.0

@@ -8,7 +8,7 @@
 output_dir: runs/lmd-synth3-tiny
 seed: 0
 max_steps: 8000
-time_limit_minutes: 45
+time_limit_minutes: 38
 batch_size: 32
 learning_rate: 3.0e-4
 weight_decay: 0.02

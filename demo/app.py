@@ -368,8 +368,14 @@ class DanceDemo:
 
     @staticmethod
     def _unreadable(path: Path, exc: Exception) -> Exception:
+        reason = _clean(str(exc), path)
+        # The decoder's message starts with the file and ends with its own question; say each once.
+        for prefix in (f"{_display_name(path)}: ", f"{path.name}: "):
+            if reason.startswith(prefix):
+                reason = reason[len(prefix) :]
+        reason = re.sub(r";?\s*is it really an audio file[^?]*\?\s*$", "", reason).rstrip(" .;")
         return _user_error(
-            f"Could not read the song {path.name}: {_clean(str(exc), path)}. Use a wav, mp3, ogg or flac file.",
+            f"Could not read the song {path.name}: {reason}. Use a wav, mp3, ogg or flac file.",
             title="Unreadable audio",
         )
 

@@ -142,3 +142,24 @@ def add_noise(
     a = abar.sqrt().view(shape)
     s = (1.0 - abar).sqrt().view(shape)
     return (a * x0.float() + s * noise.float()).to(x0.dtype)
+
+
+def scheduler_step(scheduler: SchedulerMixin, x0: torch.Tensor, t, latents: torch.Tensor, **step_kwargs):
+    """``scheduler.step(x0, t, latents, **step_kwargs).prev_sample``, safe at DDIM's boundary.
+
+    With ``eta = 1`` the first DDIM step from pure noise computes ``sqrt(1 - abar_prev - sigma^2)``
+    with ``sigma^2 = 1 - abar_prev`` in exact arithmetic; float32 rounding makes it the square root
+    of a tiny negative number on some CPUs, and every value NaN (seen with 5 steps here). Only then
+    the step is taken again with ``eta`` reduced by 1e-6 (relative) from the same generator state,
+    so machines without the rounding give exactly the same numbers as before."""
+    gens = step_kwargs.get("generator")
+    gen_list = gens if isinstance(gens, list) else ([gens] if isinstance(gens, torch.Generator) else [])
+    states = [g.get_state() for g in gen_list] if step_kwargs.get("eta") else []
+    out = scheduler.step(x0, t, latents, **step_kwargs).prev_sample
+    if states and not torch.isfinite(out).all():
+        for g, st in zip(gen_list, states):
+            g.set_state(st)
+        out = scheduler.step(
+            x0, t, latents, **{**step_kwargs, "eta": step_kwargs["eta"] * (1 - 1e-6)}
+        ).prev_sample
+    return out

@@ -31,6 +31,7 @@ import torch
 from diffusers.utils.torch_utils import randn_tensor
 
 from .denoiser import ConditionCache
+from .diffusion import scheduler_step
 
 __all__ = ["Conditioning", "GuidedCondition", "predict_x0", "predict_x0_guided", "prepare_guidance", "sample"]
 
@@ -441,7 +442,7 @@ def sample(
             if x0 is None or tuple(x0.shape) != tuple(shape):
                 raise ValueError(f"step_hook must return an x0 tensor of shape {tuple(shape)}")
             x0 = x0.float()
-        x = scheduler.step(x0, t, x, **step_kw).prev_sample.float()
+        x = scheduler_step(scheduler, x0, t, x, **step_kw).float()
         if callback is not None:
             new = callback(i, t, x, x0)
             if new is not None:

@@ -41,7 +41,7 @@ from justlmd.lmd_dataset.music import (
     music_features_at,
 )
 from justlmd.lmd_dataset.skeleton import FPS
-from justlmd.models.diffusion import add_noise
+from justlmd.models.diffusion import add_noise, scheduler_step
 from justlmd.models.sampling import Conditioning, predict_x0_guided, prepare_guidance
 
 from ._inputs import (
@@ -829,7 +829,7 @@ class LMDPipeline(DiffusionPipeline):
                 x0 = x0 / total_w[None, :, None]
                 if edit is not None:
                     x0 = torch.where(keep, known, x0 + border_fade(keep, known - x0, BORDER_FRAMES))
-                latents = self.scheduler.step(x0, t, latents, **step_kwargs).prev_sample.float()
+                latents = scheduler_step(self.scheduler, x0, t, latents, **step_kwargs).float()
                 last_x0 = x0
                 if callback is not None:
                     local = {"latents": latents, "x0": x0}

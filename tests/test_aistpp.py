@@ -201,6 +201,7 @@ def test_prepare_exports_aistpp_as_a_dataset_folder_with_held_out_dancers_in_tes
     assert np.asarray(row["motion"]).shape == (180, 151) and row["bpm"] == 110
     card = (out / "README.md").read_text()
     assert "license: cc-by-4.0" in card and "AI Choreographer" in card
+    assert "- text-to-3d" in card and "music-to-dance" in card
 
 
 def test_root_blend_rejoins_a_spinning_dancer_the_short_way():

@@ -219,6 +219,8 @@ def test_errors_are_messages_for_people(runner, examples, tmp_path):
     with pytest.raises(gr.Error, match=r"Could not read the song holiday\.mp3") as err:
         runner.generate(str(bad), None, None, 0.0, 5.0, **FAST)
     assert str(tmp_path) not in err.value.message  # the upload's temporary path is not shown
+    assert err.value.message.count("holiday.mp3") == 1 and "?." not in err.value.message
+    assert err.value.message.endswith("Use a wav, mp3, ogg or flac file.")
     with pytest.raises(gr.Error, match=r"too long.*at most 60 s.*on CPU"):
         runner.generate(e["audio"], e["lrc"], None, 0.0, 61.0, **FAST)
     with pytest.raises(gr.Error, match=r"Lyrics, line 2: .*'clap along without a stamp'"):

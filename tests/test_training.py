@@ -125,6 +125,39 @@ def test_training_exports_a_loadable_pipeline_with_a_model_card(tmp_path, synth_
     assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
 
 
+def test_init_from_starts_from_a_trained_pipeline_and_keeps_its_music_normaliser(tmp_path, synth_dir):
+    import torch
+
+    from justlmd.lmd_dataset.normalizer import MotionNormalizer
+
+    first = Trainer(_cfg(tmp_path / "a", synth_dir, tmp_path / "cache"), show_progress=False)
+    first.setup()
+    path = first.export(summary={**first.train(), "command": "justlmd train (test)"})
+    source = first.accelerator.unwrap_model(first.model)
+    music = MotionNormalizer.from_pretrained(str(path / "music_normalizer"))
+    music.data_max.mul_(2.0)  # so that keeping it (rather than refitting) is visible
+    music.save_pretrained(str(path / "music_normalizer"))
+    tuned = Trainer(
+        _cfg(tmp_path / "b", synth_dir, tmp_path / "cache", **{"model.init_from": str(path)}),
+        show_progress=False,
+    )
+    tuned.setup()
+    start = tuned.accelerator.unwrap_model(tuned.model).state_dict()
+    exported = type(source).from_pretrained(str(path / "denoiser")).state_dict()
+    for k, v in exported.items():
+        torch.testing.assert_close(start[k], v)
+    torch.testing.assert_close(tuned.music_normalizer.data_max, music.data_max)
+    bad = Trainer(
+        _cfg(tmp_path / "c", synth_dir, tmp_path / "cache", **{"model.init_from": str(path), "model.overrides":
+             json.dumps({**TINY_MODEL, "d_model": 64})}), show_progress=False,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="does not match the model config"):
+        bad.setup()
+    with pytest.raises(FileNotFoundError, match="not a pipeline folder"):
+        Trainer(_cfg(tmp_path / "d", synth_dir, tmp_path / "cache", **{"model.init_from": str(tmp_path)}),
+                show_progress=False).setup()  # fmt: skip
+
+
 def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
     from justlmd.cli import main
 
