@@ -126,21 +126,6 @@ def rot6d_to_axis_angle(d6: torch.Tensor) -> torch.Tensor:
     return matrix_to_axis_angle(rot6d_to_matrix(d6))
 
 
-def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product of (..., 4) quaternions (w, x, y, z): the rotation ``a`` after ``b``."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        -1,
-    )
-
-
 def quaternion_slerp(q0: torch.Tensor, q1: torch.Tensor, t: torch.Tensor | float) -> torch.Tensor:
     """Spherical interpolation of (..., 4) unit quaternions along the shorter arc; t in [0, 1]."""
     t = torch.as_tensor(t, dtype=q0.dtype, device=q0.device)

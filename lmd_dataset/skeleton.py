@@ -70,10 +70,3 @@ def rest_joint_positions() -> np.ndarray:
     return pos
 
 
-def is_left(joint: int) -> bool:
-    """True for joints on the body's left side (for colouring)."""
-    return JOINT_NAMES[joint].startswith("l_")
-
-
-def is_right(joint: int) -> bool:
-    return JOINT_NAMES[joint].startswith("r_")

@@ -778,7 +778,6 @@ def test_tiny_model_overfits_one_clip(patch):
         return float(loss)
 
     before = eval_loss()
-    start = time.perf_counter()
     for _ in range(100):
         ts = torch.randint(0, 1000, (batch,), generator=g)
         x_t = add_noise(sched, x0.expand(batch, -1, -1), torch.randn(batch, t_len, 151, generator=g), ts)
@@ -788,10 +787,8 @@ def test_tiny_model_overfits_one_clip(patch):
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
-    elapsed = time.perf_counter() - start
     after = eval_loss()
-    assert after < 0.3 * before, (before, after)
-    assert elapsed < 20, elapsed
+    assert after < 0.3 * before, (before, after)  # how fast is for benchmarks/bench_train.py
 
 
 def _median_ms(f, repeats: int = 5) -> float:

@@ -294,13 +294,6 @@ def mirror_pose(pose: UpperPose) -> UpperPose:
 # Repertoire: arm patterns and gestures as key poses on the beats
 
 
-def _scale_arm(arm: Arm, rest: Arm, k: float) -> Arm:
-    """Interpolate an arm's parameters between a rest arm (k=0) and ``arm`` (k=1)."""
-    up = tuple(r + k * (a - r) for a, r in zip(arm.up, rest.up))
-    toward = tuple(r + k * (a - r) for a, r in zip(arm.toward, rest.toward))
-    return Arm(up, rest.bend + k * (arm.bend - rest.bend), toward, arm.wrist)
-
-
 REST_L = Arm((0.12, -1.0, 0.05), 20.0, (0.0, 0.0, 1.0))
 REST_R = _mirror_arm(REST_L)
 

@@ -166,10 +166,6 @@ def _clip_polygon(poly: np.ndarray) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def _mix(c0: Sequence[int], c1: Sequence[int], t: float) -> tuple[int, int, int]:
-    return tuple(int(round(a + (b - a) * t)) for a, b in zip(c0, c1))  # type: ignore[return-value]
-
-
 @lru_cache(maxsize=8)
 def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
     candidates = [
