@@ -46,7 +46,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SEG = 150
+from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES  # noqa: E402
+
+SEG = WINDOW_FRAMES  # 5 s segments (DESIGN §8)
 GLITCH_M = 0.8
 HANDS = (20, 21, 22, 23)
 SWEEP_TEMPI = (80.0, 100.0, 120.0, 140.0, 160.0)

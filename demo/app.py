@@ -481,18 +481,11 @@ class DanceDemo:
         if not name or name == DEFAULT_SCHEDULER:
             return self._model_scheduler
         if name not in self._schedulers:
-            from justlmd.models.diffusion import SCHEDULERS, make_scheduler
+            from justlmd.models.diffusion import SCHEDULERS, swap_sampler
 
             if name not in SCHEDULERS:
                 raise _user_error(f"Unknown scheduler {name!r}: choose one of {', '.join(SCHEDULERS)}.")
-            cfg = self._model_scheduler.config
-            # Keep the noise schedule the model was trained with; only the sampler changes.
-            schedule = {
-                k: cfg[k]
-                for k in ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "trained_betas")
-                if k in cfg
-            }
-            self._schedulers[name] = make_scheduler(name, **schedule)
+            self._schedulers[name] = swap_sampler(self._model_scheduler, name)
         return self._schedulers[name]
 
     # ---------------------------------------------------------------------------- generation

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .motion import Motion
+from .skeleton import WINDOW_FRAMES
 
 FPS = 30
 MAX_JOINT_STEP = 0.6  # metres a joint may move in one frame at 30 fps before it counts as a glitch
@@ -421,7 +422,9 @@ def load_aistpp(
     return pieces, report
 
 
-def segments(pieces: Sequence[AistPiece], frames: int = 150, stride: int | None = None) -> list[np.ndarray]:
+def segments(
+    pieces: Sequence[AistPiece], frames: int = WINDOW_FRAMES, stride: int | None = None
+) -> list[np.ndarray]:
     """Joint positions (frames, 24, 3) of non-overlapping (or ``stride``) windows of the pieces:
     the real-dancer reference set of the "how human" protocol (DESIGN §8)."""
     out = []

@@ -72,6 +72,8 @@ from typing import Any
 import datasets
 import numpy as np
 
+from .skeleton import WINDOW_FRAMES
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -106,7 +108,7 @@ TEST_GROUP = "Test"
 SYNTH_GROUP = "Synth"
 SYNTH_SIDECAR = "synth.json"  # LMD-Synth's ground truth; only its presence is looked at
 
-DEFAULT_CLIP_FRAMES = 150  # 5 s at 30 fps (EDGE)
+DEFAULT_CLIP_FRAMES = WINDOW_FRAMES  # 5 s at 30 fps (EDGE)
 DEFAULT_STRIDE_FRAMES = 15  # 0.5 s (EDGE)
 DEFAULT_SLICED_SECONDS = 6.0  # the release's lyric-group window
 DEFAULT_VALIDATION_FRACTION = 0.1

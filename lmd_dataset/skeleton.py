@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 FPS = 30
+#: Frames of one model window, training clip and metric segment: 5 s at 30 fps (EDGE).
+WINDOW_FRAMES = 150
 NUM_JOINTS = 24
 
 JOINT_NAMES: tuple[str, ...] = (
@@ -68,5 +70,3 @@ def rest_joint_positions() -> np.ndarray:
     for j in range(1, NUM_JOINTS):
         pos[j] = pos[PARENTS[j]] + REST_OFFSETS[j]
     return pos
-
-

@@ -38,7 +38,7 @@ from diffusers import (
 )
 from diffusers.schedulers.scheduling_utils import SchedulerMixin
 
-__all__ = ["SCHEDULERS", "add_noise", "make_scheduler"]
+__all__ = ["SCHEDULERS", "add_noise", "make_scheduler", "scheduler_step", "swap_sampler"]
 
 SCHEDULERS: dict[str, type[SchedulerMixin]] = {
     "ddpm": DDPMScheduler,
@@ -105,6 +105,15 @@ def make_scheduler(name: str = "ddim", num_train_timesteps: int = 1000, **kw: An
             f"the denoiser predicts x0, so prediction_type must be 'sample', got {config['prediction_type']!r}"
         )
     return SCHEDULERS[key](**config)
+
+
+def swap_sampler(scheduler: SchedulerMixin, name: str) -> SchedulerMixin:
+    """A ``name`` scheduler (:data:`SCHEDULERS`) with ``scheduler``'s **noise schedule** (number of
+    training steps, beta schedule and range, trained betas): only the sampler changes, never the
+    noise levels the model was trained on. The one place the CLI, the demo and evaluation swap."""
+    cfg = scheduler.config
+    keys = ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "trained_betas")
+    return make_scheduler(name, **{k: cfg[k] for k in keys if k in cfg})
 
 
 def add_noise(

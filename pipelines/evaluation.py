@@ -33,7 +33,9 @@ from typing import Any
 
 import numpy as np
 
-SEGMENT_FRAMES = 150
+from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES
+
+SEGMENT_FRAMES = WINDOW_FRAMES
 METRIC_KEYS = (
     "fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "foot_sliding_cm", "beat_lock", "beat_lock_other",
     "gesture_accuracy",
@@ -251,9 +253,10 @@ def run(args: argparse.Namespace) -> int:
 
     pipe = load_pipeline(args.model)
     if args.scheduler:
-        from justlmd.models.diffusion import make_scheduler
+        from justlmd.models.diffusion import swap_sampler
 
-        pipe.scheduler = make_scheduler(args.scheduler)
+        # Only the sampler changes: a model trained with other betas keeps its noise schedule.
+        pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
     result = evaluate(
         pipe,
         args.data,

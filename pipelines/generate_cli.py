@@ -237,16 +237,9 @@ def run(args: argparse.Namespace) -> int:
 
     pipe = load_pipeline(model, device)
     if args.scheduler:
-        from justlmd.models.diffusion import make_scheduler
+        from justlmd.models.diffusion import swap_sampler
 
-        # Keep the noise schedule the model was trained with; only the sampler changes.
-        cfg = pipe.scheduler.config
-        schedule = {
-            k: cfg[k]
-            for k in ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "trained_betas")
-            if k in cfg
-        }
-        pipe.scheduler = make_scheduler(args.scheduler, **schedule)
+        pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
     # What this model runs with (its own steps and, for a student, its folded guidance; other
     # guidance for a student warns here, once), recorded in the npz as such.
     run = pipe.sampler_settings(steps, guidance, lyrics_guidance)

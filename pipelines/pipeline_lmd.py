@@ -40,7 +40,7 @@ from justlmd.lmd_dataset.music import (
     load_audio_span,
     music_features_at,
 )
-from justlmd.lmd_dataset.skeleton import FPS
+from justlmd.lmd_dataset.skeleton import FPS, WINDOW_FRAMES
 from justlmd.models.diffusion import add_noise, scheduler_step
 from justlmd.models.sampling import Conditioning, predict_x0_guided, prepare_guidance
 
@@ -271,7 +271,7 @@ class LMDPipeline(DiffusionPipeline):
 
     @property
     def window_frames(self) -> int:
-        return int(getattr(self.denoiser.config, "window_frames", 150) or 150)
+        return int(getattr(self.denoiser.config, "window_frames", WINDOW_FRAMES) or WINDOW_FRAMES)
 
     # ----------------------------------------------------------------------------- inputs
 

@@ -28,6 +28,7 @@ import yaml
 
 from justlmd.lmd_dataset.motion import MOTION_DIM
 from justlmd.lmd_dataset.music import BEAT
+from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES
 
 DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
 
@@ -39,7 +40,7 @@ DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
 class DataConfig:
     data_dir: str = "data/lmd-synth"
     config: str = "clips"  # builder config providing (motion, music, lyrics, line_index) windows
-    clip_frames: int = 150
+    clip_frames: int = WINDOW_FRAMES
     stride_frames: int = 15
     validation_fraction: float = 0.1
     cache_dir: str | None = None

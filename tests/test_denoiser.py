@@ -847,3 +847,27 @@ def test_forward_speed_report(capsys):
             print("\n" + "\n".join(lines))
     finally:
         torch.set_num_threads(threads)
+
+
+def test_swapping_the_sampler_keeps_the_noise_schedule_and_ddim_eta1_stays_finite():
+    import numpy as np
+    from diffusers import DDIMScheduler
+
+    from justlmd.models.diffusion import scheduler_step, swap_sampler
+
+    betas = np.linspace(1e-4, 0.02, 1000).tolist()
+    trained = DDIMScheduler(
+        num_train_timesteps=1000, trained_betas=betas, prediction_type="sample", clip_sample=False
+    )
+    for name in ("dpmsolver", "ddpm", "unipc", "euler", "ddim"):
+        new = swap_sampler(trained, name)
+        assert new.config.prediction_type == "sample"
+        torch.testing.assert_close(new.betas, trained.betas)
+    # The first DDIM step from pure noise with eta = 1 (sqrt of 1 - abar_prev - sigma^2 = 0).
+    s = make_scheduler("ddim")
+    s.set_timesteps(5)
+    x = torch.randn(1, 8, 151, generator=torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(1)
+    for t in s.timesteps:
+        x = scheduler_step(s, torch.zeros_like(x), t, x, eta=1.0, generator=g)
+        assert torch.isfinite(x).all()

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-SEG = 150
+from ..skeleton import WINDOW_FRAMES
+
+SEG = WINDOW_FRAMES
 HANDS = (20, 21, 22, 23)
 
 
