@@ -46,39 +46,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from justlmd.lmd_dataset.metrics import (  # noqa: E402
+    beat_lock_or_nan,
+    fid_and_diversity,
+    root_turn_per_frame,
+    segments,
+)
 from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES  # noqa: E402
+from justlmd.lmd_dataset.synth.quality import hand_steps, near_line_frames  # noqa: E402
 
-SEG = WINDOW_FRAMES  # 5 s segments (DESIGN §8)
 GLITCH_M = 0.8
-HANDS = (20, 21, 22, 23)
 SWEEP_TEMPI = (80.0, 100.0, 120.0, 140.0, 160.0)
 TEMPO_BANDS = ((80, 100), (100, 120), (120, 140), (140, 160), (160, 190))
 
 
-def _segments(joints: np.ndarray, drop_glitches: bool = False) -> list[np.ndarray]:
-    out = []
-    for s in range(0, joints.shape[0] - SEG + 1, SEG):
-        seg = joints[s : s + SEG]
-        if drop_glitches and np.linalg.norm(np.diff(seg, axis=0), axis=-1).max() > GLITCH_M:
-            continue
-        out.append(seg)
-    return out
-
-
-def _root_turn_deg(poses: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_rotvec(np.asarray(poses, np.float64)[:, :3]).as_quat()
-    dot = np.abs((q[1:] * q[:-1]).sum(-1)).clip(max=1.0)
-    return np.degrees(2.0 * np.arccos(dot))
-
-
-def _hand_steps(joints: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.diff(joints[:, list(HANDS)], axis=0), axis=-1).max(axis=1)
-
-
 def real_dancers(root: str, floor_segments: int, seed: int) -> dict:
-    """Held-out reference segments, the floor sample of training dancers, and their pop figures."""
+    """Held-out reference segments, the floor sample of training dancers, and their pop figures;
+    segments where a joint moves more than GLITCH_M in one frame (fitting glitches) are dropped."""
     from justlmd.lmd_dataset.aistpp import HELD_OUT_DANCERS, read_npz, sequence_files
     from justlmd.lmd_dataset.easymocap import canonicalize
     from justlmd.lmd_dataset.kinematics import smpl_to_joints
@@ -89,14 +73,14 @@ def real_dancers(root: str, floor_segments: int, seed: int) -> dict:
         held = raw["dancer"] in HELD_OUT_DANCERS
         p, t, _ = canonicalize(raw["poses"], raw["trans"])
         j = smpl_to_joints(p, t)
-        segs = _segments(j, drop_glitches=True)
-        (ref if held else others).extend(segs)
-        if held:  # pops of real dancers, on glitch-free segments only
-            for s in segs:
-                hand.append(_hand_steps(s))
-            for s0 in range(0, j.shape[0] - SEG + 1, SEG):
-                if np.linalg.norm(np.diff(j[s0 : s0 + SEG], axis=0), axis=-1).max() <= GLITCH_M:
-                    turn.append(_root_turn_deg(p[s0 : s0 + SEG]))
+        for s0 in range(0, j.shape[0] - WINDOW_FRAMES + 1, WINDOW_FRAMES):
+            seg = j[s0 : s0 + WINDOW_FRAMES]
+            if np.linalg.norm(np.diff(seg, axis=0), axis=-1).max() > GLITCH_M:
+                continue
+            (ref if held else others).append(seg)
+            if held:  # pops of real dancers, on glitch-free segments only
+                hand.append(hand_steps(seg))
+                turn.append(root_turn_per_frame(p[s0 : s0 + WINDOW_FRAMES]))
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(others), size=min(floor_segments, len(others)), replace=False)
     hand_all, turn_all = np.concatenate(hand), np.concatenate(turn)
@@ -114,21 +98,8 @@ def real_dancers(root: str, floor_segments: int, seed: int) -> dict:
 
 
 def human_row(reference: list[np.ndarray], segs: list[np.ndarray]) -> dict:
-    from justlmd.lmd_dataset.metrics import (
-        diversity,
-        frechet_distance,
-        geometric_features,
-        kinetic_features,
-        normalize_features,
-    )
-
     out = {"segments": len(segs)}
-    for key, fn in (("k", kinetic_features), ("g", geometric_features)):
-        real = np.stack([fn(s) for s in reference])
-        gen = np.stack([fn(s) for s in segs])
-        rz, gz, mean, std = normalize_features(real, gen)
-        out[f"fid_{key}"] = frechet_distance(rz, gz)
-        out[f"div_{key}"] = diversity(gen, mean, std)
+    out.update({k: v for k, v in fid_and_diversity(reference, segs).items() if not k.endswith("_real")})
     return out
 
 
@@ -193,15 +164,6 @@ def midi_sweep(tmp: Path, seconds: float, seed: int) -> list[dict]:
     return out
 
 
-def _lock(joints: np.ndarray, grid_frames: np.ndarray) -> float:
-    from justlmd.lmd_dataset.metrics import beat_lock
-
-    g = grid_frames[(grid_frames >= -30) & (grid_frames < joints.shape[0] + 30)]
-    if g.size < 2:
-        return float("nan")
-    return beat_lock(joints, g)
-
-
 def dance_songs(pipe, songs: list[dict], seconds: float, seed: int, steps: int | None, lyrics: bool = False):
     """Joints (and poses) of one dance per song; ``lyrics`` uses each song's lyric lines."""
     import torch
@@ -225,8 +187,8 @@ def beat_part(dances: list[np.ndarray], songs: list[dict]) -> dict:
     grids = [(s["beats"] - s["start"]) * 30.0 for s in songs]
     per = {}
     for i, (j, s) in enumerate(zip(dances, songs)):
-        own = _lock(j, grids[i])
-        other = np.nanmean([_lock(j, g) for k, g in enumerate(grids) if k != i])
+        own = beat_lock_or_nan(j, grids[i])
+        other = np.nanmean([beat_lock_or_nan(j, g) for k, g in enumerate(grids) if k != i])
         per[s["id"]] = {"tempo": s["tempo"], "own": own, "other": float(other), "exact": s["exact"]}
     return per
 
@@ -245,8 +207,8 @@ def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None =
     """Hand and root-turn step percentiles; near lyric line boundaries when ``songs`` are given."""
     from justlmd.lmd_dataset.metrics import foot_sliding
 
-    hand = np.concatenate([_hand_steps(j) for j, _ in dances])
-    turn = np.concatenate([_root_turn_deg(p) for _, p in dances])
+    hand = np.concatenate([hand_steps(j) for j, _ in dances])
+    turn = np.concatenate([root_turn_per_frame(p) for _, p in dances])
     out = {
         "hand_p999": float(np.percentile(hand, 99.9)), "hand_max": float(hand.max()),
         "turn_p999": float(np.percentile(turn, 99.9)), "turn_max": float(turn.max()),
@@ -255,16 +217,10 @@ def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None =
     if songs is not None:
         near_h, near_t = [], []
         for (j, p), s in zip(dances, songs):
-            n = j.shape[0] - 1
-            idx = set()
-            for ln in s["lines"]:
-                for t in (ln.start, ln.end):
-                    f = int(round((t - s["t0"]) * 30))
-                    idx.update(range(max(0, f - 3), min(n, f + 4)))
-            idx = np.array(sorted(idx), dtype=np.int64)
+            idx = near_line_frames([(ln.start, ln.end) for ln in s["lines"]], s["t0"], j.shape[0] - 1)
             if idx.size:
-                near_h.append(_hand_steps(j)[idx])
-                near_t.append(_root_turn_deg(p)[idx])
+                near_h.append(hand_steps(j)[idx])
+                near_t.append(root_turn_per_frame(p)[idx])
         if near_h:
             h, t = np.concatenate(near_h), np.concatenate(near_t)
             out.update(near_line_hand_p99=float(np.percentile(h, 99)), near_line_hand_max=float(h.max()),
@@ -353,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     test_songs = load_test_split(datas[0][1], args.seconds) if datas else []
     for name, d in datas:
         songs = test_songs if d == datas[0][1] else load_test_split(d, args.seconds)
-        segs = [s for song in songs for s in _segments(song["joints"])]
+        segs = [s for song in songs for s in segments(song["joints"])]
         res["human"][f"{name} ground truth"] = human_row(real["reference"], segs)
         if d == datas[0][1]:
             gt = [(s["joints"], s["poses"].astype(np.float64)) for s in songs]
@@ -372,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
             pipe.set_progress_bar_config(disable=True)
             t0 = time.perf_counter()
             rec = dance_songs(pipe, recs, args.seconds, args.seed, steps)
-            res["human"][name] = human_row(real["reference"], [s for j, _ in rec for s in _segments(j)])
+            res["human"][name] = human_row(real["reference"], [s for j, _ in rec for s in segments(j)])
             sw = dance_songs(pipe, sweep, 30.0, args.seed, steps)
             per = beat_part([j for j, _ in rec], recs)
             per.update(beat_part([j for j, _ in sw], sweep))

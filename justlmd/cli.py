@@ -7,6 +7,7 @@ imported lazily so ``justlmd --help`` stays fast and a sub-command only pays for
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 import warnings
@@ -60,6 +61,20 @@ def missing_extra_message(command: str, exc: ModuleNotFoundError) -> str | None:
     )
 
 
+@contextlib.contextmanager
+def extras_hint(command: str):
+    """Turn a ModuleNotFoundError of an optional package into :func:`missing_extra_message`'s
+    one line and exit status 2 (``SystemExit``); any other missing module is raised as it is."""
+    try:
+        yield
+    except ModuleNotFoundError as exc:
+        msg = missing_extra_message(command, exc)
+        if msg is None:
+            raise
+        print(msg, file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; only the sub-command named in ``argv`` (default ``sys.argv[1:]``) imports its module."""
     argv = sys.argv[1:] if argv is None else argv
@@ -71,14 +86,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         # Only import the module whose arguments are needed: ``justlmd synth --help`` must not
         # import torch-heavy training code.
         if argv and argv[0] == name:
-            try:
+            with extras_hint(name):
                 importlib.import_module(module_name).add_arguments(p)
-            except ModuleNotFoundError as exc:
-                msg = missing_extra_message(name, exc)
-                if msg is None:
-                    raise
-                print(msg, file=sys.stderr)
-                raise SystemExit(2) from None
     return parser
 
 
@@ -89,25 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
-    try:
+    with extras_hint(args.command):
         module = importlib.import_module(args._module)
-    except ModuleNotFoundError as exc:
-        msg = missing_extra_message(args.command, exc)
-        if msg is None:
-            raise
-        print(msg, file=sys.stderr)
-        return 2
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), extras_hint(args.command):
         # A warning is one line naming the command, not Python's two lines pointing into a library.
         warnings.showwarning = _show_warning(args.command)
         try:
             return int(module.run(args) or 0)
-        except ModuleNotFoundError as exc:
-            msg = missing_extra_message(args.command, exc)
-            if msg is None:
-                raise
-            print(msg, file=sys.stderr)
-            return 2
         except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
             # User errors (bad file, bad field): one clear line, not a traceback.
             print(f"justlmd {args.command}: error: {exc}", file=sys.stderr)

@@ -29,14 +29,13 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .motion import Motion
-from .skeleton import WINDOW_FRAMES
 
 FPS = 30
 MAX_JOINT_STEP = 0.6  # metres a joint may move in one frame at 30 fps before it counts as a glitch
@@ -183,13 +182,11 @@ def frame_steps(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.nd
     """Per frame transition ``t -> t+1`` (T-1,): the largest joint displacement (metres) and the
     root's turn (degrees)."""
     from .kinematics import smpl_to_joints
+    from .metrics import root_turn_per_frame
 
     j = smpl_to_joints(poses, trans)
     step = np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) if len(j) > 1 else np.zeros(0)
-    q = _quats(poses[:, :3])[:, 0]
-    dot = np.abs((q[1:] * q[:-1]).sum(-1)).clip(max=1.0)
-    turn = np.degrees(2.0 * np.arccos(dot))
-    return step, turn
+    return step, root_turn_per_frame(poses)
 
 
 def _interpolate(poses: np.ndarray, trans: np.ndarray, a: int, b: int) -> None:
@@ -422,23 +419,9 @@ def load_aistpp(
     return pieces, report
 
 
-def segments(
-    pieces: Sequence[AistPiece], frames: int = WINDOW_FRAMES, stride: int | None = None
-) -> list[np.ndarray]:
-    """Joint positions (frames, 24, 3) of non-overlapping (or ``stride``) windows of the pieces:
-    the real-dancer reference set of the "how human" protocol (DESIGN §8)."""
-    out = []
-    st = stride or frames
-    for pc in pieces:
-        j = pc.motion.joints()
-        for s in range(0, len(j) - frames + 1, st):
-            out.append(j[s : s + frames])
-    return out
-
-
 __all__ = [
     "CREDIT", "GENRES", "HELD_OUT_DANCERS", "MAX_JOINT_STEP", "MAX_REPAIR_FRAMES", "MAX_ROOT_TURN_DEG",
     "AistPiece", "AistppFormatError", "GlitchReport", "beat_phase_agreement", "estimate_beat_phase",
-    "frame_steps", "load_aistpp", "load_sequence", "read_npz", "repair_glitches", "segments",
+    "frame_steps", "load_aistpp", "load_sequence", "read_npz", "repair_glitches",
     "sequence_files",
 ]  # fmt: skip

@@ -66,10 +66,14 @@ from scipy.ndimage import gaussian_filter
 from scipy.signal import argrelextrema
 from scipy.spatial.distance import pdist
 
-from .skeleton import FOOT_JOINTS, FPS, NUM_JOINTS
+from .skeleton import FOOT_JOINTS, FPS, NUM_JOINTS, WINDOW_FRAMES
 
 __all__ = [
     "GEOMETRIC_FEATURE_NAMES",
+    "beat_lock_or_nan",
+    "fid_and_diversity",
+    "root_turn_per_frame",
+    "segments",
     "METRIC_KEYS",
     "beat_align_score",
     "beat_f_measure",
@@ -434,6 +438,42 @@ def _fid(real_joints_list, gen_joints_list, fn, fps, faithful) -> float:
     return frechet_distance(real_z, gen_z)
 
 
+def fid_and_diversity(
+    real_joints_list: Sequence, gen_joints_list: Sequence, fps: float = FPS, faithful: bool = False
+) -> dict[str, float]:
+    """``fid_k``, ``fid_g``, ``div_k``, ``div_g`` of the generated clips and ``div_k_real``,
+    ``div_g_real`` of the real ones, every feature z-scored by the real set's statistics (the
+    "how human" protocol of DESIGN §8): each clip's features computed once."""
+    out: dict[str, float] = {}
+    for key, fn in (("k", kinetic_features), ("g", geometric_features)):
+        real = _feature_set(real_joints_list, "real", fn, fps, faithful)
+        gen = _feature_set(gen_joints_list, "generated", fn, fps, faithful)
+        real_z, gen_z, mean, std = normalize_features(real, gen)
+        out[f"fid_{key}"] = frechet_distance(real_z, gen_z)
+        out[f"div_{key}"] = diversity(gen, mean, std)
+        out[f"div_{key}_real"] = diversity(real, mean, std)
+    return out
+
+
+def segments(joints, frames: int = WINDOW_FRAMES) -> list[np.ndarray]:
+    """Consecutive non-overlapping clips of ``frames`` frames of a (T, 24, 3) motion (a shorter
+    tail is dropped): the 5 s segments the set metrics are computed on."""
+    p = _as_joints(joints)
+    return [p[s : s + frames] for s in range(0, p.shape[0] - frames + 1, frames)]
+
+
+def root_turn_per_frame(poses) -> np.ndarray:
+    """(T-1,) degrees the root (global orientation, the first 3 axis-angle values of SMPL
+    ``poses`` (T, 72)) turns from each frame to the next."""
+    from scipy.spatial.transform import Rotation
+
+    aa = np.asarray(poses, dtype=np.float64)
+    if aa.ndim != 2 or aa.shape[1] < 3:
+        raise MetricInputError(f"poses must be (T, 72) SMPL axis-angle, got shape {aa.shape}")
+    q = Rotation.from_rotvec(aa[:, :3]).as_quat()
+    return np.degrees(2.0 * np.arccos(np.abs((q[1:] * q[:-1]).sum(-1)).clip(max=1.0)))
+
+
 def fid_k(
     real_joints_list: Sequence, gen_joints_list: Sequence, fps: float = FPS, faithful: bool = False
 ) -> float:
@@ -555,6 +595,15 @@ def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4) -> float:
     if beats.size < 2 or np.any(np.diff(beats) <= 0):
         raise MetricInputError("music beat frames must be at least two increasing positions")
     return phase_locking(motion_beat_frames(p).astype(np.float64), beats, min_motion_beats)
+
+
+def beat_lock_or_nan(joints, music_beat_frames, margin: float = 30.0) -> float:
+    """:func:`beat_lock` to the grid's beats within ``margin`` frames of the motion (the grid may
+    start before and end after it), NaN when fewer than two are left (a clip without a grid)."""
+    p = _as_joints(joints, min_frames=2)
+    g = np.asarray(music_beat_frames, dtype=np.float64).reshape(-1)
+    g = g[(g >= -margin) & (g < p.shape[0] + margin)]
+    return beat_lock(p, g) if g.size >= 2 else float("nan")
 
 
 def phase_locking(events, grid, min_events: int = 4) -> float:

@@ -23,21 +23,24 @@ from pathlib import Path
 
 import numpy as np
 
-from ..skeleton import WINDOW_FRAMES
-
-SEG = WINDOW_FRAMES
 HANDS = (20, 21, 22, 23)
+LINE_CHANGE_FRAMES = 3  # "near a lyric line's start or end": within this many frames of it
 
 
-def _segments(j: np.ndarray) -> list[np.ndarray]:
-    return [j[s : s + SEG] for s in range(0, j.shape[0] - SEG + 1, SEG)]
+def hand_steps(joints: np.ndarray) -> np.ndarray:
+    """(T-1,) metres the faster hand joint (wrists and hands) moves from each frame to the next."""
+    return np.linalg.norm(np.diff(joints[:, list(HANDS)], axis=0), axis=-1).max(axis=1)
 
 
-def _root_turn(poses: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_rotvec(np.asarray(poses, np.float64)[:, :3]).as_quat()
-    return np.degrees(2.0 * np.arccos(np.abs((q[1:] * q[:-1]).sum(-1)).clip(max=1.0)))
+def near_line_frames(spans, t0: float, num_steps: int, fps: float = 30.0) -> np.ndarray:
+    """Sorted frame-step indices in ``[0, num_steps)`` within :data:`LINE_CHANGE_FRAMES` of any
+    ``(start, end)`` second of ``spans`` (frame 0 at ``t0`` seconds)."""
+    idx: set[int] = set()
+    for start, end in spans:
+        for t in (start, end):
+            f = int(round((t - t0) * fps))
+            idx.update(range(max(0, f - LINE_CHANGE_FRAMES), min(num_steps, f + LINE_CHANGE_FRAMES + 1)))
+    return np.array(sorted(idx), dtype=np.int64)
 
 
 def _songs(root: Path) -> list[tuple[Path, Path]]:
@@ -55,73 +58,42 @@ def _songs(root: Path) -> list[tuple[Path, Path]]:
 def real_dance_report(root: str | os.PathLike, library) -> dict:
     """Figures of the folder's ground truth beside ``library``'s dancers (a
     :class:`~justlmd.lmd_dataset.synth.real_dance.DanceLibrary`)."""
-    from ..metrics import (
-        beat_lock,
-        diversity,
-        foot_sliding,
-        frechet_distance,
-        geometric_features,
-        kinetic_features,
-        normalize_features,
-    )
+    from ..metrics import beat_lock_or_nan, fid_and_diversity, foot_sliding, root_turn_per_frame, segments
     from ..motion import Motion
 
     songs = _songs(Path(root))
     if not songs:
         raise ValueError(f"{root}: no generated songs (Songs_Synth/*/smplfull.json + synth.json)")
-    joints, poses, grids, lines, t0s = [], [], [], [], []
+    joints, poses, grids, spans, t0s = [], [], [], [], []
     for d, fit in songs:
         info = json.loads((d / "synth.json").read_text(encoding="utf-8"))
         m = Motion.load(fit)
         joints.append(m.joints().astype(np.float64))
         poses.append(m.poses.astype(np.float64))
         grids.append((np.asarray(info["beats"], np.float64) - info["t0"]) * 30.0)
-        lines.append(info["lines"])
+        spans.append([(ln["start"], ln["end"]) for ln in info["lines"]])
         t0s.append(float(info["t0"]))
-    gen = [s for j in joints for s in _segments(j)]
-    ref = [s for p in library.pieces for s in _segments(p.joints)]
+    gen = [s for j in joints for s in segments(j)]
+    ref = [s for p in library.pieces for s in segments(p.joints)]
     out: dict = {"songs": len(songs), "segments": len(gen), "reference_segments": len(ref)}
-    for key, fn in (("k", kinetic_features), ("g", geometric_features)):
-        r = np.stack([fn(s) for s in ref])
-        g = np.stack([fn(s) for s in gen])
-        rz, gz, mean, std = normalize_features(r, g)
-        out[f"fid_{key}"] = frechet_distance(rz, gz)
-        out[f"div_{key}"] = diversity(g, mean, std)
-        out[f"div_{key}_dancers"] = diversity(r, mean, std)
-
-    def lock(j, g):
-        g = g[(g >= -30) & (g < j.shape[0] + 30)]
-        return beat_lock(j, g) if g.size >= 2 else float("nan")
-
-    own = [lock(j, g) for j, g in zip(joints, grids)]
-    other = [lock(j, grids[(i + 1) % len(grids)]) for i, j in enumerate(joints)]
+    fd = fid_and_diversity(ref, gen)
+    out.update({k: v for k, v in fd.items() if not k.endswith("_real")})
+    out.update(div_k_dancers=fd["div_k_real"], div_g_dancers=fd["div_g_real"])
+    own = [beat_lock_or_nan(j, g) for j, g in zip(joints, grids)]
+    other = [beat_lock_or_nan(j, grids[(i + 1) % len(grids)]) for i, j in enumerate(joints)]
     out["beat_lock"] = float(np.nanmean(own))
     out["beat_lock_other"] = float(np.nanmean(other))
     out["foot_sliding_cm"] = float(np.mean([foot_sliding(j) for j in joints]))
     out["foot_sliding_cm_dancers"] = float(np.mean([foot_sliding(p.joints) for p in library.pieces]))
-    steps = [np.linalg.norm(np.diff(j, axis=0), axis=-1) for j in joints]
-    hand = np.concatenate([s[:, list(HANDS)].max(axis=1) for s in steps])
-    out["max_joint_step_m"] = float(max(s.max() for s in steps))
-    out["hand_step_p999_m"] = float(np.percentile(hand, 99.9))
-    near = []
-    for s, ls, t0 in zip(steps, lines, t0s):
-        idx = set()
-        for ln in ls:
-            for t in (ln["start"], ln["end"]):
-                f = int(round((t - t0) * 30))
-                idx.update(range(max(0, f - 3), min(len(s), f + 4)))
-        if idx:
-            near.append(s[sorted(idx)][:, list(HANDS)].max(axis=1))
+    hands = [hand_steps(j) for j in joints]
+    out["max_joint_step_m"] = float(max(np.linalg.norm(np.diff(j, axis=0), axis=-1).max() for j in joints))
+    out["hand_step_p999_m"] = float(np.percentile(np.concatenate(hands), 99.9))
+    near = [h[near_line_frames(sp, t0, len(h))] for h, sp, t0 in zip(hands, spans, t0s)]
     out["near_line_hand_step_p99_m"] = float(np.percentile(np.concatenate(near), 99))
-    turns = np.concatenate([_root_turn(p) for p in poses])
+    turns = np.concatenate([root_turn_per_frame(p) for p in poses])
     out["max_root_turn_deg"] = float(turns.max())
     out["root_turn_p999_deg"] = float(np.percentile(turns, 99.9))
-    d_hand = np.concatenate(
-        [
-            np.linalg.norm(np.diff(p.joints, axis=0), axis=-1)[:, list(HANDS)].max(axis=1)
-            for p in library.pieces
-        ]
-    )
+    d_hand = np.concatenate([hand_steps(p.joints) for p in library.pieces])
     out["hand_step_p999_m_dancers"] = float(np.percentile(d_hand, 99.9))
     out["hand_step_p99_m_dancers"] = float(np.percentile(d_hand, 99))
     return out
@@ -150,4 +122,11 @@ is to the estimated grid.
 """
 
 
-__all__ = ["card_section", "real_dance_report"]
+__all__ = [
+    "HANDS",
+    "LINE_CHANGE_FRAMES",
+    "card_section",
+    "hand_steps",
+    "near_line_frames",
+    "real_dance_report",
+]

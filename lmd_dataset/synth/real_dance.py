@@ -52,7 +52,7 @@ import numpy as np
 
 from ..aistpp import AistPiece
 from .dance import BODY_GESTURES, UPPER_JOINTS, DanceResult
-from .lyrics import KEYWORDS, SynthLine
+from .lyrics import SynthLine
 from .music import BEATS_PER_BAR, SongPlan
 
 FPS = 30
@@ -551,4 +551,3 @@ def choreograph_real(
 
 
 __all__ = ["DanceLibrary", "choreograph_real", "library_for"]
-_ = KEYWORDS
