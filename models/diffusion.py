@@ -38,7 +38,7 @@ from diffusers import (
 )
 from diffusers.schedulers.scheduling_utils import SchedulerMixin
 
-__all__ = ["SCHEDULERS", "add_noise", "make_scheduler", "scheduler_step", "swap_sampler"]
+__all__ = ["SCHEDULERS", "add_noise", "make_scheduler", "min_snr_weights", "scheduler_step", "swap_sampler"]
 
 SCHEDULERS: dict[str, type[SchedulerMixin]] = {
     "ddpm": DDPMScheduler,
@@ -151,6 +151,33 @@ def add_noise(
     a = abar.sqrt().view(shape)
     s = (1.0 - abar).sqrt().view(shape)
     return (a * x0.float() + s * noise.float()).to(x0.dtype)
+
+
+def min_snr_weights(scheduler: SchedulerMixin, timesteps: torch.Tensor, gamma: float = 5.0) -> torch.Tensor:
+    """Min-SNR-gamma loss weights for an x0-predicting denoiser: ``min(SNR_t, gamma)``, divided by
+    their mean over all training timesteps so the loss keeps its uniform-weighting scale.
+
+    ``SNR_t = abar_t / (1 - abar_t)``. An x0 loss weighs every timestep alike, so the noisiest ones,
+    where the best prediction is the mean dance and the error stays large, dominate the gradient;
+    capping the weight at ``gamma`` and scaling it with the SNR below moves the training signal to
+    the noise levels where the details of the motion are decided (Hang et al., "Efficient
+    Diffusion Training via Min-SNR Weighting Strategy", ICCV 2023).
+
+    Args:
+        scheduler: any scheduler with ``alphas_cumprod``.
+        timesteps: ``(B,)`` integer training timesteps.
+        gamma: the cap (> 0); the paper's default is 5.
+
+    Returns:
+        ``(B,)`` float32 weights, mean 1 over a uniform draw of timesteps.
+    """
+    if not gamma > 0:
+        raise ValueError(f"min-SNR gamma must be > 0, got {gamma}")
+    abar = scheduler.alphas_cumprod.double()
+    snr = abar / (1.0 - abar).clamp_min(1e-12)
+    weights = snr.clamp(max=gamma)
+    weights = weights / weights.mean()
+    return weights[timesteps.long().cpu()].float().to(timesteps.device)
 
 
 def scheduler_step(scheduler: SchedulerMixin, x0: torch.Tensor, t, latents: torch.Tensor, **step_kwargs):

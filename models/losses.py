@@ -60,8 +60,14 @@ def _weights(weights: LossWeights | Mapping[str, float] | None) -> LossWeights:
     raise ValueError(f"weights must be LossWeights, a mapping or None, got {type(weights).__name__}")
 
 
-def _masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    """Mean of ``values (B, T, ...)`` over entries whose frame is True in ``mask (B, T)``."""
+def _masked_mean(
+    values: torch.Tensor, mask: torch.Tensor | None, sample_weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Mean of ``values (B, T, ...)`` over entries whose frame is True in ``mask (B, T)``, each
+    sample's entries scaled by ``sample_weights (B,)`` (the denominator is not: a weight of 2
+    counts that sample's error twice)."""
+    if sample_weights is not None:
+        values = values * sample_weights.to(values.dtype).reshape((-1,) + (1,) * (values.ndim - 1))
     if mask is None:
         return values.mean()
     m = mask.to(values.dtype).reshape(mask.shape + (1,) * (values.ndim - 2))
@@ -76,6 +82,7 @@ def diffusion_losses(
     weights: LossWeights | Mapping[str, float] | None = None,
     padding_mask: torch.Tensor | None = None,
     contact_threshold: float = 0.95,
+    sample_weights: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """EDGE's loss terms and their weighted total.
 
@@ -89,6 +96,8 @@ def diffusion_losses(
             ``foot_skate``; None = EDGE's defaults.
         padding_mask: ``(B, T)`` bool, True = valid frame; None = all valid.
         contact_threshold: denormalised predicted contact above which a foot counts as planted.
+        sample_weights: ``(B,)`` per-sample factors on every term (e.g. the timestep weighting of
+            :func:`justlmd.models.diffusion.min_snr_weights`); None = 1.
 
     Returns:
         dict of scalar float32 tensors: ``simple``, ``velocity``, ``fk``, ``foot_skate`` (unweighted)
@@ -112,18 +121,21 @@ def diffusion_losses(
             raise ValueError(f"padding_mask must be (B, T) = ({b}, {t}), got {tuple(padding_mask.shape)}")
         mask = padding_mask.to(device=x0_pred.device, dtype=torch.bool)
         pair_mask = mask[:, 1:] & mask[:, :-1]
+    if sample_weights is not None and tuple(sample_weights.shape) != (b,):
+        raise ValueError(f"sample_weights must be (B,) = ({b},), got {tuple(sample_weights.shape)}")
+    sw = None if sample_weights is None else sample_weights.to(x0_pred.device).float()
 
     pred = x0_pred.float()
     true = x0_true.float().to(pred.device)
     zero = pred.new_zeros(())
 
-    simple = _masked_mean((pred - true).square(), mask)
+    simple = _masked_mean((pred - true).square(), mask, sw)
 
     # Contacts are dims 0:4 (CONTACT_SLICE); the smoothness target is the rest.
     body = slice(CONTACT_SLICE.stop, MOTION_DIM)
     v_pred = pred[:, 1:, body] - pred[:, :-1, body]
     v_true = true[:, 1:, body] - true[:, :-1, body]
-    velocity = _masked_mean((v_pred - v_true).square(), pair_mask)
+    velocity = _masked_mean((v_pred - v_true).square(), pair_mask, sw)
 
     need_fk = w.fk != 0.0 or w.foot_skate != 0.0
     if need_fk and normalizer is None:
@@ -134,12 +146,12 @@ def diffusion_losses(
             raw_true = normalizer.denormalize(true).float()
             joints_true = features_to_joints(raw_true)
         joints_pred = features_to_joints(raw_pred)  # (B, T, 24, 3) metres
-        fk = _masked_mean((joints_pred - joints_true).square(), mask)
+        fk = _masked_mean((joints_pred - joints_true).square(), mask, sw)
 
         feet = joints_pred[:, :, list(FOOT_JOINTS)]  # (B, T, 4, 3)
         foot_v = feet[:, 1:] - feet[:, :-1]  # velocity attributed to the earlier frame, as EDGE
         planted = (raw_pred[:, :-1, CONTACT_SLICE] > contact_threshold).detach()  # (B, T-1, 4)
-        foot_skate = _masked_mean((foot_v * planted[..., None]).square(), pair_mask)
+        foot_skate = _masked_mean((foot_v * planted[..., None]).square(), pair_mask, sw)
     else:
         fk = zero
         foot_skate = zero

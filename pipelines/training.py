@@ -91,6 +91,10 @@ class TrainConfig:
     ema_warmup: bool = True
     drop_music_prob: float = 0.2
     drop_lyrics_prob: float = 0.3
+    # "uniform" (every timestep's x0 error counts alike, EDGE) or "min_snr" (min(SNR_t, gamma),
+    # justlmd.models.diffusion.min_snr_weights): less of the gradient goes to the noisiest steps.
+    timestep_weighting: str = "uniform"
+    min_snr_gamma: float = 5.0
     loss_weights: dict = field(
         default_factory=lambda: {"simple": 0.636, "velocity": 2.964, "fk": 0.646, "foot_skate": 10.942}
     )
@@ -330,6 +334,8 @@ class Trainer:
         self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1])
         if self.train_set.has_music.any():
             self.music_normalizer.fit(self.train_set.music[self.train_set.has_music])
+        if cfg.timestep_weighting not in ("uniform", "min_snr"):
+            raise ValueError(f"timestep_weighting: expected 'uniform' or 'min_snr', got {cfg.timestep_weighting!r}")
         self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
         if cfg.model.init_from:
             self._init_from(Path(cfg.model.init_from))
@@ -473,7 +479,7 @@ class Trainer:
     def _loss(
         self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool
     ) -> dict[str, torch.Tensor]:
-        from justlmd.models.diffusion import add_noise
+        from justlmd.models.diffusion import add_noise, min_snr_weights
         from justlmd.models.losses import diffusion_losses
 
         x0 = batch["x0"]
@@ -483,7 +489,12 @@ class Trainer:
         x_t = add_noise(self.scheduler, x0, noise, t)
         drop_m, drop_l = self._drop_masks(batch, gen, train)
         pred = self._forward(self.model, x_t, t, batch, drop_m, drop_l)
-        return diffusion_losses(pred, x0, self.normalizer, weights=self.cfg.loss_weights)
+        sample_weights = None
+        if train and self.cfg.timestep_weighting == "min_snr":
+            sample_weights = min_snr_weights(self.scheduler, t, self.cfg.min_snr_gamma)
+        return diffusion_losses(
+            pred, x0, self.normalizer, weights=self.cfg.loss_weights, sample_weights=sample_weights
+        )
 
     def _drop_masks(
         self, batch: dict[str, torch.Tensor], gen: torch.Generator, train: bool
@@ -788,7 +799,9 @@ def model_card(
         f"- Data: {data_line}; windows of {cfg.data.clip_frames} frames every {cfg.data.stride_frames} frames "
         f"({n_windows} training windows).",
         f"- Model: preset `{cfg.model.preset}` {cfg.model.overrides or ''}, x0 prediction, 1000-step cosine schedule.",
-        f"- Losses (weights): {cfg.loss_weights}; condition dropout music {cfg.drop_music_prob}, lyrics {cfg.drop_lyrics_prob}.",
+        f"- Losses (weights): {cfg.loss_weights}; timestep weighting {cfg.timestep_weighting}"
+        f"{f' (gamma {cfg.min_snr_gamma})' if cfg.timestep_weighting == 'min_snr' else ''}; "
+        f"condition dropout music {cfg.drop_music_prob}, lyrics {cfg.drop_lyrics_prob}.",
         f"- Optimiser: AdamW lr {cfg.learning_rate}, wd {cfg.weight_decay}, warm-up {cfg.warmup_steps} + cosine, "
         f"batch {cfg.batch_size}, clip {cfg.max_grad_norm}, EMA {cfg.ema_decay}{' (warm-up)' if cfg.ema_warmup else ''}.",
         *(

@@ -746,6 +746,41 @@ def test_losses_respect_padding():
         diffusion_losses(pred, true, norm, weights={"fkk": 1})
 
 
+def test_sample_weights_scale_each_samples_share_of_every_loss_term():
+    raw = torch.stack([_clip(32, 0), _clip(32, 1)])
+    norm = _normalizer(raw)
+    true = norm.normalize(raw)
+    pred = true + 0.05 * torch.randn(true.shape, generator=torch.Generator().manual_seed(0))
+    per_sample = [diffusion_losses(pred[i : i + 1], true[i : i + 1], norm) for i in range(2)]
+    weighted = diffusion_losses(pred, true, norm, sample_weights=torch.tensor([3.0, 0.0]))
+    for k in ("simple", "velocity", "fk", "foot_skate", "total"):
+        # Equal-length samples: the batch mean with weights (3, 0) is 3/2 of sample 0's own mean.
+        torch.testing.assert_close(weighted[k], 1.5 * per_sample[0][k])
+    torch.testing.assert_close(
+        diffusion_losses(pred, true, norm, sample_weights=torch.ones(2))["total"],
+        diffusion_losses(pred, true, norm)["total"],
+    )
+    with pytest.raises(ValueError, match="sample_weights must be"):
+        diffusion_losses(pred, true, norm, sample_weights=torch.ones(3))
+
+
+def test_min_snr_weights_cap_the_clean_steps_and_fade_the_noisiest():
+    from justlmd.models.diffusion import min_snr_weights
+
+    sched = make_scheduler("ddpm")
+    every = min_snr_weights(sched, torch.arange(1000))
+    assert float(every.mean()) == pytest.approx(1.0, abs=1e-5)
+    # Capped (flat) where SNR > gamma, then falling with the SNR: never rising with the noise.
+    assert torch.all(every[1:] <= every[:-1] + 1e-6)
+    assert float(every[0]) == pytest.approx(float(every[50]))
+    assert float(every[999]) < 0.01 * float(every[0])
+    abar = sched.alphas_cumprod[700].item()
+    snr = abar / (1 - abar)
+    assert float(every[700] / every[0]) == pytest.approx(snr / 5.0, rel=1e-4)
+    with pytest.raises(ValueError, match="gamma"):
+        min_snr_weights(sched, torch.arange(3), gamma=0.0)
+
+
 @pytest.mark.parametrize("patch", [1, 3])
 def test_tiny_model_overfits_one_clip(patch):
     """~100 Adam steps on one clip (random time steps) cut the loss at fixed time steps well down.

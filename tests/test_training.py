@@ -67,6 +67,7 @@ def test_config_overrides_and_errors(tmp_path):
     bad.write_text("max_stepz: 3\n")
     with pytest.raises(ValueError, match="max_stepz"):
         load_config(bad)
+    assert load_config("configs/lmd_synth3_tiny_minsnr.yaml").timestep_weighting == "min_snr"
 
 
 def test_resume_reaches_the_same_loss_as_an_uninterrupted_run(tmp_path, synth_dir):
