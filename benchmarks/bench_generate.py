@@ -26,6 +26,8 @@ than real time for the 30 s song.
     python benchmarks/bench_generate.py                  # bundled model, 30 s + 180 s songs
     python benchmarks/bench_generate.py --quick          # seconds: short song, few steps
     python benchmarks/bench_generate.py --random-weights # speed only (quality columns n/a)
+    python benchmarks/bench_generate.py --seconds 30 --samplers ddim:50 --threads 1,2 --busy
+                                                         # threads, beside a competing process
 """
 
 from __future__ import annotations
@@ -99,10 +101,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--guidance", type=float, default=2.0)
     p.add_argument("--lyrics-guidance", type=float, default=1.0)
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument(
+        "--threads",
+        default="auto",
+        help="torch intra-op threads for sampling: 'auto' (the pipeline's choice, "
+        "justlmd.pipelines.threads) or a comma list, one set of rows each (e.g. 1,2)",
+    )
+    p.add_argument(
+        "--busy",
+        action="store_true",
+        help="time every row beside one competing CPU-bound process (a busy machine)",
+    )
     p.add_argument("--quick", action="store_true", help="a 12 s song, few steps, one run: a smoke test")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "generate.json")
     args = p.parse_args(argv)
+    try:
+        args.thread_counts = [t if t == "auto" else int(t) for t in args.threads.split(",") if t.strip()]
+    except ValueError:
+        p.error(f"--threads: 'auto' or whole numbers separated by commas, got {args.threads!r}")
     if args.student is not None and "student" not in args.samplers:
         args.samplers += ",student:4,student:2,student:1" if not args.quick else ",student:2"
     if args.quick:
@@ -143,6 +159,17 @@ class ForwardTimer:
     def _post(self, module, args, output) -> None:
         self.seconds += time.perf_counter() - self._t
         self.calls += 1
+
+
+def _start_competitor():
+    """One CPU-bound process (a pure-Python loop) standing for another job on the machine; the
+    caller kills it."""
+    import atexit
+    import subprocess
+
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    atexit.register(proc.kill)  # also when a row fails
+    return proc
 
 
 def _cpu_seconds() -> float:
@@ -279,18 +306,24 @@ def markdown_table(result: dict) -> str:
         return "n/a" if x is None else f"{x:.{nd}f}"
 
     out = [
-        "| song | sampler | steps | runs | median s | in denoiser s | realtime x | BAS | PFC | gesture acc |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| song | sampler | steps | threads | machine | runs | median s | in denoiser s | realtime x | BAS | PFC | gesture acc |",
+        "|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in result["rows"]:
+        threads = (
+            f"{r.get('threads', '?')} ({r.get('threads_used', '?')})"
+            if r.get("threads") == "auto"
+            else r.get("threads", "?")
+        )
+        machine = "busy" if r.get("busy") else "quiet"
         out.append(
-            f"| {r['song_seconds']:.0f} s | {r['sampler']} | {r['steps']} | {r['runs']} | {r['median_s']:.2f} "
+            f"| {r['song_seconds']:.0f} s | {r['sampler']} | {r['steps']} | {threads} | {machine} | {r['runs']} | {r['median_s']:.2f} "
             f"| {f(r.get('denoiser_s_median'), 2)} | {r['realtime_x']:.2f} | {f(r['bas'], 3)} | {f(r['pfc'], 4)} "
             f"| {f(r['gesture_acc'], 3)} |"
         )
     for g in result.get("ground_truth", []):
         out.append(
-            f"| {g['song_seconds']:.0f} s | ground truth (synth) | - | - | - | - | - | {f(g['bas'], 3)} "
+            f"| {g['song_seconds']:.0f} s | ground truth (synth) | - | - | - | - | - | - | - | {f(g['bas'], 3)} "
             f"| {f(g['pfc'], 4)} | {f(g['gesture_acc'], 3)} |"
         )
     return "\n".join(out)
@@ -312,8 +345,9 @@ def main(argv: list[str] | None = None) -> int:
 
     with tempfile.TemporaryDirectory(prefix="justlmd-bench-gen-") as tmp:
         songs = make_songs(Path(tmp), seconds, args.seed)
-        # The synth pins torch to one thread; the benchmark's setting applies from here on.
-        torch.set_num_threads(args.threads)
+        # The synth pins torch to one thread: give it back the machine's default; each row then
+        # sets the pipeline's own num_threads ("auto" or a count).
+        torch.set_num_threads(os.cpu_count() or 1)
         pipe, source = load_model(args.model, args.random_weights, songs)
         student = None
         if args.student is not None:
@@ -369,28 +403,31 @@ def main(argv: list[str] | None = None) -> int:
             s["breakdown"] = {k: statistics.median(v) for k, v in parts.items()}
 
         plan = []
-        for s in songs:
-            for name, steps in samplers:
-                if (
-                    name == "ddpm"
-                    and args.ddpm_max_seconds is not None
-                    and s["audio_seconds"] > args.ddpm_max_seconds
-                ):
-                    continue
-                runs = args.ddpm_repeats if name == "ddpm" else args.repeats
-                plan.append(
-                    {
-                        "song": s,
-                        "name": name,
-                        "steps": steps,
-                        "runs": runs,
-                        "times": [],
-                        "cpu": [],
-                        "den": [],
-                        "calls": 0,
-                        "q": [],
-                    }
-                )
+        for s, (name, steps), threads in (
+            (s, sm, th) for s in songs for sm in samplers for th in args.thread_counts
+        ):
+            if (
+                name == "ddpm"
+                and args.ddpm_max_seconds is not None
+                and s["audio_seconds"] > args.ddpm_max_seconds
+            ):
+                continue
+            runs = args.ddpm_repeats if name == "ddpm" else args.repeats
+            plan.append(
+                {
+                    "song": s,
+                    "name": name,
+                    "steps": steps,
+                    "threads": threads,
+                    "runs": runs,
+                    "times": [],
+                    "cpu": [],
+                    "den": [],
+                    "calls": 0,
+                    "q": [],
+                }
+            )
+        competitor = _start_competitor() if args.busy else None
         for r in range(max(p["runs"] for p in plan)):
             for row in plan:
                 if r >= row["runs"]:
@@ -405,6 +442,8 @@ def main(argv: list[str] | None = None) -> int:
                         "guidance_scale": args.guidance,
                         "lyrics_guidance_scale": args.lyrics_guidance,
                     }
+                p.num_threads = row["threads"]
+                row["threads_used"] = p.intra_op_threads() or torch.get_num_threads()
                 p.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
                 tm.reset()
                 c0, t0 = _cpu_seconds(), time.perf_counter()
@@ -422,11 +461,15 @@ def main(argv: list[str] | None = None) -> int:
                 if quality:
                     row["q"].append(song_quality(out.joints[0], s["beat_col"], s["truth"]["lines"], 0.0))
                 print(
-                    f"  {s['name']} {row['name']}:{row['steps']} run {r + 1}/{row['runs']}: "
+                    f"  {s['name']} {row['name']}:{row['steps']} threads {row['threads']} "
+                    f"run {r + 1}/{row['runs']}: "
                     f"{row['times'][-1]:.2f} s",
                     flush=True,
                 )
 
+        if competitor is not None:
+            competitor.kill()
+            competitor.wait()
         rows = []
         for row in plan:
             s = row["song"]
@@ -441,6 +484,9 @@ def main(argv: list[str] | None = None) -> int:
                     + (f" ({type(student.scheduler).__name__})" if row["name"] == "student" else ""),
                     "scheduler": row["name"],
                     "steps": row["steps"],
+                    "threads": row["threads"],
+                    "threads_used": row["threads_used"],
+                    "busy": args.busy,
                     "runs": len(row["times"]),
                     "runs_s": [round(t, 3) for t in row["times"]],
                     "median_s": med,
@@ -521,6 +567,8 @@ def main(argv: list[str] | None = None) -> int:
             "saved_scheduler": default_sampler,
         },
         "settings": {
+            "busy": args.busy,
+            "threads": args.thread_counts,
             "guidance_scale": args.guidance,
             "lyrics_guidance_scale": args.lyrics_guidance,
             "repeats": args.repeats,

@@ -2,8 +2,10 @@
 
 Run it with ``justlmd demo`` / ``python -m justlmd.demo.cli`` (options), or ``python demo/app.py``
 (the environment's defaults); tests build it with
-:func:`build_demo`. One request at a time goes through the model (``queue`` concurrency 1,
-bounded waiting line); every request writes into its own temporary folder:
+:func:`build_demo`. Two requests are in flight at once (``queue`` concurrency
+:data:`DANCE_CONCURRENCY`, bounded waiting line), but each model serves one at a time, so one
+request's video is drawn while the next one dances; every request writes into its own temporary
+folder:
 
 * ``dance_<song>_<start>s.mp4``: the dance (H.264) with the song excerpt and lyric captions
   (``justlmd.pipelines.export.video.render_video``);
@@ -65,6 +67,10 @@ DEFAULT_SECONDS = 20.0
 DEFAULT_STEPS = 50
 MAX_STEPS = 200
 DEFAULT_QUEUE_SIZE = 16
+# Requests in flight at once (generate and edit together). Each model still runs one request at a
+# time (its run lock); the second request's model run overlaps the first one's video rendering,
+# which is single-threaded, so two keep two cores busy without oversubscribing them.
+DANCE_CONCURRENCY = 2
 VIDEO_SIZE = (640, 480)
 LYRICS_TYPES = (".lrc", ".srt", ".txt", ".json")
 BODIES = {"mannequin": "mannequin", "stick figure": "stick"}
@@ -77,7 +83,10 @@ EDIT_MODES = (
     "Keep the upper body, re-dance the legs",
     "Keep the legs, re-dance the upper body",
 )
-KEEP_OUTPUTS_SECONDS = 3600.0  # request folders older than this are removed by later requests
+# Request folders older than this are removed (the page says so); $JUSTLMD_DEMO_KEEP_SECONDS
+# shortens it (the soak benchmark shows the folders stay bounded).
+KEEP_OUTPUTS_SECONDS = float(os.environ.get("JUSTLMD_DEMO_KEEP_SECONDS", 3600.0))
+PRUNE_EVERY_SECONDS = int(min(600.0, max(5.0, KEEP_OUTPUTS_SECONDS / 4)))  # a served demo looks this often
 OUTPUT_ROOT = Path(tempfile.gettempdir()) / "justlmd-demo"
 
 THEME = gr.themes.Soft(primary_hue="violet", secondary_hue="sky", neutral_hue="slate")
@@ -130,7 +139,10 @@ def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
 
 
 def _fast_pipeline(
-    fast_model: LMDPipeline | str | os.PathLike | bool | None, model_path: Path | None, device: str | None
+    fast_model: LMDPipeline | str | os.PathLike | bool | None,
+    model_path: Path | None,
+    device: str | None,
+    warm_up: bool = True,
 ) -> LMDPipeline | None:
     """The distilled student the demo offers (see :func:`build_demo`'s ``fast_model``)."""
     from justlmd.pipelines.generate_cli import DEFAULT_MODEL, fast_model_path
@@ -145,9 +157,9 @@ def _fast_pipeline(
         is_default = model_path is not None and Path(model_path).resolve() == DEFAULT_MODEL.resolve()
         if bundled is None or not (is_default or fast_model is True):
             return None
-        pipe = get_pipeline(bundled, device)
+        pipe = get_pipeline(bundled, device, warm_up)
     else:
-        pipe = get_pipeline(fast_model, device)
+        pipe = get_pipeline(fast_model, device, warm_up)
     if not pipe.distillation:
         raise ValueError(
             f"{getattr(pipe, 'name_or_path', fast_model)}: not a distilled student (no distillation in its denoiser config)"
@@ -179,9 +191,19 @@ def default_device() -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
-def get_pipeline(model: str | os.PathLike | None = None, device: str | None = None) -> LMDPipeline:
+def say(message: str) -> None:
+    """A start-up line on stderr (``justlmd demo`` shows each stage and its time) and in the log."""
+    print(f"JustLMD demo: {message}", file=sys.stderr, flush=True)
+    log.info(message)
+
+
+def get_pipeline(
+    model: str | os.PathLike | None = None, device: str | None = None, warm_up: bool = True
+) -> LMDPipeline:
     """The pipeline for ``model`` (see :func:`resolve_model_path`), loaded once per process and
-    device; later calls return the same object."""
+    device; later calls return the same object. Each loading stage is reported with its time
+    (:func:`say`). ``warm_up`` False leaves the one-off first-run costs to :func:`warm_up_pipeline`
+    (the demo runs it in the background once the page is up)."""
     path = resolve_model_path(model)
     device = device or default_device()
     key = f"{path}|{device}"
@@ -195,11 +217,31 @@ def get_pipeline(model: str | os.PathLike | None = None, device: str | None = No
             t0 = time.perf_counter()
             pipe = load_pipeline(path, device)
             pipe.set_progress_bar_config(disable=True)
+            say(f"loaded {path.name} on {device} in {time.perf_counter() - t0:.1f} s")
+            t = time.perf_counter()
             pipe.lyrics_encoder  # noqa: B018  (loads the text model now, not in the first request)
-            _warm_up(pipe)
+            say(f"loaded the lyrics encoder in {time.perf_counter() - t:.1f} s")
             _PIPELINES[key] = pipe
-            log.info("loaded %s on %s in %.1f s", path, device, time.perf_counter() - t0)
-        return _PIPELINES[key]
+        pipe = _PIPELINES[key]
+    if warm_up:
+        warm_up_pipeline(pipe)
+    return pipe
+
+
+_WARM: set[int] = set()  # id(pipeline) of the warmed-up ones
+
+
+def warm_up_pipeline(pipe: LMDPipeline) -> None:
+    """Run :func:`_warm_up` once per pipeline (later calls return at once), holding the
+    pipeline's run lock so a request that arrives meanwhile waits for it."""
+    with _run_lock(pipe):
+        if id(pipe) in _WARM:
+            return
+        t = time.perf_counter()
+        _warm_up(pipe)
+        _WARM.add(id(pipe))
+        name = Path(str(getattr(pipe, "name_or_path", "") or "model")).name
+        say(f"warmed up {name} (music kernels, first model run) in {time.perf_counter() - t:.1f} s")
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,6 +323,40 @@ def _prune_outputs(root: Path, keep_seconds: float) -> None:
             pass
 
 
+def _keep_text(seconds: float) -> str:
+    return (
+        "an hour"
+        if abs(seconds - 3600) < 1
+        else (f"{seconds / 60:g} minutes" if seconds >= 120 else f"{seconds:g} s")
+    )
+
+
+def _prune_forever(root: Path, keep_seconds: float, every: float) -> None:
+    """A served demo's janitor thread: old request folders go even when no request comes."""
+    while True:
+        time.sleep(every)
+        _prune_outputs(root, keep_seconds)
+
+
+def release_memory() -> None:
+    """Give freed memory back to the system after a request. A request allocates and frees
+    hundreds of MB of numpy / torch buffers of varying sizes from several threads; glibc keeps
+    such freed blocks in per-thread arenas, so the server's resident size ratchets up request
+    after request unless the arenas are trimmed (``malloc_trim``, glibc only)."""
+    import ctypes
+    import ctypes.util
+    import gc
+
+    gc.collect()
+    libc_name = ctypes.util.find_library("c")
+    if not libc_name or not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(libc_name).malloc_trim(0)
+    except (OSError, AttributeError):  # musl and others have no malloc_trim
+        pass
+
+
 def _whole(value, name: str, lo: int, hi: int) -> int:
     """``value`` as an int in ``[lo, hi]``, else a message naming the setting and the limits."""
     limits = f"between {lo} and {hi}" if hi - lo < 10**6 else "a whole number"
@@ -295,15 +371,16 @@ def progress_status(frac: float, desc: str, elapsed: float) -> str:
     """The status line while a request runs: the stage, a bar with the percentage, the time."""
     frac = min(1.0, max(0.0, float(frac)))
     filled = int(round(frac * 20))
-    bar = "▰" * filled + "▱" * (20 - filled)
-    return f"⏳ **{desc}**  \n{bar} {frac * 100:.0f} % · {elapsed:.0f} s"
+    # Block and shade characters (no emoji): every font the page may fall back to has them.
+    bar = "█" * filled + "░" * (20 - filled)
+    return f"**Working: {desc}**  \n{bar} {frac * 100:.0f} % · {elapsed:.0f} s"
 
 
 def error_status(err: gr.Error) -> str:
     """The status line after a failed request: the error's title and message (it stays)."""
     title = getattr(err, "title", None) or "Error"
     message = getattr(err, "message", None) or str(err)
-    return f"❌ **{title}:** {message}"
+    return f"✕ **{title}:** {message}"
 
 
 def _fmt_s(x: float) -> str:
@@ -346,6 +423,59 @@ class DanceDemo:
         self._lock = _run_lock(pipe)  # the pipeline (and its scheduler) serves one request at a time
         self._model_scheduler = pipe.scheduler
         self._schedulers: dict[str, Any] = {}
+        # Measured cost on this machine per sampler kind ("fast" = the student): (seconds per
+        # request, seconds per second of dance), from the start-up calibration and the requests since.
+        self._pace: dict[str, tuple[float, float | None]] = {}
+
+    # ---------------------------------------------------------------------------- pace
+
+    def record_pace(self, kind: str, seconds: float, dance_seconds: float) -> None:
+        """Fold one request's wall time into the measured cost of ``kind`` ("fast" or
+        "diffusion"): a fixed part per request (from :meth:`calibrate`) plus a part per second of
+        dance, the latter averaged over the requests since."""
+        if dance_seconds <= 0 or not math.isfinite(seconds):
+            return
+        fixed, per_s = self._pace.get(kind, (0.0, None))
+        pace = max(0.0, seconds - fixed) / dance_seconds
+        self._pace[kind] = (fixed, pace if per_s is None else 0.5 * per_s + 0.5 * pace)
+
+    def time_estimate(self, dance_seconds: float = DEFAULT_SECONDS) -> str:
+        """How long a request of ``dance_seconds`` takes here with the default sampler, from the
+        measured pace (the page shows this; nothing is a constant)."""
+        kind = "fast" if self.fast_pipe is not None else "diffusion"
+        fixed, per_s = self._pace.get(kind, (0.0, None))
+        if per_s is None:
+            return "the first request on this machine is timed, and its pace shown here"
+        return (
+            f"about {_fmt_s(max(1.0, fixed + per_s * dance_seconds))} for {dance_seconds:g} s of dance "
+            "on this machine, as measured here"
+        )
+
+    def calibrate(self, lengths: tuple[float, float] = (2.0, 6.0)) -> float:
+        """Time two whole requests (music only, the default sampler, video and downloads) of
+        ``lengths`` seconds of synthetic music, and set the measured cost per request and per
+        second of dance from them; returns the wall time. The start-up runs it so the page's
+        first time estimate is measured, not guessed."""
+        import soundfile
+
+        sr = 22050
+        t = np.arange(int((max(lengths) + 1.0) * sr)) / sr
+        clicks = (np.sin(2 * np.pi * 220 * t) * (np.mod(t, 0.5) < 0.05)).astype(np.float32) * 0.3
+        kind = "fast" if self.fast_pipe is not None else "diffusion"
+        scheduler = FAST_SAMPLER if kind == "fast" else DEFAULT_SCHEDULER
+        walls = []
+        with tempfile.TemporaryDirectory() as tmp:
+            song = Path(tmp) / "calibration.wav"
+            soundfile.write(str(song), clicks, sr, subtype="PCM_16")
+            for seconds in lengths:
+                t0 = time.perf_counter()
+                result = self.generate(str(song), duration=seconds, scheduler=scheduler)
+                walls.append(time.perf_counter() - t0)
+                shutil.rmtree(Path(result.video).parent, ignore_errors=True)
+        (a, b), (wa, wb) = lengths, walls
+        per_s = max(0.0, (wb - wa) / (b - a))
+        self._pace[kind] = (max(0.0, wa - per_s * a), per_s)
+        return sum(walls)
 
     # ---------------------------------------------------------------------------- inputs
 
@@ -631,7 +761,8 @@ class DanceDemo:
         t = time.perf_counter()
         video = render_video(
             folder / f"{stem}.mp4", motion, audio=(channels, sr), lyrics=used, audio_offset=start - offset,
-            width=self.video_size[0], height=self.video_size[1], style=body_style, progress=on_frame,
+            song_start=start, width=self.video_size[0], height=self.video_size[1], style=body_style,
+            progress=on_frame,
         )  # fmt: skip
         timings["video"] = time.perf_counter() - t
 
@@ -661,6 +792,7 @@ class DanceDemo:
         )  # fmt: skip
         timings["plot"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t_all
+        self.record_pace("fast" if fast else "diffusion", timings["total"], motion.duration)
         report(1.0, "Done")
 
         n_lines = sum(1 for ln in used if ln.text.strip())
@@ -797,6 +929,7 @@ class DanceDemo:
             except BaseException as exc:  # handed to the generator below
                 box["error"] = exc
             finally:
+                release_memory()
                 box["done"] = True
                 wake.set()
 
@@ -884,7 +1017,7 @@ def timeline_plot(
     if joints is not None and len(joints) > 2:
         speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).mean(axis=1) * fps
         k = np.ones(5) / 5  # a few frames of smoothing: frame-to-frame jitter hides the rhythm
-        speed = np.convolve(speed, k, mode="same")
+        speed = np.convolve(np.pad(speed, 2, mode="edge"), k, mode="valid")  # no dip at the ends
         speed = speed / (speed.max() or 1.0)
         ts = start + (np.arange(len(speed)) + 1.0) / fps
         ax_m.plot(ts, speed, color="#7c3aed", linewidth=1.2, label="dancer speed")
@@ -898,7 +1031,7 @@ def timeline_plot(
     for ax in (ax_l, ax_m):
         for side in ("top", "right", "left"):
             ax.spines[side].set_visible(False)
-    fig.subplots_adjust(left=0.075, right=0.99, top=0.97, bottom=0.2)
+    fig.subplots_adjust(left=0.075, right=0.965, top=0.97, bottom=0.2)  # room for the last x label
     from justlmd.lmd_dataset.io_utils import atomic_path
 
     path = Path(path)
@@ -945,7 +1078,7 @@ def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
 
 
 IDLE_STATUS = "Pick an example or upload a song, then press **Generate dance** (up to {cap:g} s of dance)."
-BUSY_STATUS = "⏳ **Waiting for the model** (it serves one request at a time)…"
+BUSY_STATUS = "**Waiting for the model** (it serves one request at a time)…"
 
 
 def _busy() -> tuple[Any, str]:
@@ -959,7 +1092,7 @@ def _idle() -> Any:
 
 HOW_TO = """
 **Try it:** click one of the example songs below, or upload your own song and its lyrics, then press
-**Generate dance** (about half a minute for 20 s of dance on CPU).
+**Generate dance** ({estimate}).
 """
 
 
@@ -973,6 +1106,7 @@ def build_demo(
     examples_dir: Path = EXAMPLES_DIR,
     video_size: tuple[int, int] = VIDEO_SIZE,
     fast_model: LMDPipeline | str | os.PathLike | bool | None = None,
+    warm_up: bool | str = True,
 ) -> gr.Blocks:
     """The demo as a ``gr.Blocks`` (queue set up; call ``.launch(**LAUNCH_KWARGS)``).
 
@@ -988,6 +1122,10 @@ def build_demo(
         fast_model: a distilled student (loaded, or its folder) offered as the sampler
             :data:`FAST_SAMPLER` and selected by default; None: the bundled student when the
             model is the bundled default model; False: none.
+        warm_up: True: models loaded from folders are warmed up before this returns;
+            ``"background"``: the page is built at once and a thread warms the models up and
+            times one short request (:meth:`DanceDemo.calibrate`) for the page's time estimate,
+            holding each model's lock so early requests wait for it; False: neither.
 
     The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
@@ -1004,10 +1142,17 @@ def build_demo(
         pipe, model_name = pipe_or_path, model_path or "in-memory pipeline"
     else:
         path = resolve_model_path(pipe_or_path)
-        pipe, model_name, model_path = get_pipeline(path, device), path.name, path
+        pipe, model_name, model_path = get_pipeline(path, device, warm_up is True), path.name, path
     on_gpu = pipe.device.type == "cuda"
+    # One process-wide thread count, the model's choice (justlmd.pipelines.threads): requests
+    # overlap (DANCE_CONCURRENCY), so per-call changes of torch's setting would race.
+    threads = pipe.intra_op_threads()
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
     cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
-    fast_pipe = _fast_pipeline(fast_model, model_path, device)
+    fast_pipe = _fast_pipeline(fast_model, model_path, device, warm_up is True)
     runner = DanceDemo(
         pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size,
         fast_pipe=fast_pipe,
@@ -1015,7 +1160,12 @@ def build_demo(
     examples = load_examples(examples_dir)
     keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
 
-    with gr.Blocks(title="JustLMD: dance to music and lyrics", analytics_enabled=False) as demo:
+    # delete_cache: gradio's copies of the outputs (and the uploads) go on the page's schedule too.
+    with gr.Blocks(
+        title="JustLMD: dance to music and lyrics",
+        analytics_enabled=False,
+        delete_cache=(PRUNE_EVERY_SECONDS, int(KEEP_OUTPUTS_SECONDS)),
+    ) as demo:
         with gr.Column(elem_id="jl-header"):
             gr.Markdown(INTRO)
             gr.Markdown(
@@ -1026,7 +1176,7 @@ def build_demo(
             )
         with gr.Row(equal_height=False):
             with gr.Column(scale=5, min_width=340):
-                gr.Markdown(HOW_TO, elem_id="jl-howto")
+                how_to = gr.Markdown(HOW_TO.format(estimate=runner.time_estimate()), elem_id="jl-howto")
                 song = gr.Audio(
                     sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
                     elem_id="jl-song",
@@ -1136,7 +1286,8 @@ def build_demo(
                 plot = gr.Image(label="Timeline: lyric lines, beats, loudness and the dancer's speed",
                                 type="filepath", interactive=False, elem_id="jl-timeline")  # fmt: skip
         gr.Markdown(
-            f"Model: `{model_name}` · JustLMD toolkit · outputs are kept for about an hour, then deleted.",
+            f"Model: `{model_name}` · JustLMD toolkit · outputs are kept for about "
+            f"{_keep_text(KEEP_OUTPUTS_SECONDS)}, then deleted.",
             elem_id="jl-footer",
         )
 
@@ -1169,7 +1320,8 @@ def build_demo(
             ],
             outputs=[video, model3d, files, plot, status],
             api_name="generate",
-            concurrency_limit=1,
+            concurrency_limit=DANCE_CONCURRENCY,
+            concurrency_id="dance",
             show_progress="hidden",
         )
         # The page (gradio 6.33) did not run the .then() after a failed generation: a failure
@@ -1194,7 +1346,8 @@ def build_demo(
                     lyrics_guidance, edit_seed, scheduler, body],
             outputs=[video, model3d, files, plot, status],
             api_name="edit",
-            concurrency_limit=1,
+            concurrency_limit=DANCE_CONCURRENCY,
+            concurrency_id="dance",
             show_progress="hidden",
         )  # fmt: skip
         for after in (edit_run.then, edit_run.failure):
@@ -1202,9 +1355,35 @@ def build_demo(
                 lambda: gr.update(interactive=True, value="Edit dance"), None, [edit_button], queue=False,
                 api_visibility="private", show_progress="hidden",
             )  # fmt: skip
+        # Each page load shows the latest measured pace (start-up calibration, then requests).
+        demo.load(
+            lambda: HOW_TO.format(estimate=runner.time_estimate()), None, how_to, queue=False,
+            api_visibility="private", show_progress="hidden",
+        )  # fmt: skip
     demo.queue(default_concurrency_limit=1, max_size=queue_size)
     demo.runner = runner  # the logic behind the UI, for tests and scripts
+    if warm_up == "background":
+        demo.warm_up_thread = threading.Thread(
+            target=_warm_up_demo, args=(runner,), name="justlmd-warm-up", daemon=True
+        )
+        demo.warm_up_thread.start()
     return demo
+
+
+def _warm_up_demo(runner: DanceDemo) -> None:
+    """The start-up work left for after the page is up: warm-up runs, then one timed request."""
+    t0 = time.perf_counter()
+    try:
+        for pipe in (runner.pipe, runner.fast_pipe):
+            if pipe is not None:
+                warm_up_pipeline(pipe)
+        t = time.perf_counter()
+        runner.calibrate()
+        say(f"timed two short requests in {time.perf_counter() - t:.1f} s: {runner.time_estimate()}")
+        say(f"ready ({time.perf_counter() - t0:.1f} s of warm-up after the page came up)")
+    except Exception:  # the page stays up; the first request pays the warm-up instead
+        log.exception("warm-up failed")
+        say("warm-up failed (see the log); the first request will be slower")
 
 
 def launch_demo(
@@ -1222,11 +1401,18 @@ def launch_demo(
     ``host`` None: ``$GRADIO_SERVER_NAME`` or 127.0.0.1 (gradio's rule; a Space sets 0.0.0.0).
     ``share`` asks gradio for a public link, the one thing here that uses the network.
     """
+    t0 = time.perf_counter()
     path = resolve_model_path(model)
-    print(f"JustLMD demo: loading {path} ...", flush=True)
+    say(f"loading {path} ...")
     demo = build_demo(
-        path, device=device, queue_size=queue_size, max_seconds=max_seconds, fast_model=fast_model
-    )
+        path, device=device, queue_size=queue_size, max_seconds=max_seconds, fast_model=fast_model,
+        warm_up="background",
+    )  # fmt: skip
+    say(f"page built in {time.perf_counter() - t0:.1f} s; serving it while the models warm up")
+    threading.Thread(
+        target=_prune_forever, args=(demo.runner.output_root, KEEP_OUTPUTS_SECONDS, PRUNE_EVERY_SECONDS),
+        name="justlmd-prune", daemon=True,
+    ).start()  # fmt: skip
     demo.launch(server_name=host, server_port=port, share=share, **LAUNCH_KWARGS)
 
 

@@ -87,7 +87,10 @@ class LyricsEncoder:
                 limits.append(tok_max)
             max_length = min(limits)
         self.max_length = int(max_length)
-        self._cache: dict[str, torch.Tensor] = {}
+        self._cache: dict[str, torch.Tensor] = {}  # insertion order = least recently used first
+        #: Most distinct texts kept (least recently used dropped first): a server that meets new
+        #: lyrics with every request must not grow without bound (~1.5 kB per 384-d line).
+        self.max_cached_texts = 4096
         #: Number of texts actually run through the model (cache misses), for diagnostics.
         self.num_encoded = 0
         self._dim: int | None = None
@@ -238,7 +241,8 @@ class LyricsEncoder:
         """Embeddings ``(N, D)`` float32 on the model's device, one row per text, in order.
 
         Accepts strings or :class:`LyricLine` (its ``text``). Each distinct text is encoded once
-        per encoder (batched, no grad) and served from the cache afterwards.
+        per encoder (batched, no grad) and served from the cache afterwards (the
+        :attr:`max_cached_texts` most recently used ones).
         """
         strs = [t.text if isinstance(t, LyricLine) else t for t in texts]
         for k, t in enumerate(strs):
@@ -246,12 +250,18 @@ class LyricsEncoder:
                 raise TypeError(f"encode_lines: item {k} is {type(t).__name__}, expected str or LyricLine")
         if not strs:
             return torch.zeros(0, self.dim, dtype=torch.float32, device=self.device)
-        missing = list(dict.fromkeys(t for t in strs if t not in self._cache))
+        wanted = list(dict.fromkeys(strs))
+        missing = [t for t in wanted if t not in self._cache]
+        fresh: dict[str, torch.Tensor] = {}
         if missing:
             emb = self._encode_uncached(missing)
-            for t, e in zip(missing, emb):
-                self._cache[t] = e
-        return torch.stack([self._cache[t] for t in strs], dim=0)
+            # clone: a row view would keep the whole batch's storage alive in the cache
+            fresh = {t: e.clone() for t, e in zip(missing, emb)}
+        rows = {t: fresh[t] if t in fresh else self._cache.pop(t) for t in wanted}
+        self._cache.update(rows)  # most recently used last
+        while len(self._cache) > self.max_cached_texts:
+            self._cache.pop(next(iter(self._cache)))
+        return torch.stack([rows[t] for t in strs], dim=0)
 
     def frame_embeddings(
         self, lines: Sequence[LyricLine], num_frames: int, fps: float = 30.0, t0: float = 0.0

@@ -57,6 +57,7 @@ from ._inputs import (
 from ._inputs import warn as _warn
 from .editing import BORDER_FRAMES, border_fade, load_known_motion, resolve_mask, stitch_borders
 from .outputs import LMDPipelineOutput
+from .threads import auto_num_threads, intra_op_threads
 
 OUTPUT_TYPES = ("smpl", "np", "pt", "joints", "features")
 #: Module names of components in folders saved before the ``justlmd`` namespace.
@@ -110,6 +111,10 @@ class LMDPipeline(DiffusionPipeline):
     model_cpu_offload_seq = "text_encoder->denoiser"
     _optional_components = ["text_encoder", "tokenizer"]
     _callback_tensor_inputs = ["latents", "x0"]
+    #: torch intra-op threads for the denoising loop: "auto" (:func:`justlmd.pipelines.threads.auto_num_threads`:
+    #: one thread for small models on the CPU, where a second one costs more than it gives on a
+    #: busy machine), a number, or None (torch's own setting). Restored after each call.
+    num_threads: int | str | None = "auto"
 
     def __init__(
         self,
@@ -133,6 +138,23 @@ class LMDPipeline(DiffusionPipeline):
         self._uses_packaged_text_encoder = text_encoder is None
 
     # ----------------------------------------------------------------------------- components
+
+    def intra_op_threads(self) -> int | None:
+        """The thread count :attr:`num_threads` asks for on this pipeline's device (None: leave
+        torch's setting alone)."""
+        if self.num_threads == "auto":
+            return auto_num_threads(self.denoiser.num_parameters(), self.device)
+        if self.num_threads is None:
+            return None
+        if (
+            isinstance(self.num_threads, bool)
+            or not isinstance(self.num_threads, int)
+            or self.num_threads < 0
+        ):
+            raise ValueError(
+                f"num_threads must be 'auto', None or a whole number >= 0, got {self.num_threads!r}"
+            )
+        return self.num_threads
 
     @property
     def lyrics_encoder(self):
@@ -638,20 +660,21 @@ class LMDPipeline(DiffusionPipeline):
             edit = (self.normalizer.normalize(known_raw), keep_t)
 
         cond = self.encode_conditions(y, sr, lines, start, num_frames, audio_start=audio_start)
-        x = self._denoise(
-            cond,
-            num_frames,
-            num_dances_per_prompt,
-            num_inference_steps,
-            guidance_scale,
-            lyrics_guidance_scale,
-            generator,
-            eta,
-            window_batch_size,
-            callback_on_step_end,
-            tensor_inputs,
-            edit,
-        )
+        with intra_op_threads(self.intra_op_threads()):
+            x = self._denoise(
+                cond,
+                num_frames,
+                num_dances_per_prompt,
+                num_inference_steps,
+                guidance_scale,
+                lyrics_guidance_scale,
+                generator,
+                eta,
+                window_batch_size,
+                callback_on_step_end,
+                tensor_inputs,
+                edit,
+            )
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
         if edit is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).

@@ -335,7 +335,9 @@ class Trainer:
         if self.train_set.has_music.any():
             self.music_normalizer.fit(self.train_set.music[self.train_set.has_music])
         if cfg.timestep_weighting not in ("uniform", "min_snr"):
-            raise ValueError(f"timestep_weighting: expected 'uniform' or 'min_snr', got {cfg.timestep_weighting!r}")
+            raise ValueError(
+                f"timestep_weighting: expected 'uniform' or 'min_snr', got {cfg.timestep_weighting!r}"
+            )
         self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
         if cfg.model.init_from:
             self._init_from(Path(cfg.model.init_from))

@@ -490,14 +490,14 @@ def test_status_line_streams_stage_progress_and_keeps_the_last_error(runner, exa
     with pytest.raises(gr.Error, match="No song") as err:
         for u in stream:
             shown.append(u[4])
-    assert shown[-1].startswith("❌ **No audio:** No song: upload an audio file")
+    assert shown[-1].startswith("✕ **No audio:** No song: upload an audio file")
     assert err.value.title == "No audio"
     # limits are stated, nothing is clamped: 100 s is refused with the cap
     shown.clear()
     with pytest.raises(gr.Error):
         for u in runner.generate_stream(e["audio"], None, None, 0.0, 100.0, *FAST.values()):
             shown.append(u[4])
-    assert shown[-1].startswith("❌ **Too long:** Duration 100 s is too long") and "at most 60 s" in shown[-1]
+    assert shown[-1].startswith("✕ **Too long:** Duration 100 s is too long") and "at most 60 s" in shown[-1]
 
 
 def test_page_disables_the_button_while_busy_and_states_limits(demo):

@@ -413,6 +413,23 @@ def test_video_caption_follows_lyric_timing() -> None:
     assert caption_band(35, 0.0) == 0.0  # 1.167 s: after it
 
 
+@needs_ffmpeg
+def test_video_of_a_song_span_shows_song_time_in_captions_and_clock(tmp_path: Path) -> None:
+    """The demo hands the video a decoded span of the song (from 10 s before the dance): the
+    captions and the corner clock must still follow song time, not the span's."""
+    from justlmd.pipelines.export.video import render_frame, render_video
+
+    m = make_dance(30)
+    lines = [LyricLine("early line", 0.0, 12.0), LyricLine("late line", 30.0, 40.0)]  # song time
+    kw = dict(width=160, height=120, lyrics=lines)
+    path = render_video(tmp_path / "span.mp4", m, audio=_tone(12.0), audio_offset=10.0, song_start=30.0, **kw)
+    frames = _decode(path, 160, 120).astype(np.int16)
+    at_30 = np.asarray(render_frame(m, 5, audio_offset=30.0, **kw), np.int16)  # song time 30.17 s
+    at_10 = np.asarray(render_frame(m, 5, audio_offset=10.0, **kw), np.int16)  # what the span's clock says
+    assert np.abs(at_30 - at_10).mean() > 0.5  # different caption and clock
+    assert np.abs(frames[5] - at_30).mean() < np.abs(frames[5] - at_10).mean()
+
+
 def test_audio_segment_pads_before_the_song() -> None:
     from justlmd.pipelines.export.video import _audio_segment
 

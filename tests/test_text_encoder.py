@@ -103,6 +103,26 @@ def test_frame_embeddings_align_with_lines(minilm):
     assert empty.shape == (5, 384) and not bool(none_active.any())
 
 
+def test_cache_keeps_the_most_recently_used_texts_only(minilm):
+    minilm.clear_cache()
+    old = minilm.max_cached_texts
+    try:
+        minilm.max_cached_texts = 3
+        first = minilm.encode_lines(["one", "two", "three"])
+        minilm.encode_lines(["one"])  # "one" is now the most recent
+        minilm.encode_lines(["four"])  # drops the least recently used: "two"
+        assert minilm.cache_size == 3
+        before = minilm.num_encoded
+        again = minilm.encode_lines(["one", "three", "four"])
+        assert minilm.num_encoded == before  # all served from the cache
+        torch.testing.assert_close(again[:2], first[[0, 2]])
+        minilm.encode_lines(["two"])
+        assert minilm.num_encoded == before + 1  # "two" had been dropped and is encoded again
+    finally:
+        minilm.max_cached_texts = old
+        minilm.clear_cache()
+
+
 def test_to_device_keeps_cache(minilm):
     minilm.encode_lines(["keep me"])
     assert minilm.to("cpu") is minilm

@@ -248,6 +248,7 @@ class _Renderer:
         self.contacts = np.asarray(foot_contacts(joints)) > 0.5 if self.T > 1 else np.zeros((self.T, 4), bool)
         self.captions = captions or []
         self.caption_index = caption_index
+        self.clock_start = 0.0  # song time (s) at frame 0, for the corner clock
         self._caption_cache: dict[int, np.ndarray] = {}
         self.hud_font = _font(max(10, height // 32))
 
@@ -573,7 +574,8 @@ class _Renderer:
         would draw; no frame-sized image goes through PIL. Returns the row ranges ``[y0, y1)``
         drawn on.
         """
-        t = k / self.fps
+        # Song time, as the captions and the demo's timeline (silence before the song shows 00:00).
+        t = max(0.0, self.clock_start + k / self.fps)
         text = f"{int(t // 60):02d}:{t % 60:05.2f}   frame {k + 1}/{self.T}"
         m = max(4, self.H // 60)
         mask, (ox, oy) = self.hud_font.getmask2(text, "L", start=(0.0, 0.0))
@@ -683,7 +685,7 @@ def _make_renderer(
 
         aa = torch.as_tensor(np.asarray(motion.poses, dtype=np.float64).reshape(-1, NUM_JOINTS, 3))
         global_rot = global_rotations(aa).numpy()
-    return _Renderer(
+    renderer = _Renderer(
         joints,
         fps,
         width,
@@ -695,6 +697,8 @@ def _make_renderer(
         style,
         global_rot,
     )
+    renderer.clock_start = float(audio_offset)
+    return renderer
 
 
 def render_frames(
@@ -919,6 +923,7 @@ def render_video(
     x264_params: str | None = _X264_PARAMS,
     render_style: RenderStyle | None = None,
     progress: Callable[[int, int], None] | None = None,
+    song_start: float | None = None,
 ) -> Path:
     """Render ``motion`` to an MP4 at ``path`` (H.264 yuv420p, plus AAC audio when given).
 
@@ -940,6 +945,9 @@ def render_video(
             PSNR against the rendered frames, for about 1.5-1.7x the file size.
         progress: called as ``progress(done, total)`` after each frame is handed to the encoder
             (``done`` = 1 .. T frames of ``total`` = T), e.g. to show per-frame progress.
+        song_start: song time (seconds) at motion frame 0, for the corner clock and the lyric
+            captions, when ``audio`` is only a span of the song that starts ``audio_offset``
+            seconds before the dance; None: ``audio_offset`` (the audio is the whole song).
 
     Returns:
         The written path.
@@ -951,7 +959,8 @@ def render_video(
     """
     path = check_destination(path)
     ffmpeg = _ffmpeg()
-    renderer = _make_renderer(motion, width, height, lyrics, audio_offset, style, supersample, render_style)
+    clock = float(audio_offset) if song_start is None else float(song_start)
+    renderer = _make_renderer(motion, width, height, lyrics, clock, style, supersample, render_style)
     T, fps = renderer.T, renderer.fps
     if T < 1:
         raise ValueError("motion has no frames; nothing to render")
