@@ -9,7 +9,8 @@ folder:
 
 * ``dance_<song>_<start>s.mp4``: the dance (H.264) with the song excerpt and lyric captions
   (``justlmd.pipelines.export.video.render_video``);
-* ``dance_<song>_<start>s.glb``: the animated figure for the 3D view (``write_glb``);
+* ``dance_<song>_<start>s.glb``: the animated figure for 3D tools (``write_glb``); the page's 3D
+  view draws the skeleton itself on a canvas (``justlmd.demo.viewer3d``, no WebGL needed);
 * ``dance_<song>_<start>s.bvh`` / ``.npz``: downloads (``write_bvh``, SMPL ``Motion.save_npz``);
 * ``timeline.png``: music beats, lyric lines and the dancer's speed over the excerpt.
 
@@ -278,12 +279,13 @@ class DemoResult:
     status: str
     timings: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    view3d: str = ""  # the 3D view's joint positions (justlmd.demo.viewer3d.motion_payload)
 
     def outputs(self) -> tuple[str, str, list[str], str, str]:
-        """The values of the UI's outputs: video, 3D model, downloads, timeline, status."""
+        """The values of the UI's outputs: video, 3D view payload, downloads, timeline, status."""
         return (
             str(self.video),
-            str(self.glb),
+            self.view3d,
             [str(self.bvh), str(self.npz), str(self.glb)],
             str(self.plot),
             self.status,
@@ -657,6 +659,7 @@ class DanceDemo:
         """
         import torch
 
+        from justlmd.demo.viewer3d import motion_payload
         from justlmd.lmd_dataset.music import beat_frames
         from justlmd.lmd_dataset.skeleton import FPS
         from justlmd.pipelines._inputs import LMDWarning
@@ -808,7 +811,8 @@ class DanceDemo:
             parts.append("note: " + "; ".join(notes))
         status = "  \n".join(parts)
         log.info("generated %s in %.1f s (%s)", folder, timings["total"], timings)
-        return DemoResult(video, glb, bvh, npz, plot, status, timings, notes)
+        view3d = motion_payload(motion.joints(), motion.fps)
+        return DemoResult(video, glb, bvh, npz, plot, status, timings, notes, view3d)
 
     # ---------------------------------------------------------------------------- editing
 
@@ -904,7 +908,7 @@ class DanceDemo:
         the last error.
 
         ``inputs`` are :meth:`generate`'s (song, lyrics, lyrics_file, start, duration, steps,
-        guidance, lyrics_guidance, seed, scheduler, body). Yields (video, glb, files, plot,
+        guidance, lyrics_guidance, seed, scheduler, body). Yields (video, view3d, files, plot,
         status) tuples: ``gr.skip()`` for the media and a progress line while it runs, then the
         results. On an error it yields the error (title and message) as the status, which stays
         after the toast has gone, and then raises it as ``gr.Error`` (the toast; API clients get
@@ -1129,10 +1133,12 @@ def build_demo(
 
     The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
-    scheduler, body) and outputs (video, glb, [bvh, npz, glb], timeline png, status markdown);
+    scheduler, body) and outputs (video, 3D view payload text (``justlmd.demo.viewer3d``), [bvh, npz,
+    glb], timeline png, status markdown);
     it streams the status line (stage and progress) while it runs
     (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
     """
+    from justlmd.demo.viewer3d import VIEWER_CSS, VIEWER_JS, VIEWER_TEMPLATE
     from justlmd.lmd_dataset.synth.lyrics import KEYWORDS
     from justlmd.models.diffusion import SCHEDULERS
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
@@ -1277,9 +1283,9 @@ def build_demo(
                 video = gr.Video(label="Dance video (with music and lyric captions)", autoplay=True,
                                  height=400, elem_id="jl-video", interactive=False)  # fmt: skip
                 with gr.Row():
-                    model3d = gr.Model3D(
-                        label="3D view (drag to orbit)", clear_color=(0.12, 0.13, 0.17, 1.0),
-                        camera_position=(90, 78, 4.2), height=330, elem_id="jl-model3d", interactive=False,
+                    model3d = gr.HTML(
+                        "", html_template=VIEWER_TEMPLATE, css_template=VIEWER_CSS, js_on_load=VIEWER_JS,
+                        elem_id="jl-model3d", min_height=330, padding=False,
                     )  # fmt: skip
                     files = gr.File(label="Downloads: BVH, SMPL npz, glTF", file_count="multiple",
                                     interactive=False, elem_id="jl-files")  # fmt: skip

@@ -168,7 +168,13 @@ def test_generate_example_writes_every_output(runner, examples):
     streams = _ffprobe_streams(res.video)
     assert streams["video"]["codec_name"] == "h264" and streams["audio"]["codec_name"] == "aac"
     assert abs(float(streams["video"]["duration"]) - frames / 30) < 0.1
-    # 3D view: an animated glTF binary with one key per frame
+    # 3D view: the dance's joints as the page's viewer reads them (centimetre precision) ...
+    from justlmd.demo.viewer3d import parse_payload
+
+    fps, joints = parse_payload(res.outputs()[1])
+    assert fps == 30 and joints.shape == (frames, 24, 3)
+    np.testing.assert_allclose(joints, Motion.load(res.npz).joints(), atol=0.0051)
+    # ... and an animated glTF binary with one key per frame among the downloads
     gltf = GLTF2().load(str(res.glb))
     assert gltf.animations and res.glb.read_bytes()[:4] == b"glTF"
     times = gltf.accessors[gltf.animations[0].samplers[0].input]
@@ -365,13 +371,16 @@ def test_page_and_api_through_gradio_client(served, examples, network_guard):
     client = Client(served, verbose=False)
     e = examples[0]
     args = dict(FAST, steps=2)
-    video, glb, files, plot, status = client.predict(
+    video, view3d, files, plot, status = client.predict(
         handle_file(e["audio"]), e["lrc"], None, 0.0, 3.0, *args.values(), api_name="/generate"
     )
     vpath = Path(video["video"] if isinstance(video, dict) else video)
     streams = _ffprobe_streams(vpath)
     assert {"video", "audio"} <= streams.keys()
-    assert Path(glb).suffix == ".glb" and Path(glb).stat().st_size > 1000
+    assert view3d.startswith("30|90|")  # the 3D view's payload: 3 s at 30 fps
+    paths = [Path(f["path"] if isinstance(f, dict) else f) for f in files]
+    glb = next(p for p in paths if p.suffix == ".glb")
+    assert glb.stat().st_size > 1000
     assert sorted(Path(f["path"] if isinstance(f, dict) else f).suffix for f in files) == [
         ".bvh",
         ".glb",

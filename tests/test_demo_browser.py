@@ -158,7 +158,23 @@ def test_example_generate_and_screenshot(url, driver):
             and d.find_elements(By.CSS_SELECTOR, "#jl-files a, #jl-files [download]")
         )
     )
-    time.sleep(2.0)  # the 3D view loads its GLB and the video shows a frame
+    time.sleep(2.0)  # the video shows a frame
+    # The 3D view draws the dancer: a canvas whose pixels are not all the background colour.
+    drawn = WebDriverWait(driver, 30).until(
+        lambda d: d.execute_script(
+            """
+            const c = document.querySelector('#jl-model3d canvas');
+            if (!c || !c.width || !c.getAttribute('data-motion')) return null;
+            const px = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            let lit = 0;
+            for (let i = 0; i < px.length; i += 4) {
+              if (Math.abs(px[i] - 0x1f) + Math.abs(px[i + 1] - 0x21) + Math.abs(px[i + 2] - 0x29) > 60) lit++;
+            }
+            return lit / (px.length / 4) > 0.003 ? lit / (px.length / 4) : null;
+            """
+        )
+    )
+    assert drawn > 0.003, drawn
     driver.execute_script("window.scrollTo(0, 0);")
 
     ARTIFACTS.mkdir(exist_ok=True)
