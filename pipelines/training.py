@@ -760,6 +760,17 @@ class Trainer:
         return path
 
 
+def _synth_dancers(data_dir: str | Path) -> dict:
+    """The ``dancers`` block (plus ``generator``) of an LMD-Synth folder's manifest.json ({} if none)."""
+    manifest = Path(data_dir) / "manifest.json"
+    try:
+        data = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    dancers = data.get("dancers") if isinstance(data, dict) else None
+    return {**dancers, "generator": data.get("generator", "lmd-synth")} if isinstance(dancers, dict) else {}
+
+
 def model_card(
     cfg: TrainConfig, summary: dict, metrics_table: str | None, train_set: WindowSet | None
 ) -> str:
@@ -778,6 +789,14 @@ def model_card(
         if synthetic
         else f"JustLMD-layout data at `{cfg.data.data_dir}` — {songs} songs"
     )
+    # LMD-Synth 3 (and later) names its dancers in manifest.json: real AIST++ motion, credit required.
+    dancers = _synth_dancers(cfg.data.data_dir) if synthetic else {}
+    real_dancers = dancers.get("kind") == "aistpp"
+    if real_dancers:
+        data_line += (
+            " (the dances are **real AIST++ dancers** warped onto the songs' beats, with procedural lyric "
+            f"gestures composited in; CC BY 4.0 — {dancers.get('credit', 'AIST++, Li et al., ICCV 2021')})"
+        )
     hw = f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
     if torch.cuda.is_available():
         hw = torch.cuda.get_device_name(0) + f", torch {torch.__version__}"
@@ -789,6 +808,8 @@ def model_card(
         + (", synthetic-data" if synthetic else "")
         + "]",
         "license: mit",
+        *([f"datasets: [{dancers.get('generator', 'lmd-synth')}, aist++]"] if real_dancers else []),
+        *([f"base_model: {cfg.model.init_from}"] if cfg.model.init_from else []),
         "---",
         "",
         "# JustLMD denoiser" + (" trained on LMD-Synth (synthetic)" if synthetic else ""),
@@ -832,7 +853,10 @@ def model_card(
         "## Limits",
         "- "
         + (
-            "Trained only on synthetic music and procedurally generated dance: it has learned LMD-Synth's move "
+            "Trained on synthetic songs and lyrics whose dances are real AIST++ dancers (held-out dancers: see the "
+            "dataset's manifest) with procedural keyword gestures; its moves come from about 3 h of 16 dancers."
+            if real_dancers
+            else "Trained only on synthetic music and procedurally generated dance: it has learned LMD-Synth's move "
             "repertoire and gesture keywords, not human choreography. Do not present its output as a model of real dance."
             if synthetic
             else "See the dataset's card for what the training data covers."

@@ -252,3 +252,30 @@ def test_trains_a_few_steps_on_the_real_motion_sample(tmp_path, sample_motion_so
     assert not trainer.train_set.synthetic
     trainer.train()
     assert all(np.isfinite(_losses(tmp_path / "run")))
+
+
+def test_model_card_credits_real_dancers_named_by_the_data_manifest(tmp_path):
+    from justlmd.pipelines.training import TrainConfig, model_card
+
+    class Windows:  # what model_card reads of a WindowSet
+        synthetic = True
+        song_ids = ["a", "b"]
+
+        def __len__(self) -> int:
+            return 10
+
+    data = tmp_path / "lmd-synth3"
+    data.mkdir()
+    (data / "manifest.json").write_text(
+        json.dumps({"generator": "lmd-synth-3", "dancers": {"kind": "aistpp", "credit": "AIST++ (CC BY 4.0)"}})
+    )
+    cfg = TrainConfig()
+    cfg.data.data_dir = str(data)
+    cfg.model.init_from = "runs/previous/lmd-synth-tiny"
+    card = model_card(cfg, {}, None, Windows())
+    assert "datasets: [lmd-synth-3, aist++]" in card and "base_model: runs/previous/lmd-synth-tiny" in card
+    assert "real AIST++ dancers" in card and "AIST++ (CC BY 4.0)" in card
+    assert "procedurally generated dance" not in card
+    (data / "manifest.json").write_text(json.dumps({"generator": "lmd-synth-2"}))  # a procedural dancer
+    card = model_card(cfg, {}, None, Windows())
+    assert "procedurally generated dance" in card and "aist++" not in card
