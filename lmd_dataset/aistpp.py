@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .motion import Motion
+from .pops import interpolate_frames, rotvec_quats
 
 FPS = 30
 MAX_JOINT_STEP = 0.6  # metres a joint may move in one frame at 30 fps before it counts as a glitch
@@ -172,12 +173,6 @@ def read_npz(path: str | os.PathLike) -> dict:
         }
 
 
-def _quats(poses: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(poses.reshape(-1, 3)).as_quat().reshape(poses.shape[0], -1, 4)
-
-
 def frame_steps(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame transition ``t -> t+1`` (T-1,): the largest joint displacement (metres) and the
     root's turn (degrees)."""
@@ -187,28 +182,6 @@ def frame_steps(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.nd
     j = smpl_to_joints(poses, trans)
     step = np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) if len(j) > 1 else np.zeros(0)
     return step, root_turn_per_frame(poses)
-
-
-def _interpolate(poses: np.ndarray, trans: np.ndarray, a: int, b: int) -> None:
-    """Replace frames a+1 .. b-1 (in place) by slerp / lerp between the clean frames a and b."""
-    from scipy.spatial.transform import Rotation
-
-    n = b - a
-    w = np.arange(1, n) / n
-    qa, qb = _quats(poses[a : a + 1])[0], _quats(poses[b : b + 1])[0]
-    flip = (qa * qb).sum(-1) < 0
-    qb = np.where(flip[:, None], -qb, qb)
-    omega = np.arccos(np.clip((qa * qb).sum(-1), -1.0, 1.0))  # (24,)
-    so = np.sin(omega)
-    near = so < 1e-6
-    w0 = np.where(
-        near[None], 1 - w[:, None], np.sin((1 - w[:, None]) * omega[None]) / np.where(near, 1, so)[None]
-    )
-    w1 = np.where(near[None], w[:, None], np.sin(w[:, None] * omega[None]) / np.where(near, 1, so)[None])
-    q = w0[..., None] * qa[None] + w1[..., None] * qb[None]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    poses[a + 1 : b] = Rotation.from_quat(q.reshape(-1, 4)).as_rotvec().reshape(n - 1, 72)
-    trans[a + 1 : b] = trans[a][None] + w[:, None] * (trans[b] - trans[a])[None]
 
 
 def repair_glitches(
@@ -244,11 +217,11 @@ def repair_glitches(
                 continue
             span = b + 1 - a
             per_frame = np.linalg.norm(joints[b + 1] - joints[a], axis=-1).max() / span
-            qa, qb = _quats(poses[a : a + 1, :3])[0, 0], _quats(poses[b + 1 : b + 2, :3])[0, 0]
+            qa, qb = rotvec_quats(poses[a : a + 1, :3])[0, 0], rotvec_quats(poses[b + 1 : b + 2, :3])[0, 0]
             ang = math.degrees(2.0 * math.acos(min(1.0, abs(float((qa * qb).sum())))))
             if per_frame <= max_step and ang / span <= max_turn_deg:
                 trial_p, trial_t = poses[a : b + 2].copy(), trans[a : b + 2].copy()
-                _interpolate(trial_p, trial_t, 0, span)
+                interpolate_frames(trial_p, trial_t, 0, span)
                 st, tu = frame_steps(trial_p, trial_t)
                 if st.max() > max_step or tu.max() > max_turn_deg:
                     continue  # the interpolated path itself is too fast (an arc, not a line)

@@ -40,6 +40,7 @@ from justlmd.lmd_dataset.music import (
     load_audio_span,
     music_features_at,
 )
+from justlmd.lmd_dataset.pops import smooth_pop_features
 from justlmd.lmd_dataset.skeleton import FPS, WINDOW_FRAMES
 from justlmd.models.diffusion import add_noise, scheduler_step
 from justlmd.models.sampling import Conditioning, predict_x0_guided, prepare_guidance
@@ -443,6 +444,7 @@ class LMDPipeline(DiffusionPipeline):
         callback_on_step_end: Callable | None = None,
         callback_on_step_end_tensor_inputs: list[str] | None = None,
         foot_lock: bool = True,
+        pop_guard: bool = True,
         motion=None,
         motion_mask=None,
         continue_from=None,
@@ -482,6 +484,11 @@ class LMDPipeline(DiffusionPipeline):
                 ``features`` field holds the locked motion, contact channels as predicted);
                 output_type "features" always returns the raw model output, unlocked. False
                 gives exactly the output of the pipeline without the lock.
+            pop_guard: (default on) any joint that moves more than 0.45 m in one frame (a pop no
+                dancer makes) is spread over the 9 frames around it by slerp / lerp
+                (:func:`justlmd.lmd_dataset.pops.smooth_pop_features`); a dance without pops is
+                returned unchanged, and an edit's kept frames are never touched. Like the foot
+                lock it applies to the motion output types, not to "features".
             motion: a known motion to edit (in-betweening, body-part conditioning, re-dancing a
                 span; :func:`justlmd.pipelines.editing.load_known_motion`: a ``Motion``, ``(poses,
                 trans)``, ``(T, 151)`` features, an ``LMDPipelineOutput``, or a ``.npz``/``.bvh``
@@ -687,6 +694,10 @@ class LMDPipeline(DiffusionPipeline):
         if edit is not None:
             # What is left of a step at kept/generated borders is closed on the generated side.
             feats = stitch_borders(feats, keep_t, known_raw)
+        if pop_guard and output_type != "features":
+            # No dancer moves a joint 0.45 m in one frame: such a jump (a lyric line change has
+            # made the model's arm jump 0.85 m) is spread over the frames around it.
+            feats, _ = smooth_pop_features(feats, keep_t if edit is not None else None)
         if ctx_frames:
             feats = feats[:, ctx_frames:]
             start = start + ctx_frames / FPS

@@ -34,7 +34,7 @@ the procedural dancer (:func:`~justlmd.lmd_dataset.synth.dance.choreograph`), so
    keyword lines of 10 songs: 64 % with only the upper body composited for arm gestures, 100 % with the whole
    body). The 17 keywords and their detectors are unchanged
    (:mod:`justlmd.lmd_dataset.synth.gestures`).
-6. **No pops.** Any joint that still moves more than :data:`POP_LIMIT_M` in one frame (the
+6. **No pops.** Any joint that still moves more than :data:`justlmd.lmd_dataset.pops.POP_LIMIT_M` in one frame (the
    procedural gesture tracks jump at some line changes) has the jump spread over 9 frames.
 7. **Feet.** Foot contacts are read again from the finished dance (speed below 0.3 m/s,
    :func:`justlmd.lmd_dataset.motion.foot_contacts`) and locked with the two-bone IK of
@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ..aistpp import AistPiece
+from ..pops import smooth_pops
 from .dance import BODY_GESTURES, UPPER_JOINTS, DanceResult
 from .lyrics import SynthLine
 from .music import BEATS_PER_BAR, SongPlan
@@ -63,8 +64,6 @@ CONTINUE_PROB = 0.75
 CANDIDATES = 16
 BLEND_FRAMES = 8  # frames either side of a join over which a new piece is cross-faded in
 GESTURE_EASE_S = 0.45  # seconds over which a gesture's weight rises before a line / falls after
-POP_LIMIT_M = 0.45  # a joint moving more than this in one frame (real hands' 99.9th percentile: 0.46 m) ...
-POP_HALF_FRAMES = 4  # ... is spread over this many frames either side
 EDGE_SKIP_S = 1.0  # seconds at each end of a piece not used (dancers stand still there)
 _MULTIPLES = (1.0, 2.0, 0.5)  # song beats per dancer beat, in order of preference
 
@@ -483,29 +482,6 @@ def _composite_gestures(
     return q, t
 
 
-def _smooth_pops(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Spread every one-frame jump of a joint above :data:`POP_LIMIT_M` over
-    2 * :data:`POP_HALF_FRAMES` + 1 frames (slerp / lerp between the frames either side). The
-    procedural dancer's own gesture tracks jump at some line changes (0.63 m in a frame was
-    measured); real dancers do not. Returns (poses, trans, jumps smoothed)."""
-    from ..aistpp import _interpolate
-    from ..kinematics import smpl_to_joints
-
-    poses, trans = poses.copy(), trans.copy()
-    n, fixed = len(poses), 0
-    for _ in range(3):
-        j = smpl_to_joints(poses, trans)
-        bad = np.flatnonzero(np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) > POP_LIMIT_M)
-        if bad.size == 0:
-            break
-        for f in bad:
-            a, b = max(0, int(f) - POP_HALF_FRAMES), min(n - 1, int(f) + 1 + POP_HALF_FRAMES)
-            if b - a >= 2:
-                _interpolate(poses, trans, a, b)
-                fixed += 1
-    return poses, trans, fixed
-
-
 def choreograph_real(
     plan: SongPlan, lines: list[SynthLine], rng: np.random.Generator, library: DanceLibrary,
     fps: int = FPS,
@@ -533,7 +509,7 @@ def choreograph_real(
     proc = choreograph(plan, lines, r_proc, fps=fps)
     q, t = _composite_gestures(q, t, proc, lines, times)
     poses = _quat_to_aa(q).reshape(num_frames, 72)
-    poses, t, _ = _smooth_pops(poses, t)
+    poses, t, _ = smooth_pops(poses, t)
     contacts = foot_contacts(smpl_to_joints(poses, t))
     poses, t = foot_lock(poses, t, contacts.astype(np.float64))
     joints = smpl_to_joints(poses, t)
