@@ -662,7 +662,7 @@ class DanceDemo:
         from justlmd.demo.viewer3d import motion_payload
         from justlmd.lmd_dataset.music import beat_frames
         from justlmd.lmd_dataset.skeleton import FPS
-        from justlmd.pipelines._inputs import LMDWarning
+        from justlmd.pipelines import LMDWarning
         from justlmd.pipelines.export.bvh import write_bvh
         from justlmd.pipelines.export.gltf import write_glb
         from justlmd.pipelines.export.video import render_video

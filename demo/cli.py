@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_seconds is not None and not args.max_seconds >= 1:
         raise ValueError(f"--max-seconds must be >= 1, got {args.max_seconds}")
     if args.device:  # before the model is loaded: "cuda" on a CPU-only install is one clear line
-        from justlmd.pipelines._inputs import resolve_device
+        from justlmd.pipelines import resolve_device
 
         resolve_device(args.device, "--device")
     from justlmd.demo.app import launch_demo

@@ -65,17 +65,21 @@ from pathlib import Path
 import numpy as np
 
 
-def _default_numba_cache() -> str:
+def default_numba_cache_dir() -> str:
+    """Where librosa's numba kernels are cached unless ``NUMBA_CACHE_DIR`` says otherwise:
+    ``$XDG_CACHE_HOME/justlmd/numba`` (default ``~/.cache/justlmd/numba``)."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "justlmd", "numba")
 
 
 # librosa's numba kernels compile on first use (10–20 s); a writable cache keeps later runs warm
 # even when site-packages is read-only. Must be set before numba is imported.
-os.environ.setdefault("NUMBA_CACHE_DIR", _default_numba_cache())
+os.environ.setdefault("NUMBA_CACHE_DIR", default_numba_cache_dir())
 
 __all__ = [
     "FPS",
+    "default_numba_cache_dir",
+    "prepare_audio",
     "MUSIC_SR",
     "HOP",
     "MUSIC_DIM",
@@ -225,8 +229,13 @@ def _to_mono(audio: np.ndarray, sr: int) -> np.ndarray:
     return y
 
 
-def _prepare(audio: np.ndarray, sr: int) -> tuple[np.ndarray, int]:
-    """Mono at MUSIC_SR plus T = floor(duration * 30) computed on the original samples."""
+def prepare_audio(audio: np.ndarray, sr: int) -> tuple[np.ndarray, int]:
+    """``(mono at MUSIC_SR, T)``: the audio the music features are computed on, and its frame
+    count T = floor(duration * 30) from the original samples.
+
+    Raises:
+        ValueError: audio too short for the features.
+    """
     y = _to_mono(audio, sr)
     sr = int(sr)
     num_frames = num_music_frames(y.shape[0], sr)
@@ -459,7 +468,7 @@ def estimate_beat_grid(audio: np.ndarray, sr: int, tightness: float = 100.0) -> 
     harmonic change plus low-frequency onset strength. Beats are limited to the audio's
     ``floor(duration * 30)`` frames.
     """
-    y, total = _prepare(audio, sr)
+    y, total = prepare_audio(audio, sr)
     g = _grid(y, _envelope(y), tightness)
     keep = g.beats < total
     return BeatGrid(beats=g.beats[keep], downbeat=g.downbeat if keep.sum() > g.downbeat else 0, tempo=g.tempo)
@@ -513,7 +522,7 @@ def music_features(
     import librosa
 
     dim = music_dim(recipe)
-    y, total = _prepare(audio, sr)
+    y, total = prepare_audio(audio, sr)
     target = total if num_frames is None else int(num_frames)
     if target < 0:
         raise ValueError(f"num_frames must be >= 0, got {num_frames}")
@@ -579,7 +588,7 @@ def beat_frames(
 ) -> np.ndarray:
     """Music beats as 30 fps frame indices ``(B,) int64`` — the same beats as the :data:`BEAT`
     column of :func:`music_features` (for the BAS metric), limited to ``floor(duration * 30)``."""
-    y, total = _prepare(audio, sr)
+    y, total = prepare_audio(audio, sr)
     beats = _beats(_envelope(y), start_bpm, tightness)
     return beats[beats < total]
 

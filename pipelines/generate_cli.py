@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from justlmd.lmd_dataset.skeleton import FPS
 
     from ._inputs import check_lyric_times, check_number, check_whole, resolve_device
-    from .export._common import check_destination
+    from .export import check_destination
     from .pipeline_lmd import MIN_AUDIO_SECONDS, load_pipeline
 
     # Everything that can be wrong with the inputs is checked here, before the model is loaded

@@ -162,6 +162,58 @@ def test_dependencies_point_one_way_and_form_no_cycle():
             visit(m)
 
 
+def _imports_across_packages():
+    """``(file:line, importing package folder, imported module path, names)`` for every
+    ``from X import ...`` of the package's own modules whose target lies in another folder."""
+    found = []
+    for layer in LAYERS:
+        for f in sorted((REPO / layer).rglob("*.py")):
+            if "pretrained" in f.parts:
+                continue
+            here = f.parent.relative_to(REPO)
+            for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.ImportFrom):
+                    continue
+                if node.level:
+                    base = f.parent
+                    for _ in range(node.level - 1):
+                        base = base.parent
+                    target = (base / (node.module or "").replace(".", "/")).relative_to(REPO)
+                elif (node.module or "").startswith("justlmd."):
+                    target = Path(node.module.removeprefix("justlmd.").replace(".", "/"))
+                else:
+                    continue
+                folder = target if (REPO / target).is_dir() else target.parent
+                if folder != here:
+                    found.append(
+                        (f"{f.relative_to(REPO)}:{node.lineno}", here, target, [a.name for a in node.names])
+                    )
+    return found
+
+
+def test_no_private_name_or_module_is_imported_from_another_package():
+    private = [
+        (where, str(target), names)
+        for where, _, target, names in _imports_across_packages()
+        if any(part.startswith("_") and part != "__init__" for part in target.parts)
+        or any(n.startswith("_") for n in names)
+    ]
+    assert not private, f"private names or modules imported across packages: {private}"
+
+
+def test_the_demo_uses_only_the_pipeline_layers_public_modules():
+    # The demo may use what a user would: justlmd.pipelines and its documented public modules.
+    public = {"pipelines", "pipelines/pipeline_lmd", "pipelines/editing", "pipelines/outputs", "pipelines/export",
+              "pipelines/export/video", "pipelines/export/bvh", "pipelines/export/gltf", "pipelines/generate_cli",
+              "pipelines/threads"}  # fmt: skip
+    used = {
+        (where, str(target))
+        for where, here, target, _ in _imports_across_packages()
+        if here.parts[0] == "demo" and target.parts[0] == "pipelines"
+    }
+    assert not {u for u in used if u[1] not in public}, sorted(u for u in used if u[1] not in public)
+
+
 @pytest.mark.slow
 def test_the_wheel_installs_only_the_justlmd_namespace(tmp_path):
     out = subprocess.run(

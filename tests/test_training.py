@@ -267,7 +267,9 @@ def test_model_card_credits_real_dancers_named_by_the_data_manifest(tmp_path):
     data = tmp_path / "lmd-synth3"
     data.mkdir()
     (data / "manifest.json").write_text(
-        json.dumps({"generator": "lmd-synth-3", "dancers": {"kind": "aistpp", "credit": "AIST++ (CC BY 4.0)"}})
+        json.dumps(
+            {"generator": "lmd-synth-3", "dancers": {"kind": "aistpp", "credit": "AIST++ (CC BY 4.0)"}}
+        )
     )
     cfg = TrainConfig()
     cfg.data.data_dir = str(data)

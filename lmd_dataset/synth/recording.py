@@ -160,7 +160,7 @@ def analyse_recording(path: str | os.PathLike, max_seconds: float | None = None)
     """
     import librosa
 
-    from ..music import HOP, MUSIC_SR, _prepare, estimate_beat_grid, load_audio
+    from ..music import HOP, MUSIC_SR, estimate_beat_grid, load_audio, prepare_audio
 
     y, sr = load_audio(path)
     if max_seconds is not None:
@@ -186,7 +186,7 @@ def analyse_recording(path: str | os.PathLike, max_seconds: float | None = None)
         raise UnusableRecording(path, f"too few bars ({n_bars}) after the first downbeat")
     beats = beats[: n_bars * BEATS_PER_BAR + 1]
 
-    ym, _ = _prepare(y, sr)
+    ym, _ = prepare_audio(y, sr)
     mfcc = librosa.feature.mfcc(y=ym, sr=MUSIC_SR, n_mfcc=13, hop_length=HOP)
     chroma = librosa.feature.chroma_stft(y=ym, sr=MUSIC_SR, hop_length=HOP)
     rms = librosa.feature.rms(y=ym, hop_length=HOP)[0]

@@ -4,3 +4,7 @@
 
 Submodules are imported on use so that e.g. BVH export does not import PIL or pygltflib.
 """
+
+from ._common import check_destination  # noqa: E402  (light: os and pathlib only)
+
+__all__ = ["check_destination"]

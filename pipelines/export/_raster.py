@@ -29,10 +29,10 @@ import os
 
 import numpy as np
 
-from justlmd.lmd_dataset.music import _default_numba_cache
+from justlmd.lmd_dataset.music import default_numba_cache_dir
 
 # A writable cache keeps the compiled kernels across runs (first compile: a few seconds).
-os.environ.setdefault("NUMBA_CACHE_DIR", _default_numba_cache())
+os.environ.setdefault("NUMBA_CACHE_DIR", default_numba_cache_dir())
 
 from numba import njit  # noqa: E402
 
