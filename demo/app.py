@@ -389,6 +389,29 @@ def _fmt_s(x: float) -> str:
     return f"{x:.1f} s" if x >= 0.95 else f"{x * 1000:.0f} ms"
 
 
+@dataclass
+class _Request:
+    """One checked request: the decoded span of the song, its lyric lines and the settings."""
+
+    song: str
+    song_path: Path
+    start: float
+    duration: float
+    y: np.ndarray  # mono span of the song, from song time ``offset``
+    channels: np.ndarray  # (C, N) the same span with the song's channels (the video's sound)
+    sr: int
+    offset: float
+    lines: list
+    seed: int
+    scheduler: str | None
+    body_style: str
+    fast: bool
+    pipe: Any
+    sample_kw: dict
+    edit_kw: dict
+    timings: dict[str, float]
+
+
 class DanceDemo:
     """The demo's logic without the UI: validate inputs, run the pipeline, export, plot.
 
@@ -657,25 +680,42 @@ class DanceDemo:
             gr.Error: with a message for a person (no audio, unreadable file, too long, a
                 malformed lyric line with its number, ...).
         """
-        import torch
-
         from justlmd.demo.viewer3d import motion_payload
-        from justlmd.lmd_dataset.music import beat_frames
-        from justlmd.lmd_dataset.skeleton import FPS
-        from justlmd.pipelines import LMDWarning
-        from justlmd.pipelines.export.bvh import write_bvh
-        from justlmd.pipelines.export.gltf import write_glb
-        from justlmd.pipelines.export.video import render_video
-        from justlmd.pipelines.generate_cli import npz_metadata
 
         def report(frac: float, desc: str) -> None:
             if progress is not None:
                 progress(frac, desc=desc)
 
         t_all = time.perf_counter()
-        timings: dict[str, float] = {}
         notes: list[str] = []
         report(0.0, "Reading the song")
+        req = self._prepare_request(
+            song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            edit, notes,
+        )  # fmt: skip
+        out = self._dance(req, report, notes)
+        motion = out.motion(0)
+        folder = self._request_folder()
+        stem = f"dance_{_safe_stem(song)}_{req.start:.0f}s"
+        self._render(req, motion, out.lyrics, folder / f"{stem}.mp4", report)
+        glb, bvh, npz = self._write_downloads(req, out, motion, folder, stem, report)
+        report(0.97, "Drawing the timeline")
+        t = time.perf_counter()
+        plot = self._timeline(req, motion, out.lyrics, folder / "timeline.png")
+        req.timings["plot"] = time.perf_counter() - t
+        req.timings["total"] = time.perf_counter() - t_all
+        self.record_pace("fast" if req.fast else "diffusion", req.timings["total"], motion.duration)
+        report(1.0, "Done")
+        status = self._status(req, motion, out.lyrics, notes)
+        log.info("generated %s in %.1f s (%s)", folder, req.timings["total"], req.timings)
+        view3d = motion_payload(motion.joints(), motion.fps)
+        return DemoResult(folder / f"{stem}.mp4", glb, bvh, npz, plot, status, req.timings, notes, view3d)
+
+    def _prepare_request(
+        self, song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler,
+        body, edit, notes: list[str],
+    ) -> _Request:  # fmt: skip
+        """Step 1: every input checked and the song's span decoded, before the model runs."""
         t = time.perf_counter()
         song_path, audio_seconds = self._song_length(song)
         edit_kw: dict = {}
@@ -694,8 +734,6 @@ class DanceDemo:
             raise _user_error(
                 f"Figure must be one of {', '.join(BODIES)}, got {body!r}.", title="Bad setting"
             )
-        timings["read"] = time.perf_counter() - t
-
         fast = scheduler == FAST_SAMPLER
         if fast and self.fast_pipe is None:
             raise _user_error(
@@ -707,10 +745,22 @@ class DanceDemo:
         sample_kw = (
             pipe.sampler_settings() if fast else pipe.sampler_settings(steps, guidance, lyrics_guidance)
         )
-        steps = sample_kw["num_inference_steps"]
+        return _Request(
+            song=song, song_path=song_path, start=start, duration=duration, y=y, channels=channels, sr=sr,
+            offset=offset, lines=lines, seed=seed, scheduler=scheduler, body_style=body_style, fast=fast,
+            pipe=pipe, sample_kw=sample_kw, edit_kw=edit_kw, timings={"read": time.perf_counter() - t},
+        )  # fmt: skip
+
+    def _dance(self, req: _Request, report, notes: list[str]):
+        """Step 2: the pipeline (one request at a time per model), its warnings into ``notes``."""
+        import torch
+
+        from justlmd.pipelines import LMDWarning
+
+        pipe, steps = req.pipe, req.sample_kw["num_inference_steps"]
         with _run_lock(pipe):
-            if not fast:
-                pipe.scheduler = self._scheduler(scheduler)
+            if not req.fast:
+                pipe.scheduler = self._scheduler(req.scheduler)
             t = time.perf_counter()
             step_ends: list[float] = []
 
@@ -724,34 +774,38 @@ class DanceDemo:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     out = pipe(
-                        str(song_path),  # the pipeline decodes just the span it needs too
-                        lines or None,
-                        start=start,
-                        duration=duration,
-                        **sample_kw,
-                        generator=torch.Generator().manual_seed(seed),
+                        str(req.song_path),  # the pipeline decodes just the span it needs too
+                        req.lines or None,
+                        start=req.start,
+                        duration=req.duration,
+                        **req.sample_kw,
+                        generator=torch.Generator().manual_seed(req.seed),
                         callback_on_step_end=on_step,
-                        **edit_kw,
+                        **req.edit_kw,
                     )
             except ValueError as exc:
-                raise _user_error(_clean(str(exc), song), title="Cannot generate") from exc
+                raise _user_error(_clean(str(exc), req.song), title="Cannot generate") from exc
             finally:
-                if not fast:
+                if not req.fast:
                     pipe.scheduler = self._model_scheduler
             # What the pipeline warns about (silence, lyrics outside the excerpt) goes to the status.
-            notes += [_clean(str(w.message), song) for w in caught if issubclass(w.category, LMDWarning)]
+            notes += [_clean(str(w.message), req.song) for w in caught if issubclass(w.category, LMDWarning)]
             t_end = time.perf_counter()
-            # Steps cost the same, so step 1 (before the first callback) takes the mean of the others.
-            step = (step_ends[-1] - step_ends[0]) / (len(step_ends) - 1) if len(step_ends) > 1 else 0.0
-            timings["conditioning"] = max(0.0, step_ends[0] - step - t) if step_ends else 0.0
-            timings["denoising"] = t_end - t - timings["conditioning"]
+        # Steps cost the same, so step 1 (before the first callback) takes the mean of the others.
+        step = (step_ends[-1] - step_ends[0]) / (len(step_ends) - 1) if len(step_ends) > 1 else 0.0
+        req.timings["conditioning"] = max(0.0, step_ends[0] - step - t) if step_ends else 0.0
+        req.timings["denoising"] = t_end - t - req.timings["conditioning"]
+        return out
 
-        motion = out.motion(0)
-        used = out.lyrics
+    def _request_folder(self) -> Path:
+        """A new folder for this request's files (old ones pruned on the page's schedule)."""
         self.output_root.mkdir(parents=True, exist_ok=True)
         _prune_outputs(self.output_root, KEEP_OUTPUTS_SECONDS)
-        folder = Path(tempfile.mkdtemp(prefix=time.strftime("%Y%m%d-%H%M%S-"), dir=self.output_root))
-        stem = f"dance_{_safe_stem(song)}_{start:.0f}s"
+        return Path(tempfile.mkdtemp(prefix=time.strftime("%Y%m%d-%H%M%S-"), dir=self.output_root))
+
+    def _render(self, req: _Request, motion, lyrics, path: Path, report) -> Path:
+        """Step 3: the video, with the song's span and the captions in song time."""
+        from justlmd.pipelines.export.video import render_video
 
         frames = motion.num_frames
         every = max(1, frames // 50)  # about 50 progress reports over the video
@@ -763,56 +817,67 @@ class DanceDemo:
         report(0.67, f"Rendering the video: frame 0/{frames}")
         t = time.perf_counter()
         video = render_video(
-            folder / f"{stem}.mp4", motion, audio=(channels, sr), lyrics=used, audio_offset=start - offset,
-            song_start=start, width=self.video_size[0], height=self.video_size[1], style=body_style,
+            path, motion, audio=(req.channels, req.sr), lyrics=lyrics, audio_offset=req.start - req.offset,
+            song_start=req.start, width=self.video_size[0], height=self.video_size[1], style=req.body_style,
             progress=on_frame,
         )  # fmt: skip
-        timings["video"] = time.perf_counter() - t
+        req.timings["video"] = time.perf_counter() - t
+        return video
+
+    def _write_downloads(
+        self, req: _Request, out, motion, folder: Path, stem: str, report
+    ) -> tuple[Path, Path, Path]:
+        """Step 4: the GLB, BVH and SMPL npz (with what made it in its metadata)."""
+        from justlmd.pipelines.export.bvh import write_bvh
+        from justlmd.pipelines.export.gltf import write_glb
+        from justlmd.pipelines.generate_cli import npz_metadata
 
         report(0.92, "Writing the 3D view and the downloads (GLB, BVH, NPZ)")
         t = time.perf_counter()
-        glb = write_glb(folder / f"{stem}.glb", motion, body=body_style)
+        glb = write_glb(folder / f"{stem}.glb", motion, body=req.body_style)
         bvh = write_bvh(folder / f"{stem}.bvh", motion)
         npz = folder / f"{stem}.npz"
         motion.save_npz(
             npz,
             metadata=npz_metadata(
-                out, written_by="justlmd demo", audio=_display_name(song),
-                model=self.fast_model_name if fast else self.model_name, seed=seed, steps=steps,
-                guidance=sample_kw["guidance_scale"], lyrics_guidance=sample_kw["lyrics_guidance_scale"],
-                scheduler=scheduler or DEFAULT_SCHEDULER,
+                out, written_by="justlmd demo", audio=_display_name(req.song),
+                model=self.fast_model_name if req.fast else self.model_name, seed=req.seed,
+                steps=req.sample_kw["num_inference_steps"], guidance=req.sample_kw["guidance_scale"],
+                lyrics_guidance=req.sample_kw["lyrics_guidance_scale"],
+                scheduler=req.scheduler or DEFAULT_SCHEDULER,
             ),
         )  # fmt: skip
-        timings["exports"] = time.perf_counter() - t
+        req.timings["exports"] = time.perf_counter() - t
+        return glb, bvh, npz
 
-        report(0.97, "Drawing the timeline")
-        t = time.perf_counter()
-        # On the decoded span (song time = span time + offset): the plot shows the excerpt only.
-        beats = beat_frames(y, sr).astype(np.float64) / FPS + offset
-        plot = timeline_plot(
-            folder / "timeline.png", y, sr, start, motion.num_frames / FPS, beats, used, motion.joints(),
-            audio_offset=offset,
+    def _timeline(self, req: _Request, motion, lyrics, path: Path) -> Path:
+        """Step 5: the timeline of the excerpt, from the decoded span (song time = span time +
+        offset): the plot shows the excerpt only."""
+        from justlmd.lmd_dataset.music import beat_frames
+        from justlmd.lmd_dataset.skeleton import FPS
+
+        beats = beat_frames(req.y, req.sr).astype(np.float64) / FPS + req.offset
+        return timeline_plot(
+            path, req.y, req.sr, req.start, motion.num_frames / FPS, beats, lyrics, motion.joints(),
+            audio_offset=req.offset,
         )  # fmt: skip
-        timings["plot"] = time.perf_counter() - t
-        timings["total"] = time.perf_counter() - t_all
-        self.record_pace("fast" if fast else "diffusion", timings["total"], motion.duration)
-        report(1.0, "Done")
 
-        n_lines = sum(1 for ln in used if ln.text.strip())
+    @staticmethod
+    def _status(req: _Request, motion, lyrics, notes: list[str]) -> str:
+        """The status line after a request: what was made, and where the time went."""
+        tm = req.timings
+        n_lines = sum(1 for ln in lyrics if ln.text.strip())
         parts = [
-            f"**{motion.duration:.1f} s of dance** ({motion.num_frames} frames, song {start:.1f}-"
-            f"{start + motion.duration:.1f} s), {n_lines} lyric line{'s' * (n_lines != 1)}, "
-            f"{steps} steps, seed {seed}",
-            f"took **{_fmt_s(timings['total'])}**: music + lyrics {_fmt_s(timings['read'] + timings['conditioning'])}"
-            f" · diffusion {_fmt_s(timings['denoising'])} · video {_fmt_s(timings['video'])}"
-            f" · 3D + downloads {_fmt_s(timings['exports'])} · plot {_fmt_s(timings['plot'])}",
+            f"**{motion.duration:.1f} s of dance** ({motion.num_frames} frames, song {req.start:.1f}-"
+            f"{req.start + motion.duration:.1f} s), {n_lines} lyric line{'s' * (n_lines != 1)}, "
+            f"{req.sample_kw['num_inference_steps']} steps, seed {req.seed}",
+            f"took **{_fmt_s(tm['total'])}**: music + lyrics {_fmt_s(tm['read'] + tm['conditioning'])}"
+            f" · diffusion {_fmt_s(tm['denoising'])} · video {_fmt_s(tm['video'])}"
+            f" · 3D + downloads {_fmt_s(tm['exports'])} · plot {_fmt_s(tm['plot'])}",
         ]
         if notes:
             parts.append("note: " + "; ".join(notes))
-        status = "  \n".join(parts)
-        log.info("generated %s in %.1f s (%s)", folder, timings["total"], timings)
-        view3d = motion_payload(motion.joints(), motion.fps)
-        return DemoResult(video, glb, bvh, npz, plot, status, timings, notes, view3d)
+        return "  \n".join(parts)
 
     # ---------------------------------------------------------------------------- editing
 
@@ -1138,9 +1203,51 @@ def build_demo(
     it streams the status line (stage and progress) while it runs
     (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
     """
-    from justlmd.demo.viewer3d import VIEWER_CSS, VIEWER_JS, VIEWER_TEMPLATE
     from justlmd.lmd_dataset.synth.lyrics import KEYWORDS
-    from justlmd.models.diffusion import SCHEDULERS
+
+    runner, model_path, model_name = _make_runner(pipe_or_path, device, max_seconds, output_root, video_size,
+                                                  fast_model, warm_up)  # fmt: skip
+    on_gpu, cap = runner.pipe.device.type == "cuda", runner.max_seconds
+    keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
+    # delete_cache: gradio's copies of the outputs (and the uploads) go on the page's schedule too.
+    with gr.Blocks(
+        title="JustLMD: dance to music and lyrics",
+        analytics_enabled=False,
+        delete_cache=(PRUNE_EVERY_SECONDS, int(KEEP_OUTPUTS_SECONDS)),
+    ) as demo:
+        with gr.Column(elem_id="jl-header"):
+            gr.Markdown(INTRO)
+            gr.Markdown(
+                (NOTE if _trained_on_lmd_synth(model_path) else NOTE_OTHER).format(
+                    device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords, name=model_name
+                ),
+                elem_id="jl-note",
+            )
+        with gr.Row(equal_height=False):
+            with gr.Column(scale=5, min_width=340):
+                ui = _request_panel(runner, load_examples(examples_dir))
+            with gr.Column(scale=7, min_width=420):
+                ui.update(_result_panel())
+        gr.Markdown(
+            f"Model: `{model_name}` · JustLMD toolkit · outputs are kept for about "
+            f"{_keep_text(KEEP_OUTPUTS_SECONDS)}, then deleted.",
+            elem_id="jl-footer",
+        )
+
+        _wire_events(demo, ui, runner)
+    demo.queue(default_concurrency_limit=1, max_size=queue_size)
+    demo.runner = runner  # the logic behind the UI, for tests and scripts
+    if warm_up == "background":
+        demo.warm_up_thread = threading.Thread(
+            target=_warm_up_demo, args=(runner,), name="justlmd-warm-up", daemon=True
+        )
+        demo.warm_up_thread.start()
+    return demo
+
+
+def _make_runner(pipe_or_path, device, max_seconds, output_root, video_size, fast_model, warm_up):
+    """``(runner, model folder or None, model name)``: the models loaded (see :func:`build_demo`)
+    and torch's threads set to the model's choice."""
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
     if isinstance(pipe_or_path, LMDPipeline):
@@ -1163,217 +1270,204 @@ def build_demo(
         pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size,
         fast_pipe=fast_pipe,
     )  # fmt: skip
-    examples = load_examples(examples_dir)
-    keywords = ", ".join(f"*{k}*" for k in KEYWORDS)
+    return runner, model_path, model_name
 
-    # delete_cache: gradio's copies of the outputs (and the uploads) go on the page's schedule too.
-    with gr.Blocks(
-        title="JustLMD: dance to music and lyrics",
-        analytics_enabled=False,
-        delete_cache=(PRUNE_EVERY_SECONDS, int(KEEP_OUTPUTS_SECONDS)),
-    ) as demo:
-        with gr.Column(elem_id="jl-header"):
-            gr.Markdown(INTRO)
-            gr.Markdown(
-                (NOTE if _trained_on_lmd_synth(model_path) else NOTE_OTHER).format(
-                    device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords, name=model_name
-                ),
-                elem_id="jl-note",
+
+def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
+    """The left column: song, lyrics, excerpt, settings, the button, the status and the edit
+    controls; returns its components by name."""
+    from justlmd.models.diffusion import SCHEDULERS
+
+    fast_pipe, cap = runner.fast_pipe, runner.max_seconds
+    on_gpu = runner.pipe.device.type == "cuda"
+    how_to = gr.Markdown(HOW_TO.format(estimate=runner.time_estimate()), elem_id="jl-howto")
+    song = gr.Audio(
+        sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
+        elem_id="jl-song",
+    )  # fmt: skip
+    with gr.Tabs():
+        with gr.Tab("Lyrics"):
+            lyrics = gr.Textbox(
+                show_label=False,
+                lines=6,
+                max_lines=14,
+                placeholder="[00:02.25] wave your hand now\n[00:06.12] move it left yeah\n...",
+                info="One line per row as [mm:ss.xx] words (LRC). Lines without times are "
+                "spread evenly over the excerpt. Leave empty to dance to the music only.",
+                elem_id="jl-lyrics",
             )
-        with gr.Row(equal_height=False):
-            with gr.Column(scale=5, min_width=340):
-                how_to = gr.Markdown(HOW_TO.format(estimate=runner.time_estimate()), elem_id="jl-howto")
-                song = gr.Audio(
-                    sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
-                    elem_id="jl-song",
-                )  # fmt: skip
-                with gr.Tabs():
-                    with gr.Tab("Lyrics"):
-                        lyrics = gr.Textbox(
-                            show_label=False,
-                            lines=6,
-                            max_lines=14,
-                            placeholder="[00:02.25] wave your hand now\n[00:06.12] move it left yeah\n...",
-                            info="One line per row as [mm:ss.xx] words (LRC). Lines without times are "
-                            "spread evenly over the excerpt. Leave empty to dance to the music only.",
-                            elem_id="jl-lyrics",
-                        )
-                    with gr.Tab("Lyrics file"):
-                        lyrics_file = gr.File(
-                            label="An .lrc, .srt or .txt file (used instead of the text box)",
-                            file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
-                        )  # fmt: skip
-                # Plain number boxes, no min/max: a value out of range is refused with a message that
-                # states the limits, instead of being clamped without a word (a slider would).
-                with gr.Row():
-                    start = gr.Number(
-                        value=0.0, label="Start (s)", info="where in the song (0 s or later)", precision=1,
-                        min_width=110, scale=1, elem_id="jl-start",
-                    )  # fmt: skip
-                    duration = gr.Number(
-                        value=min(DEFAULT_SECONDS, cap), label="Duration (s)",
-                        info=f"{MIN_SECONDS:g} to {cap:g} s of dance per request on {'GPU' if on_gpu else 'CPU'}",
-                        elem_id="jl-duration", scale=2,
-                    )  # fmt: skip
-                with gr.Accordion("Advanced", open=False):
-                    steps = gr.Number(
-                        value=DEFAULT_STEPS, precision=0, label="Diffusion steps",
-                        info=f"1 to {MAX_STEPS}; fewer = faster, rougher", elem_id="jl-steps",
-                    )  # fmt: skip
-                    with gr.Row():
-                        guidance = gr.Slider(
-                            0.0, 6.0, value=2.0, step=0.1, label="Guidance", info="music + lyrics"
-                        )
-                        lyrics_guidance = gr.Slider(
-                            0.0,
-                            4.0,
-                            value=1.0,
-                            step=0.1,
-                            label="Lyrics guidance",
-                            info="extra push to the words",
-                        )
-                    with gr.Row():
-                        seed = gr.Number(value=0, precision=0, label="Seed")
-                        scheduler = gr.Dropdown(
-                            ([FAST_SAMPLER] if fast_pipe is not None else [])
-                            + [DEFAULT_SCHEDULER, *SCHEDULERS],
-                            value=FAST_SAMPLER if fast_pipe is not None else DEFAULT_SCHEDULER,
-                            label="Sampler",
-                            info=(
-                                f"'{FAST_SAMPLER}': {fast_pipe.distillation['num_inference_steps']} steps, "
-                                "guidance built in (Steps and guidance above apply to the others)"
-                                if fast_pipe is not None
-                                else None
-                            ),
-                            elem_id="jl-sampler",
-                        )
-                    body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
-                button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
-                # The one place for the stage, the progress and the last error, next to the button.
-                status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
-                with gr.Accordion("Edit this dance", open=False, elem_id="jl-edit"):
-                    gr.Markdown(
-                        "Change the current dance (the last one generated or edited) with the song and "
-                        "lyrics above: re-dance a time span and keep the rest, or keep half of the body."
-                    )
-                    edit_mode = gr.Radio(
-                        list(EDIT_MODES), value=EDIT_MODES[0], label="Edit", elem_id="jl-edit-mode"
-                    )
-                    with gr.Row():
-                        edit_start = gr.Number(
-                            value=0.0, label="Span from (s, song time)", elem_id="jl-edit-start"
-                        )
-                        edit_end = gr.Number(value=4.0, label="Span to (s)", elem_id="jl-edit-end")
-                        edit_seed = gr.Number(
-                            value=1, precision=0, label="Seed of the edit", elem_id="jl-edit-seed"
-                        )
-                    edit_button = gr.Button("Edit dance", variant="secondary", elem_id="jl-edit-button")
-                if examples:
-                    gr.Examples(
-                        examples=[
-                            [e["audio"], e["lrc"], None, 0.0, min(DEFAULT_SECONDS, cap)] for e in examples
-                        ],
-                        inputs=[song, lyrics, lyrics_file, start, duration],
-                        example_labels=[e["label"] for e in examples],
-                        label="Examples: synthetic (LMD-Synth) songs with their lyrics",
-                        cache_examples=False,
-                        elem_id="jl-examples",
-                    )
-            with gr.Column(scale=7, min_width=420):
-                video = gr.Video(label="Dance video (with music and lyric captions)", autoplay=True,
-                                 height=400, elem_id="jl-video", interactive=False)  # fmt: skip
-                with gr.Row():
-                    model3d = gr.HTML(
-                        "", html_template=VIEWER_TEMPLATE, css_template=VIEWER_CSS, js_on_load=VIEWER_JS,
-                        elem_id="jl-model3d", min_height=330, padding=False,
-                    )  # fmt: skip
-                    files = gr.File(label="Downloads: BVH, SMPL npz, glTF", file_count="multiple",
-                                    interactive=False, elem_id="jl-files")  # fmt: skip
-                plot = gr.Image(label="Timeline: lyric lines, beats, loudness and the dancer's speed",
-                                type="filepath", interactive=False, elem_id="jl-timeline")  # fmt: skip
+        with gr.Tab("Lyrics file"):
+            lyrics_file = gr.File(
+                label="An .lrc, .srt or .txt file (used instead of the text box)",
+                file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
+            )  # fmt: skip
+    # Plain number boxes, no min/max: a value out of range is refused with a message that
+    # states the limits, instead of being clamped without a word (a slider would).
+    with gr.Row():
+        start = gr.Number(
+            value=0.0, label="Start (s)", info="where in the song (0 s or later)", precision=1,
+            min_width=110, scale=1, elem_id="jl-start",
+        )  # fmt: skip
+        duration = gr.Number(
+            value=min(DEFAULT_SECONDS, cap), label="Duration (s)",
+            info=f"{MIN_SECONDS:g} to {cap:g} s of dance per request on {'GPU' if on_gpu else 'CPU'}",
+            elem_id="jl-duration", scale=2,
+        )  # fmt: skip
+    with gr.Accordion("Advanced", open=False):
+        steps = gr.Number(
+            value=DEFAULT_STEPS, precision=0, label="Diffusion steps",
+            info=f"1 to {MAX_STEPS}; fewer = faster, rougher", elem_id="jl-steps",
+        )  # fmt: skip
+        with gr.Row():
+            guidance = gr.Slider(0.0, 6.0, value=2.0, step=0.1, label="Guidance", info="music + lyrics")
+            lyrics_guidance = gr.Slider(
+                0.0,
+                4.0,
+                value=1.0,
+                step=0.1,
+                label="Lyrics guidance",
+                info="extra push to the words",
+            )
+        with gr.Row():
+            seed = gr.Number(value=0, precision=0, label="Seed")
+            scheduler = gr.Dropdown(
+                ([FAST_SAMPLER] if fast_pipe is not None else []) + [DEFAULT_SCHEDULER, *SCHEDULERS],
+                value=FAST_SAMPLER if fast_pipe is not None else DEFAULT_SCHEDULER,
+                label="Sampler",
+                info=(
+                    f"'{FAST_SAMPLER}': {fast_pipe.distillation['num_inference_steps']} steps, "
+                    "guidance built in (Steps and guidance above apply to the others)"
+                    if fast_pipe is not None
+                    else None
+                ),
+                elem_id="jl-sampler",
+            )
+        body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
+    button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
+    # The one place for the stage, the progress and the last error, next to the button.
+    status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
+    with gr.Accordion("Edit this dance", open=False, elem_id="jl-edit"):
         gr.Markdown(
-            f"Model: `{model_name}` · JustLMD toolkit · outputs are kept for about "
-            f"{_keep_text(KEEP_OUTPUTS_SECONDS)}, then deleted.",
-            elem_id="jl-footer",
+            "Change the current dance (the last one generated or edited) with the song and "
+            "lyrics above: re-dance a time span and keep the rest, or keep half of the body."
         )
+        edit_mode = gr.Radio(list(EDIT_MODES), value=EDIT_MODES[0], label="Edit", elem_id="jl-edit-mode")
+        with gr.Row():
+            edit_start = gr.Number(value=0.0, label="Span from (s, song time)", elem_id="jl-edit-start")
+            edit_end = gr.Number(value=4.0, label="Span to (s)", elem_id="jl-edit-end")
+            edit_seed = gr.Number(value=1, precision=0, label="Seed of the edit", elem_id="jl-edit-seed")
+        edit_button = gr.Button("Edit dance", variant="secondary", elem_id="jl-edit-button")
+    if examples:
+        gr.Examples(
+            examples=[[e["audio"], e["lrc"], None, 0.0, min(DEFAULT_SECONDS, cap)] for e in examples],
+            inputs=[song, lyrics, lyrics_file, start, duration],
+            example_labels=[e["label"] for e in examples],
+            label="Examples: synthetic (LMD-Synth) songs with their lyrics",
+            cache_examples=False,
+            elem_id="jl-examples",
+        )
+    return dict(how_to=how_to, song=song, lyrics=lyrics, lyrics_file=lyrics_file, start=start, duration=duration,
+                steps=steps, guidance=guidance, lyrics_guidance=lyrics_guidance, seed=seed, scheduler=scheduler,
+                body=body, button=button, status=status, edit_mode=edit_mode, edit_start=edit_start,
+                edit_end=edit_end, edit_seed=edit_seed, edit_button=edit_button)  # fmt: skip
 
-        def generate(
+
+def _result_panel() -> dict[str, Any]:
+    """The right column: video, 3D view, downloads and timeline; returns them by name."""
+    from justlmd.demo.viewer3d import VIEWER_CSS, VIEWER_JS, VIEWER_TEMPLATE
+
+    video = gr.Video(label="Dance video (with music and lyric captions)", autoplay=True,
+                     height=400, elem_id="jl-video", interactive=False)  # fmt: skip
+    with gr.Row():
+        model3d = gr.HTML(
+            "", html_template=VIEWER_TEMPLATE, css_template=VIEWER_CSS, js_on_load=VIEWER_JS,
+            elem_id="jl-model3d", min_height=330, padding=False,
+        )  # fmt: skip
+        files = gr.File(label="Downloads: BVH, SMPL npz, glTF", file_count="multiple",
+                        interactive=False, elem_id="jl-files")  # fmt: skip
+    plot = gr.Image(label="Timeline: lyric lines, beats, loudness and the dancer's speed",
+                    type="filepath", interactive=False, elem_id="jl-timeline")  # fmt: skip
+    return dict(video=video, model3d=model3d, files=files, plot=plot)
+
+
+def _wire_events(demo: gr.Blocks, ui: dict[str, Any], runner: DanceDemo) -> None:
+    """Generate and edit (streamed, two in flight), the button states, the page-load estimate."""
+    names = ("song", "lyrics", "lyrics_file", "start", "duration", "steps", "guidance", "lyrics_guidance", "seed",
+             "scheduler", "body", "button", "status", "edit_mode", "edit_start", "edit_end", "edit_seed",
+             "edit_button", "video", "model3d", "files", "plot", "how_to")  # fmt: skip
+    (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body, button,
+     status, edit_mode, edit_start, edit_end, edit_seed, edit_button, video, model3d, files, plot,
+     how_to) = (ui[n] for n in names)  # fmt: skip
+
+    def generate(
+        song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+    ):  # fmt: skip
+        yield from runner.generate_stream(
             song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
-        ):  # fmt: skip
-            yield from runner.generate_stream(
-                song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
-            )  # fmt: skip
+        )  # fmt: skip
 
-        # click -> the button is disabled and the status says the request waits -> the generation
-        # streams its progress into the status -> the button is enabled again (also after an error).
-        busy = button.click(
-            _busy, None, [button, status], queue=False, api_visibility="private", show_progress="hidden"
-        )
-        run = busy.then(
-            generate,
-            inputs=[
-                song,
-                lyrics,
-                lyrics_file,
-                start,
-                duration,
-                steps,
-                guidance,
-                lyrics_guidance,
-                seed,
-                scheduler,
-                body,
-            ],
-            outputs=[video, model3d, files, plot, status],
-            api_name="generate",
-            concurrency_limit=DANCE_CONCURRENCY,
-            concurrency_id="dance",
-            show_progress="hidden",
-        )
-        # The page (gradio 6.33) did not run the .then() after a failed generation: a failure
-        # gets its own listener, or the button would stay disabled after an error.
-        for after in (run.then, run.failure):
-            after(_idle, None, [button], queue=False, api_visibility="private", show_progress="hidden")
+    # click -> the button is disabled and the status says the request waits -> the generation
+    # streams its progress into the status -> the button is enabled again (also after an error).
+    busy = button.click(
+        _busy, None, [button, status], queue=False, api_visibility="private", show_progress="hidden"
+    )
+    run = busy.then(
+        generate,
+        inputs=[
+            song,
+            lyrics,
+            lyrics_file,
+            start,
+            duration,
+            steps,
+            guidance,
+            lyrics_guidance,
+            seed,
+            scheduler,
+            body,
+        ],
+        outputs=[video, model3d, files, plot, status],
+        api_name="generate",
+        concurrency_limit=DANCE_CONCURRENCY,
+        concurrency_id="dance",
+        show_progress="hidden",
+    )
+    # The page (gradio 6.33) did not run the .then() after a failed generation: a failure
+    # gets its own listener, or the button would stay disabled after an error.
+    for after in (run.then, run.failure):
+        after(_idle, None, [button], queue=False, api_visibility="private", show_progress="hidden")
 
-        def edit(
+    def edit(
+        song, lyrics, lyrics_file, current, mode, t0, t1, steps, guidance, lyrics_guidance, seed, scheduler, body,
+    ):  # fmt: skip
+        yield from runner.edit_stream(
             song, lyrics, lyrics_file, current, mode, t0, t1, steps, guidance, lyrics_guidance, seed, scheduler, body,
-        ):  # fmt: skip
-            yield from runner.edit_stream(
-                song, lyrics, lyrics_file, current, mode, t0, t1, steps, guidance, lyrics_guidance, seed, scheduler, body,
-            )  # fmt: skip
+        )  # fmt: skip
 
-        edit_busy = edit_button.click(
-            lambda: (gr.update(interactive=False, value="Editing…"), BUSY_STATUS), None, [edit_button, status],
-            queue=False, api_visibility="private", show_progress="hidden",
-        )  # fmt: skip
-        edit_run = edit_busy.then(
-            edit,
-            inputs=[song, lyrics, lyrics_file, files, edit_mode, edit_start, edit_end, steps, guidance,
-                    lyrics_guidance, edit_seed, scheduler, body],
-            outputs=[video, model3d, files, plot, status],
-            api_name="edit",
-            concurrency_limit=DANCE_CONCURRENCY,
-            concurrency_id="dance",
-            show_progress="hidden",
-        )  # fmt: skip
-        for after in (edit_run.then, edit_run.failure):
-            after(
-                lambda: gr.update(interactive=True, value="Edit dance"), None, [edit_button], queue=False,
-                api_visibility="private", show_progress="hidden",
-            )  # fmt: skip
-        # Each page load shows the latest measured pace (start-up calibration, then requests).
-        demo.load(
-            lambda: HOW_TO.format(estimate=runner.time_estimate()), None, how_to, queue=False,
+    edit_busy = edit_button.click(
+        lambda: (gr.update(interactive=False, value="Editing…"), BUSY_STATUS), None, [edit_button, status],
+        queue=False, api_visibility="private", show_progress="hidden",
+    )  # fmt: skip
+    edit_run = edit_busy.then(
+        edit,
+        inputs=[song, lyrics, lyrics_file, files, edit_mode, edit_start, edit_end, steps, guidance,
+                lyrics_guidance, edit_seed, scheduler, body],
+        outputs=[video, model3d, files, plot, status],
+        api_name="edit",
+        concurrency_limit=DANCE_CONCURRENCY,
+        concurrency_id="dance",
+        show_progress="hidden",
+    )  # fmt: skip
+    for after in (edit_run.then, edit_run.failure):
+        after(
+            lambda: gr.update(interactive=True, value="Edit dance"), None, [edit_button], queue=False,
             api_visibility="private", show_progress="hidden",
         )  # fmt: skip
-    demo.queue(default_concurrency_limit=1, max_size=queue_size)
-    demo.runner = runner  # the logic behind the UI, for tests and scripts
-    if warm_up == "background":
-        demo.warm_up_thread = threading.Thread(
-            target=_warm_up_demo, args=(runner,), name="justlmd-warm-up", daemon=True
-        )
-        demo.warm_up_thread.start()
-    return demo
+    # Each page load shows the latest measured pace (start-up calibration, then requests).
+    demo.load(
+        lambda: HOW_TO.format(estimate=runner.time_estimate()), None, how_to, queue=False,
+        api_visibility="private", show_progress="hidden",
+    )  # fmt: skip
 
 
 def _warm_up_demo(runner: DanceDemo) -> None:
