@@ -637,89 +637,14 @@ def ingest_song(
 
     out_dir = Path(out_dir)
     warnings: list[str] = []
-    if (video is None) == (audio is None):
-        raise IngestError("give exactly one of video (the dance clip) or audio (the music file)")
-    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
-        raise IngestError(f"fps must be a positive number, got {fps!r}")
-    if int(sample_rate) <= 0 or int(channels) <= 0:
-        raise IngestError(f"sample_rate and channels must be positive, got {sample_rate} and {channels}")
-    if max_gap_frames is not None and not interpolate_gaps:
-        raise IngestError(
-            "max_gap_frames only applies with interpolate_gaps (--interpolate-gaps --max-gap N)"
-        )
-    max_gap = (
-        (DEFAULT_MAX_GAP_FRAMES if max_gap_frames is None else int(max_gap_frames)) if interpolate_gaps else 0
-    )
-    if max_gap < 0:
-        raise IngestError(f"max_gap_frames must be >= 0, got {max_gap_frames}")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise FileExistsError(f"{out_dir} exists and is not a folder")
-    if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
-        raise FileExistsError(f"{out_dir} exists and is not empty (pass --overwrite to replace it)")
+    max_gap = _check_arguments(out_dir, video, audio, fps, sample_rate, channels, interpolate_gaps, max_gap_frames,
+                               overwrite)  # fmt: skip
     lyrics_path = Path(lyrics_path)
     if not lyrics_path.is_file():
         raise FileNotFoundError(f"lyrics file not found: {lyrics_path}")
-
-    # 1. Media: a soundtrack must exist; the video's frame rate must be the mocap's.
     media_path = Path(video if video is not None else audio)
-    media = probe_media(media_path)
-    if media["audio"] is None:
-        what = "video" if video is not None else "file"
-        raise IngestError(
-            f"{media_path}: the {what} has no audio stream; ingest needs the song's soundtrack "
-            "(give the music separately with --audio)"
-        )
-    if media["audio_streams"] > 1:
-        warnings.append(f"{media_path} has {media['audio_streams']} audio streams; the first was used")
-    vinfo = None
-    if video is not None:
-        vinfo = media["video"]
-        if vinfo is None:
-            raise IngestError(f"{media_path}: no video stream (to ingest a music file, use --audio)")
-        if vinfo["fps"] is None:
-            raise IngestError(f"{media_path}: ffprobe reports no frame rate for the video stream")
-        if abs(vinfo["fps"] - fps) > FPS_TOLERANCE:
-            raise IngestError(
-                f"{media_path}: the video runs at {vinfo['fps']:.3f} fps but --fps is {fps:g}; EasyMocap's frames "
-                f"follow the video, so pass --fps {vinfo['fps']:.6g} (resampled to 30 fps) or re-encode the video "
-                "at 30 fps (ffmpeg -i IN -r 30 OUT.mp4) and rerun EasyMocap on it"
-            )
-        # The wav starts at the audio stream's first sample and mocap frame 0 is the first video
-        # frame: a container that delays one stream against the other shifts motion vs music.
-        v0, a0 = vinfo.get("start_time"), media["audio"].get("start_time")
-        if v0 is not None and a0 is not None and abs(a0 - v0) > 0.5 / fps:
-            warnings.append(
-                f"{media_path}: the audio stream starts {a0 - v0:+.3f} s after the video stream; the motion "
-                "will be off by that much against the music (remux the video with the streams aligned)"
-            )
-    else:
-        warnings.append("no video given: the mocap's frame count and rate were not checked against a video")
-
-    # 2. Mocap: structure, person, frame count against the video.
-    mocap = read_mocap(mocap_path)
-    if not mocap.frames:
-        raise IngestError(f"{mocap.source}: no frames")
-    for idx, cam in mocap.cameras.items():
-        _check_camera(cam, mocap.where(idx))
-    pid, people = choose_person(mocap, person_id)
-    if len(people) > 1:
-        others = ", ".join(f"id {k} ({n} frames)" for k, n in people.items() if k != str(pid))
-        warnings.append(f"kept person id {pid} ({people[str(pid)]} frames); also present: {others}")
-    if vinfo is not None:
-        vframes = vinfo["frames"]
-        if vframes is None and vinfo["duration"] is not None:
-            vframes = int(round(vinfo["duration"] * vinfo["fps"]))
-        if vframes is None:
-            raise IngestError(
-                f"{media_path}: ffprobe reports neither a frame count nor a duration for the video"
-            )
-        tol = max(FRAME_COUNT_TOLERANCE_S * fps, FRAME_COUNT_TOLERANCE_REL * vframes)
-        if abs(mocap.span - vframes) > tol:
-            raise IngestError(
-                f"{mocap.source}: the mocap has {mocap.span} frames ({mocap.span / fps:.2f} s at {fps:g} fps) but the "
-                f"video {media_path} has {vframes} frames ({vframes / vinfo['fps']:.2f} s at {vinfo['fps']:.3f} fps); "
-                f"they must agree within {tol:.0f} frames. Was EasyMocap run on this video, on all its frames?"
-            )
+    vinfo = _check_media(media_path, video is not None, fps, warnings)  # 1
+    mocap, pid, people = _check_mocap(mocap_path, person_id, media_path, vinfo, fps, warnings)  # 2
     # Syntax errors in the lyrics before the (slower) audio extraction. These unclipped lines
     # are what lyrics.lrc gets: a reader clips the last line to the audio itself, so writing the
     # clip would only add an explicit end stamp the release's files never have.
@@ -733,146 +658,12 @@ def ingest_song(
         if not np.any(samples):
             warnings.append(f"the audio extracted from {media_path} is silent")
         del samples
-
-        # 3. Lyrics on the audio's clock: every start must lie inside the audio.
-        try:
-            lines = read_lyrics(lyrics_path, duration=audio_duration)
-        except ValueError as exc:
-            raise IngestError(
-                f"lyrics outside the audio ({media_path}, {audio_duration:.3f} s): {exc}"
-            ) from exc
-        if not lines:
-            raise IngestError(f"{lyrics_path}: no timed lyric lines")
+        lines = _lyrics_on_the_audio(lyrics_path, media_path, audio_duration)  # 3
         t_first = min(ln.start for ln in lines)
-
-        # 4. Which mocap frames: from the first lyric to the person's last frame / the audio's end.
-        present = sorted(k for k, ppl in mocap.frames.items() if any(str(p["id"]) == str(pid) for p in ppl))
-        s0 = int(round(t_first * fps))
-        s_last = present[-1]
-        if s_last < s0:
-            raise IngestError(
-                f"{mocap.source}: person {pid}'s last frame is {s_last} ({s_last / fps:.2f} s) but the first lyric is at "
-                f"{t_first:.3f} s (mocap frame {s0}); the motion must cover the lyrics"
-            )
-        ratio = FPS / fps
-        n_avail = int(math.floor((s_last - s0) * ratio + 1e-9)) + 1
-        n_audio = int(math.floor((audio_duration - t_first) * FPS + 1e-6))
-        n_out = min(n_avail, n_audio)
-        if n_out <= 0:
-            raise IngestError(
-                f"the first lyric ({t_first:.3f} s) leaves no audio for the motion ({audio_duration:.3f} s)"
-            )
-        if n_audio < n_avail:
-            warnings.append(
-                f"the motion continues past the end of the audio ({audio_duration:.3f} s); "
-                f"{n_avail - n_audio} frames at the end were dropped"
-            )
-        s_end = s0 + int(math.ceil((n_out - 1) / ratio - 1e-9))  # last mocap frame needed
-        s_end = min(s_end, s_last)
-        last_lyric = max(ln.start for ln in lines)
-        if t_first + n_out / FPS <= last_lyric:
-            warnings.append(
-                f"the motion ends at {t_first + n_out / FPS:.3f} s, before the last lyric line "
-                f"({last_lyric:.3f} s); later lines have no motion"
-            )
-
-        # 5. Gather the person's fields over [s0, s_end], widened to the nearest frames where the
-        #    person is present on either side so a gap at an edge still has both neighbours.
-        g0 = max((k for k in present if k <= s0), default=s0)
-        g1 = min(k for k in present if k >= s_end)
-        span = g1 - g0 + 1
-        arrays = {name: np.zeros((span, n)) for name, n in _FIELDS}
-        have = np.zeros(span, dtype=bool)
-        ids: list[Any] = [pid] * span
-        for i in range(span):
-            k = g0 + i
-            person = next((p for p in mocap.frames.get(k, []) if str(p["id"]) == str(pid)), None)
-            if person is None:
-                continue
-            where = f"{mocap.where(k)}, person {pid}"
-            for name, n in _FIELDS:
-                arrays[name][i] = _field(person, name, n, where)
-            ids[i] = person["id"]
-            have[i] = True
-        gaps = []
-        for a, b in _runs(~have):
-            if g0 + b - 1 < s0 or g0 + a > s_end:
-                continue  # entirely outside the frames kept
-            length = b - a
-            first_missing = g0 + a
-            desc = (
-                f"mocap frames {first_missing}..{g0 + b - 1} ({length} frames, "
-                f"{first_missing / fps:.2f}-{(g0 + b) / fps:.2f} s in the video)"
-            )
-            if length > max_gap:
-                if not interpolate_gaps:
-                    hint = "; short gaps can be filled with --interpolate-gaps [--max-gap N]"
-                else:
-                    hint = f"; longer than the limit of {max_gap} frames (--max-gap)"
-                raise IngestError(f"{mocap.source}: person {pid} is missing in {desc}{hint}")
-            if a == 0:  # the person is never seen before the first lyric: hold their first frame
-                for name in arrays:
-                    arrays[name][a:b] = arrays[name][b]
-                method = "hold"
-            else:
-                t = (np.arange(a, b) - (a - 1)) / float(b - (a - 1))
-                filled = _slerp_rows(arrays, np.full(length, a - 1), np.full(length, b), t)
-                for name in arrays:
-                    arrays[name][a:b] = filled[name]
-                method = "slerp"
-            gaps.append(
-                {
-                    "mocap_frame": first_missing,
-                    "frames": length,
-                    "method": method,
-                    "output_frame": max(0, int(math.floor((first_missing - s0) * ratio))),
-                }
-            )
-        size = s_end - s0 + 1
-        arrays = {k: v[s0 - g0 : s0 - g0 + size] for k, v in arrays.items()}
-        ids = ids[s0 - g0 : s0 - g0 + size]
-        if gaps:
-            warnings.append(
-                f"{sum(g['frames'] for g in gaps)} missing frames were interpolated in {len(gaps)} gap(s)"
-            )
-
-        # 6. Resample to 30 fps when the mocap runs at another rate.
-        if abs(fps - FPS) > 1e-9:
-            pos = np.arange(n_out) / ratio
-            i0 = np.minimum(np.floor(pos + 1e-9).astype(int), size - 1)
-            i1 = np.minimum(i0 + 1, size - 1)
-            t = np.clip(pos - i0, 0.0, 1.0)
-            arrays = _slerp_rows(arrays, i0, i1, t)
-            ids = [ids[i] for i in i0]
-            warnings.append(f"the mocap ran at {fps:g} fps and was resampled to {FPS} fps (slerp/lerp)")
-        else:
-            arrays = {k: v[:n_out] for k, v in arrays.items()}
-        if np.ptp(arrays["shapes"], axis=0).max() > 1e-6:
-            warnings.append(
-                "the SMPL shape (betas) varies over the frames; the builder keeps the first frame's"
-            )
-
-        # 7. The release's smplfull.json, camera space as fitted.
-        K = _k_matrix(mocap, vinfo, warnings)
-        smplfull: dict[str, Any] = {}
-        for f in range(n_out):
-            smplfull[f"{f:06d}"] = {
-                "K": K,
-                "R": _IDENTITY,
-                "T": _ZEROS,
-                "annots": [
-                    {
-                        "id": ids[f],
-                        "shapes": [arrays["shapes"][f].tolist()],
-                        "poses": [arrays["poses"][f].tolist()],
-                        "Rh": [arrays["Rh"][f].tolist()],
-                        "Th": [arrays["Th"][f].tolist()],
-                    }
-                ],
-            }
-        from .easymocap import parse_smplfull
-
-        parse_smplfull(smplfull, source=f"{out_dir / 'smplfull.json'} (about to be written)")
+        frames = _frames_to_keep(mocap, pid, lines, fps, audio_duration, warnings)  # 4
+        arrays, ids, gaps = _gather_person(mocap, pid, frames, fps, max_gap, interpolate_gaps, warnings)  # 5
+        arrays, ids = _to_30_fps(arrays, ids, frames, fps, warnings)  # 6
+        smplfull = _release_smplfull(mocap, vinfo, arrays, ids, frames["n_out"], out_dir, warnings)  # 7
         # Grouped from the normalised text, so sliced.json is exactly what lyrics.lrc gives.
         sliced = sliced_groups(
             parse_lrc(format_lrc(file_lines), source=str(lyrics_path), sort=False), drop_last=False
@@ -888,6 +679,18 @@ def ingest_song(
             body = ",\n".join(f"{json.dumps(k)}: {json.dumps(v)}" for k, v in smplfull.items())
             (tmp / "smplfull.json").write_text("{\n" + body + "\n}\n", encoding="utf-8")
 
+    return _write_report(
+        out_dir, frames, fps, t_first, mocap, gaps, lines, sliced, pid, people, media_path, audio_duration, sr,
+        channels, vinfo, warnings, write_report,
+    )  # fmt: skip
+
+
+def _write_report(
+    out_dir, frames, fps, t_first, mocap, gaps, lines, sliced, pid, people, media_path, audio_duration, sr,
+    channels, vinfo, warnings, write_report,
+) -> IngestReport:  # fmt: skip
+    """The :class:`IngestReport` of a written song folder (and ``<out_dir>.ingest.json``)."""
+    n_out, s0, s_end = frames["n_out"], frames["s0"], frames["s_end"]
     report = IngestReport(
         song=out_dir.name,
         out_dir=str(out_dir),
@@ -923,6 +726,268 @@ def ingest_song(
         with atomic_path(rpath) as tmp:
             tmp.write_text(json.dumps(report.to_dict(), indent=2, default=str) + "\n", encoding="utf-8")
     return report
+
+
+def _check_arguments(
+    out_dir: Path, video, audio, fps, sample_rate, channels, interpolate_gaps, max_gap_frames, overwrite
+) -> int:
+    """The arguments themselves; returns the largest gap (mocap frames) that may be filled."""
+    if (video is None) == (audio is None):
+        raise IngestError("give exactly one of video (the dance clip) or audio (the music file)")
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise IngestError(f"fps must be a positive number, got {fps!r}")
+    if int(sample_rate) <= 0 or int(channels) <= 0:
+        raise IngestError(f"sample_rate and channels must be positive, got {sample_rate} and {channels}")
+    if max_gap_frames is not None and not interpolate_gaps:
+        raise IngestError(
+            "max_gap_frames only applies with interpolate_gaps (--interpolate-gaps --max-gap N)"
+        )
+    max_gap = (
+        (DEFAULT_MAX_GAP_FRAMES if max_gap_frames is None else int(max_gap_frames)) if interpolate_gaps else 0
+    )
+    if max_gap < 0:
+        raise IngestError(f"max_gap_frames must be >= 0, got {max_gap_frames}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise FileExistsError(f"{out_dir} exists and is not a folder")
+    if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out_dir} exists and is not empty (pass --overwrite to replace it)")
+    return max_gap
+
+
+def _check_media(media_path: Path, is_video: bool, fps: float, warnings: list[str]) -> dict | None:
+    """Step 1, media: a soundtrack must exist; the video's frame rate must be the mocap's.
+    Returns the video stream's facts (None for a music file)."""
+    media = probe_media(media_path)
+    if media["audio"] is None:
+        what = "video" if is_video else "file"
+        raise IngestError(
+            f"{media_path}: the {what} has no audio stream; ingest needs the song's soundtrack "
+            "(give the music separately with --audio)"
+        )
+    if media["audio_streams"] > 1:
+        warnings.append(f"{media_path} has {media['audio_streams']} audio streams; the first was used")
+    vinfo = None
+    if is_video:
+        vinfo = media["video"]
+        if vinfo is None:
+            raise IngestError(f"{media_path}: no video stream (to ingest a music file, use --audio)")
+        if vinfo["fps"] is None:
+            raise IngestError(f"{media_path}: ffprobe reports no frame rate for the video stream")
+        if abs(vinfo["fps"] - fps) > FPS_TOLERANCE:
+            raise IngestError(
+                f"{media_path}: the video runs at {vinfo['fps']:.3f} fps but --fps is {fps:g}; EasyMocap's frames "
+                f"follow the video, so pass --fps {vinfo['fps']:.6g} (resampled to 30 fps) or re-encode the video "
+                "at 30 fps (ffmpeg -i IN -r 30 OUT.mp4) and rerun EasyMocap on it"
+            )
+        # The wav starts at the audio stream's first sample and mocap frame 0 is the first video
+        # frame: a container that delays one stream against the other shifts motion vs music.
+        v0, a0 = vinfo.get("start_time"), media["audio"].get("start_time")
+        if v0 is not None and a0 is not None and abs(a0 - v0) > 0.5 / fps:
+            warnings.append(
+                f"{media_path}: the audio stream starts {a0 - v0:+.3f} s after the video stream; the motion "
+                "will be off by that much against the music (remux the video with the streams aligned)"
+            )
+    else:
+        warnings.append("no video given: the mocap's frame count and rate were not checked against a video")
+    return vinfo
+
+
+def _check_mocap(
+    mocap_path, person_id, media_path: Path, vinfo: dict | None, fps: float, warnings: list[str]
+):
+    """Step 2, mocap: structure, person, frame count against the video. Returns
+    ``(mocap, person id, {id: frames} of everyone seen)``."""
+    mocap = read_mocap(mocap_path)
+    if not mocap.frames:
+        raise IngestError(f"{mocap.source}: no frames")
+    for idx, cam in mocap.cameras.items():
+        _check_camera(cam, mocap.where(idx))
+    pid, people = choose_person(mocap, person_id)
+    if len(people) > 1:
+        others = ", ".join(f"id {k} ({n} frames)" for k, n in people.items() if k != str(pid))
+        warnings.append(f"kept person id {pid} ({people[str(pid)]} frames); also present: {others}")
+    if vinfo is not None:
+        vframes = vinfo["frames"]
+        if vframes is None and vinfo["duration"] is not None:
+            vframes = int(round(vinfo["duration"] * vinfo["fps"]))
+        if vframes is None:
+            raise IngestError(
+                f"{media_path}: ffprobe reports neither a frame count nor a duration for the video"
+            )
+        tol = max(FRAME_COUNT_TOLERANCE_S * fps, FRAME_COUNT_TOLERANCE_REL * vframes)
+        if abs(mocap.span - vframes) > tol:
+            raise IngestError(
+                f"{mocap.source}: the mocap has {mocap.span} frames ({mocap.span / fps:.2f} s at {fps:g} fps) but the "
+                f"video {media_path} has {vframes} frames ({vframes / vinfo['fps']:.2f} s at {vinfo['fps']:.3f} fps); "
+                f"they must agree within {tol:.0f} frames. Was EasyMocap run on this video, on all its frames?"
+            )
+    return mocap, pid, people
+
+
+def _lyrics_on_the_audio(lyrics_path: Path, media_path: Path, audio_duration: float) -> list:
+    """Step 3, lyrics on the audio's clock: every start must lie inside the audio."""
+    from .lyrics import read_lyrics
+
+    try:
+        lines = read_lyrics(lyrics_path, duration=audio_duration)
+    except ValueError as exc:
+        raise IngestError(f"lyrics outside the audio ({media_path}, {audio_duration:.3f} s): {exc}") from exc
+    if not lines:
+        raise IngestError(f"{lyrics_path}: no timed lyric lines")
+    return lines
+
+
+def _frames_to_keep(mocap, pid, lines: list, fps: float, audio_duration: float, warnings: list[str]) -> dict:
+    """Step 4, which mocap frames: from the first lyric to the person's last frame or the
+    audio's end. Returns ``present`` (frames with the person), ``s0`` / ``s_end`` (first and last
+    mocap frame kept), ``n_out`` (30 fps output frames) and ``ratio`` (30 / fps)."""
+    t_first = min(ln.start for ln in lines)
+    present = sorted(k for k, ppl in mocap.frames.items() if any(str(p["id"]) == str(pid) for p in ppl))
+    s0 = int(round(t_first * fps))
+    s_last = present[-1]
+    if s_last < s0:
+        raise IngestError(
+            f"{mocap.source}: person {pid}'s last frame is {s_last} ({s_last / fps:.2f} s) but the first lyric is at "
+            f"{t_first:.3f} s (mocap frame {s0}); the motion must cover the lyrics"
+        )
+    ratio = FPS / fps
+    n_avail = int(math.floor((s_last - s0) * ratio + 1e-9)) + 1
+    n_audio = int(math.floor((audio_duration - t_first) * FPS + 1e-6))
+    n_out = min(n_avail, n_audio)
+    if n_out <= 0:
+        raise IngestError(
+            f"the first lyric ({t_first:.3f} s) leaves no audio for the motion ({audio_duration:.3f} s)"
+        )
+    if n_audio < n_avail:
+        warnings.append(
+            f"the motion continues past the end of the audio ({audio_duration:.3f} s); "
+            f"{n_avail - n_audio} frames at the end were dropped"
+        )
+    s_end = s0 + int(math.ceil((n_out - 1) / ratio - 1e-9))  # last mocap frame needed
+    s_end = min(s_end, s_last)
+    last_lyric = max(ln.start for ln in lines)
+    if t_first + n_out / FPS <= last_lyric:
+        warnings.append(
+            f"the motion ends at {t_first + n_out / FPS:.3f} s, before the last lyric line "
+            f"({last_lyric:.3f} s); later lines have no motion"
+        )
+
+    return {"present": present, "s0": s0, "s_end": s_end, "n_out": n_out, "ratio": ratio}
+
+
+def _gather_person(
+    mocap, pid, frames: dict, fps: float, max_gap: int, interpolate_gaps: bool, warnings: list[str]
+) -> tuple[dict[str, np.ndarray], list[Any], list[dict]]:
+    """Step 5, the person's fields over ``[s0, s_end]``, widened to the nearest frames where the
+    person is present on either side so a gap at an edge still has both neighbours; gaps held or
+    slerped (or refused). Returns ``(fields, ids, gaps)`` over ``[s0, s_end]``."""
+    present, s0, s_end, ratio = frames["present"], frames["s0"], frames["s_end"], frames["ratio"]
+    g0 = max((k for k in present if k <= s0), default=s0)
+    g1 = min(k for k in present if k >= s_end)
+    span = g1 - g0 + 1
+    arrays = {name: np.zeros((span, n)) for name, n in _FIELDS}
+    have = np.zeros(span, dtype=bool)
+    ids: list[Any] = [pid] * span
+    for i in range(span):
+        k = g0 + i
+        person = next((p for p in mocap.frames.get(k, []) if str(p["id"]) == str(pid)), None)
+        if person is None:
+            continue
+        where = f"{mocap.where(k)}, person {pid}"
+        for name, n in _FIELDS:
+            arrays[name][i] = _field(person, name, n, where)
+        ids[i] = person["id"]
+        have[i] = True
+    gaps = []
+    for a, b in _runs(~have):
+        if g0 + b - 1 < s0 or g0 + a > s_end:
+            continue  # entirely outside the frames kept
+        length = b - a
+        first_missing = g0 + a
+        desc = (
+            f"mocap frames {first_missing}..{g0 + b - 1} ({length} frames, "
+            f"{first_missing / fps:.2f}-{(g0 + b) / fps:.2f} s in the video)"
+        )
+        if length > max_gap:
+            if not interpolate_gaps:
+                hint = "; short gaps can be filled with --interpolate-gaps [--max-gap N]"
+            else:
+                hint = f"; longer than the limit of {max_gap} frames (--max-gap)"
+            raise IngestError(f"{mocap.source}: person {pid} is missing in {desc}{hint}")
+        if a == 0:  # the person is never seen before the first lyric: hold their first frame
+            for name in arrays:
+                arrays[name][a:b] = arrays[name][b]
+            method = "hold"
+        else:
+            t = (np.arange(a, b) - (a - 1)) / float(b - (a - 1))
+            filled = _slerp_rows(arrays, np.full(length, a - 1), np.full(length, b), t)
+            for name in arrays:
+                arrays[name][a:b] = filled[name]
+            method = "slerp"
+        gaps.append(
+            {
+                "mocap_frame": first_missing,
+                "frames": length,
+                "method": method,
+                "output_frame": max(0, int(math.floor((first_missing - s0) * ratio))),
+            }
+        )
+    size = s_end - s0 + 1
+    arrays = {k: v[s0 - g0 : s0 - g0 + size] for k, v in arrays.items()}
+    ids = ids[s0 - g0 : s0 - g0 + size]
+    if gaps:
+        warnings.append(
+            f"{sum(g['frames'] for g in gaps)} missing frames were interpolated in {len(gaps)} gap(s)"
+        )
+
+    return arrays, ids, gaps
+
+
+def _to_30_fps(arrays: dict, ids: list, frames: dict, fps: float, warnings: list[str]) -> tuple[dict, list]:
+    """Step 6, resample to 30 fps (slerp / lerp) when the mocap runs at another rate."""
+    n_out, ratio = frames["n_out"], frames["ratio"]
+    size = frames["s_end"] - frames["s0"] + 1
+    if abs(fps - FPS) > 1e-9:
+        pos = np.arange(n_out) / ratio
+        i0 = np.minimum(np.floor(pos + 1e-9).astype(int), size - 1)
+        i1 = np.minimum(i0 + 1, size - 1)
+        t = np.clip(pos - i0, 0.0, 1.0)
+        arrays = _slerp_rows(arrays, i0, i1, t)
+        ids = [ids[i] for i in i0]
+        warnings.append(f"the mocap ran at {fps:g} fps and was resampled to {FPS} fps (slerp/lerp)")
+    else:
+        arrays = {k: v[:n_out] for k, v in arrays.items()}
+    if np.ptp(arrays["shapes"], axis=0).max() > 1e-6:
+        warnings.append("the SMPL shape (betas) varies over the frames; the builder keeps the first frame's")
+
+    return arrays, ids
+
+
+def _release_smplfull(
+    mocap, vinfo, arrays: dict, ids: list, n_out: int, out_dir: Path, warnings: list[str]
+) -> dict:
+    """Step 7, the release's ``smplfull.json`` (camera space, as fitted), checked by the reader."""
+    from .easymocap import parse_smplfull
+
+    K = _k_matrix(mocap, vinfo, warnings)
+    smplfull: dict[str, Any] = {}
+    for f in range(n_out):
+        smplfull[f"{f:06d}"] = {
+            "K": K,
+            "R": _IDENTITY,
+            "T": _ZEROS,
+            "annots": [
+                {
+                    "id": ids[f],
+                    "shapes": [arrays["shapes"][f].tolist()],
+                    "poses": [arrays["poses"][f].tolist()],
+                    "Rh": [arrays["Rh"][f].tolist()],
+                    "Th": [arrays["Th"][f].tolist()],
+                }
+            ],
+        }
+    parse_smplfull(smplfull, source=f"{out_dir / 'smplfull.json'} (about to be written)")
+    return smplfull
 
 
 # ----------------------------------------------------------------------------------------------
