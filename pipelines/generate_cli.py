@@ -143,43 +143,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import warnings
-
+    """``justlmd generate``: every input checked before the model loads, then one call of the
+    pipeline, then the npz files and a JSON summary on stdout."""
     import torch
 
-    from justlmd.lmd_dataset.lyrics import lyrics_from_any
-    from justlmd.lmd_dataset.music import audio_duration
     from justlmd.lmd_dataset.skeleton import FPS
 
-    from ._inputs import check_lyric_times, check_number, check_whole, resolve_device
-    from .export import check_destination
-    from .pipeline_lmd import MIN_AUDIO_SECONDS, load_pipeline
+    from ._inputs import check_number, check_whole, resolve_device
+    from .pipeline_lmd import load_pipeline
 
     # Everything that can be wrong with the inputs is checked here, before the model is loaded
     # (seconds) and long before the generation ends.
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        raise ValueError(f"--out must end in .npz, got {out}")
-    try:
-        check_destination(out)
-    except PermissionError as exc:
-        raise PermissionError(f"--out: {exc}") from None
+    out, outs = _check_outputs(args)
     steps = None if args.steps is None else check_whole("--steps", args.steps)
     guidance = None if args.guidance is None else check_number("--guidance", args.guidance)
     lyrics_guidance = (
         None if args.lyrics_guidance is None else check_number("--lyrics-guidance", args.lyrics_guidance)
     )
-    num_dances = check_whole("--num-dances", getattr(args, "num_dances", 1))
-    outs = (
-        [out]
-        if num_dances == 1
-        else [out.with_name(f"{out.stem}_{i}{out.suffix}") for i in range(num_dances)]
-    )
-    for o in outs[1:]:
-        try:
-            check_destination(o)
-        except PermissionError as exc:
-            raise PermissionError(f"--out: {exc}") from None
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
     edit = _edit_request(args, duration)
     start = args.start if args.start is not None else (edit["start"] if edit else 0.0)
@@ -187,6 +167,72 @@ def run(args: argparse.Namespace) -> int:
     if edit and edit["kind"] == "edit":
         duration = edit["known"].num_frames / FPS if duration is None else duration
     device = resolve_device(args.device, "--device") if args.device else None
+    model = _choose_model(args)
+    num_lines = _check_song_and_lyrics(args, start, duration)
+    if edit and edit["kind"] == "edit":
+        edit["mask"] = _edit_mask(args, edit["known"], start, duration)
+
+    pipe = load_pipeline(model, device)
+    if args.scheduler:
+        from justlmd.models.diffusion import swap_sampler
+
+        pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
+    # What this model runs with (its own steps and, for a student, its folded guidance; other
+    # guidance for a student warns here, once), recorded in the npz as such.
+    settings = pipe.sampler_settings(steps, guidance, lyrics_guidance)
+    t0 = time.time()
+    result = pipe(
+        args.song,
+        args.lyrics,
+        start=start,
+        duration=duration,
+        **settings,
+        generator=torch.Generator().manual_seed(args.seed),
+        foot_lock=getattr(args, "foot_lock", True),
+        num_dances_per_prompt=len(outs),
+        **_edit_kwargs(edit),
+    )
+    seconds = time.time() - t0
+    written, edit_info = _write_dances(args, outs, result, model, settings, pipe, edit)
+    info = {
+        "out": str(out) if len(outs) == 1 else [str(o) for o in outs],
+        **written,
+        "lyric_lines": len(result.lyrics),
+        "lyric_lines_outside": num_lines - sum(1 for ln in result.lyrics if ln.text.strip()),
+        "wall_seconds": round(seconds, 2),
+        "model": str(model),
+        "foot_lock": getattr(args, "foot_lock", True),
+        **edit_info,
+    }
+    print(json.dumps(info, indent=2))
+    return 0
+
+
+def _check_outputs(args: argparse.Namespace) -> tuple[Path, list[Path]]:
+    """``(--out, the files to write)``: one npz, or ``OUT_0.npz`` ... for ``--num-dances``."""
+    from ._inputs import check_whole
+    from .export import check_destination
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise ValueError(f"--out must end in .npz, got {out}")
+    num_dances = check_whole("--num-dances", getattr(args, "num_dances", 1))
+    outs = (
+        [out]
+        if num_dances == 1
+        else [out.with_name(f"{out.stem}_{i}{out.suffix}") for i in range(num_dances)]
+    )
+    for o in [out, *outs[1:]]:
+        try:
+            check_destination(o)
+        except PermissionError as exc:
+            raise PermissionError(f"--out: {exc}") from None
+    return out, outs
+
+
+def _choose_model(args: argparse.Namespace) -> Path:
+    """The pipeline folder: ``--model``, else the bundled student (``--teacher``: the bundled
+    diffusion model); the scheduler name checked too."""
     if args.scheduler:
         from justlmd.models.diffusion import SCHEDULERS
 
@@ -213,6 +259,21 @@ def run(args: argparse.Namespace) -> int:
             f"--model {model}: no model_index.json there; pass a folder written by "
             "LMDPipeline.save_pretrained or justlmd train"
         )
+    return model
+
+
+def _check_song_and_lyrics(args: argparse.Namespace, start: float, duration: float | None) -> int:
+    """The excerpt must lie in the song and the lyric times in the audio; returns the number of
+    non-empty lyric lines."""
+    import warnings
+
+    from justlmd.lmd_dataset.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.music import audio_duration
+    from justlmd.lmd_dataset.skeleton import FPS
+
+    from ._inputs import check_lyric_times
+    from .pipeline_lmd import MIN_AUDIO_SECONDS
+
     # The header's length (names the file when it is missing or undecodable); the pipeline then
     # decodes only the excerpt and the music context around it where the container allows it.
     audio_seconds = audio_duration(args.song)
@@ -224,43 +285,25 @@ def run(args: argparse.Namespace) -> int:
             f"--start {start:g} s and --duration leave {available:.2f} s of {args.song} "
             f"({audio_seconds:.2f} s long); at least {MIN_AUDIO_SECONDS:g} s is needed"
         )
-    num_lines = 0
-    if args.lyrics:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the pipeline reads them again and says it once
-            lines = lyrics_from_any(Path(args.lyrics), duration=audio_seconds)
-        check_lyric_times(lines, audio_seconds, args.lyrics)
-        num_lines = sum(1 for ln in lines if ln.text.strip())
+    if not args.lyrics:
+        return 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the pipeline reads them again and says it once
+        lines = lyrics_from_any(Path(args.lyrics), duration=audio_seconds)
+    check_lyric_times(lines, audio_seconds, args.lyrics)
+    return sum(1 for ln in lines if ln.text.strip())
 
-    if edit and edit["kind"] == "edit":
-        edit["mask"] = _edit_mask(args, edit["known"], start, duration)
 
-    pipe = load_pipeline(model, device)
-    if args.scheduler:
-        from justlmd.models.diffusion import swap_sampler
-
-        pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
-    # What this model runs with (its own steps and, for a student, its folded guidance; other
-    # guidance for a student warns here, once), recorded in the npz as such.
-    run = pipe.sampler_settings(steps, guidance, lyrics_guidance)
+def _write_dances(
+    args, outs: list[Path], result, model: Path, settings: dict, pipe, edit
+) -> tuple[dict, dict]:
+    """Each dance as an npz with its metadata (a continuation joined to what it continues);
+    returns the summary's frame fields and its edit fields."""
     steps, guidance, lyrics_guidance = (
-        run["num_inference_steps"],
-        run["guidance_scale"],
-        run["lyrics_guidance_scale"],
+        settings["num_inference_steps"],
+        settings["guidance_scale"],
+        settings["lyrics_guidance_scale"],
     )
-    t0 = time.time()
-    result = pipe(
-        args.song,
-        args.lyrics,
-        start=start,
-        duration=duration,
-        **run,
-        generator=torch.Generator().manual_seed(args.seed),
-        foot_lock=getattr(args, "foot_lock", True),
-        num_dances_per_prompt=num_dances,
-        **_edit_kwargs(edit),
-    )
-    seconds = time.time() - t0
     edit_info = {}
     if edit:
         edit_info = {"edit": edit["kind"], "from": str(args.from_motion)}
@@ -276,20 +319,12 @@ def run(args: argparse.Namespace) -> int:
         if edit and edit["kind"] == "continue":
             motion, meta = _joined(edit["known"], motion, meta, result)
         motion.save_npz(path, metadata=meta)
-    info = {
-        "out": str(out) if num_dances == 1 else [str(o) for o in outs],
+    frames = {
         "frames": motion.num_frames,
         "seconds_of_dance": round(motion.duration, 3),
         "audio_start": float(meta["audio_start"]),
-        "lyric_lines": len(result.lyrics),
-        "lyric_lines_outside": num_lines - sum(1 for ln in result.lyrics if ln.text.strip()),
-        "wall_seconds": round(seconds, 2),
-        "model": str(model),
-        "foot_lock": getattr(args, "foot_lock", True),
-        **edit_info,
     }
-    print(json.dumps(info, indent=2))
-    return 0
+    return frames, edit_info
 
 
 def _settings(args, model, steps, guidance, lyrics_guidance, pipe) -> dict:
