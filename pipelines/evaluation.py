@@ -105,70 +105,37 @@ def evaluate(
     show_progress: bool = True,
 ) -> dict[str, Any]:
     """Generate for each song of ``split`` and score the rows described in the module docstring."""
-    import torch
     from tqdm.auto import tqdm
 
     from justlmd.lmd_dataset.lyrics import LyricLine
-    from justlmd.lmd_dataset.metrics import evaluate_motion_set
+    from justlmd.lmd_dataset.metrics import foot_sliding
     from justlmd.lmd_dataset.motion import smpl_to_joints
-    from justlmd.lmd_dataset.music import BEAT, load_audio, music_features_at
 
     songs = load_songs(data_dir, split, max_songs)
     if not songs:
         raise ValueError(f"{data_dir}: the {split!r} split has no songs")
     synthetic = all(s["synthetic"] for s in songs)
     pipe.set_progress_bar_config(disable=True)
-    from justlmd.lmd_dataset.metrics import beat_lock, foot_sliding
 
     systems = {"model": [], "model (music only)": [], "ground truth": [], "random": []}
-    per_song: dict[str, dict[str, list[float]]] = {
-        k: {"foot_sliding_cm": [], "beat_lock": [], "beat_lock_other": []} for k in systems
-    }
+    per_song: dict[str, dict[str, list]] = {k: {"foot_sliding_cm": [], "_joints": []} for k in systems}
     song_beats: list[np.ndarray | None] = [None] * len(songs)
     beats_per_seg: list[np.ndarray] = []
     gesture: dict[str, list[float]] = {k: [] for k in systems}
     t_start = time.time()
     gen_seconds = 0.0
-    gt_joints = []
-    for song in songs:
-        gt_joints.append(smpl_to_joints(song["poses"].astype(np.float64), song["trans"].astype(np.float64)))
+    gt_joints = [smpl_to_joints(s["poses"].astype(np.float64), s["trans"].astype(np.float64)) for s in songs]
     # What the model samples with (its own defaults; a student's folded guidance), resolved once.
     run = pipe.sampler_settings(num_inference_steps, guidance_scale, lyrics_guidance_scale)
     for i, song in enumerate(tqdm(songs, desc=f"evaluate {split}", disable=not show_progress)):
-        fps = 30.0
-        n = gt_joints[i].shape[0]
-        if max_seconds is not None:
-            n = min(n, int(max_seconds * fps))
-        n = (n // SEGMENT_FRAMES) * SEGMENT_FRAMES or n
-        duration = n / fps
         lines = [LyricLine(d["text"], d["start"], d["end"]) for d in song["lyrics"]]
-        y, sr = load_audio(song["audio"])
-        kw = dict(
-            sampling_rate=sr,
-            start=song["motion_offset"],
-            duration=duration,
-            **run,
-            output_type="joints",
+        per, beat_col, song_beats[i], seconds = _song_dances(
+            pipe, song, lines, gt_joints, i, run, max_seconds, seed
         )
-        t0 = time.time()
-        full = pipe(y, lines, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
-        gen_seconds += time.time() - t0
-        # No lyrics: the full and music-only guidance rows coincide, so g_l has no effect here.
-        music_only = pipe(y, None, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
-        other = gt_joints[(i + 1) % len(songs)]
-        if other.shape[0] < n:  # tile the other song's motion to this length
-            other = np.concatenate([other] * (n // other.shape[0] + 1))[:n]
-        per = {
-            "model": full[:n],
-            "model (music only)": music_only[:n],
-            "ground truth": gt_joints[i][:n],
-            "random": other[:n],
-        }
-        beat_col = music_features_at(y, sr, song["motion_offset"], n)[:, BEAT.start]
-        song_beats[i] = song_beat_frames(song, y, sr, n)
+        gen_seconds += seconds
         for name, j in per.items():
             per_song[name]["foot_sliding_cm"].append(foot_sliding(j))
-            per_song[name]["_joints"] = per_song[name].get("_joints", []) + [j]
+            per_song[name]["_joints"].append(j)
         for s, _ in _segments(per["model"]):
             beats_per_seg.append(np.flatnonzero(beat_col[s : s + SEGMENT_FRAMES] > 0.5))
         for name, j in per.items():
@@ -176,30 +143,14 @@ def evaluate(
             if synthetic:
                 from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
 
-                acc = lyric_gesture_accuracy(j, lines, fps=fps, t0=song["motion_offset"])
+                acc = lyric_gesture_accuracy(j, lines, fps=30.0, t0=song["motion_offset"])
                 if acc is not None:
                     gesture[name].append(acc)
     real = systems["ground truth"]
-    rows: dict[str, dict[str, Any]] = {}
-    for name, segs in systems.items():
-        m = evaluate_motion_set(segs, real, beats_per_seg, faithful=faithful)
-        m["gesture_accuracy"] = float(np.mean(gesture[name])) if gesture[name] else None
-        m["foot_sliding_cm"] = float(np.mean(per_song[name]["foot_sliding_cm"]))
-        own, other = [], []
-        for i, j in enumerate(per_song[name]["_joints"]):
-            b = song_beats[i]
-            b = b[(b >= -30) & (b < j.shape[0] + 30)]
-            if b.size >= 2:
-                own.append(beat_lock(j, b))
-            if len(songs) > 1:
-                # The next song's grid on its own clock (frames of its motion), unshifted.
-                ob = song_beats[(i + 1) % len(songs)]
-                ob = ob[(ob >= -30) & (ob < j.shape[0] + 30)]
-                if ob.size >= 2:
-                    other.append(beat_lock(j, ob))
-        m["beat_lock"] = float(np.nanmean(own)) if own and not np.all(np.isnan(own)) else None
-        m["beat_lock_other"] = float(np.nanmean(other)) if other and not np.all(np.isnan(other)) else None
-        rows[name] = {k: m.get(k) for k in METRIC_KEYS}
+    rows = {
+        name: _system_row(segs, real, beats_per_seg, faithful, gesture[name], per_song[name], song_beats)
+        for name, segs in systems.items()
+    }
     return {
         "split": split,
         "data_dir": str(data_dir),
@@ -219,6 +170,67 @@ def evaluate(
         "rows": rows,
         **rows["model"],
     }
+
+
+def _song_dances(pipe, song: dict, lines: list, gt_joints: list, i: int, run: dict, max_seconds, seed: int):
+    """The four dances of song ``i`` as joints (the model with its lyrics, music only, the
+    ground truth, another song's ground truth), its BEAT column and beat grid, and the seconds
+    the model's lyric run took."""
+    import torch
+
+    from justlmd.lmd_dataset.music import BEAT, load_audio, music_features_at
+
+    fps = 30.0
+    n = gt_joints[i].shape[0]
+    if max_seconds is not None:
+        n = min(n, int(max_seconds * fps))
+    n = (n // SEGMENT_FRAMES) * SEGMENT_FRAMES or n
+    y, sr = load_audio(song["audio"])
+    kw = dict(sampling_rate=sr, start=song["motion_offset"], duration=n / fps, **run, output_type="joints")
+    t0 = time.time()
+    full = pipe(y, lines, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
+    seconds = time.time() - t0
+    # No lyrics: the full and music-only guidance rows coincide, so g_l has no effect here.
+    music_only = pipe(y, None, generator=torch.Generator().manual_seed(seed + i), **kw).joints[0]
+    other = gt_joints[(i + 1) % len(gt_joints)]
+    if other.shape[0] < n:  # tile the other song's motion to this length
+        other = np.concatenate([other] * (n // other.shape[0] + 1))[:n]
+    per = {
+        "model": full[:n],
+        "model (music only)": music_only[:n],
+        "ground truth": gt_joints[i][:n],
+        "random": other[:n],
+    }
+    beat_col = music_features_at(y, sr, song["motion_offset"], n)[:, BEAT.start]
+    return per, beat_col, song_beat_frames(song, y, sr, n), seconds
+
+
+def _system_row(
+    segs, real, beats_per_seg, faithful: bool, gesture: list[float], per_song: dict, song_beats
+) -> dict:
+    """One system's row: the motion-set metrics, gesture accuracy, foot sliding and beat lock
+    on each song's own grid beside the next song's."""
+    from justlmd.lmd_dataset.metrics import beat_lock, evaluate_motion_set
+
+    m = evaluate_motion_set(segs, real, beats_per_seg, faithful=faithful)
+    m["gesture_accuracy"] = float(np.mean(gesture)) if gesture else None
+    m["foot_sliding_cm"] = float(np.mean(per_song["foot_sliding_cm"]))
+    own, other = [], []
+    n_songs = len(song_beats)
+    for i, j in enumerate(per_song["_joints"]):
+        b = song_beats[i]
+        b = b[(b >= -30) & (b < j.shape[0] + 30)]
+        if b.size >= 2:
+            own.append(beat_lock(j, b))
+        if n_songs > 1:
+            # The next song's grid on its own clock (frames of its motion), unshifted.
+            ob = song_beats[(i + 1) % n_songs]
+            ob = ob[(ob >= -30) & (ob < j.shape[0] + 30)]
+            if ob.size >= 2:
+                other.append(beat_lock(j, ob))
+    m["beat_lock"] = float(np.nanmean(own)) if own and not np.all(np.isnan(own)) else None
+    m["beat_lock_other"] = float(np.nanmean(other)) if other and not np.all(np.isnan(other)) else None
+    return {k: m.get(k) for k in METRIC_KEYS}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
