@@ -338,85 +338,112 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
     if not path.is_file():
         raise FileNotFoundError(f"BVH file not found: {path}")
     text = path.read_text(encoding="utf-8", errors="replace")
-    # tokens with their line numbers; braces may stick to words in hand-edited files
-    toks: list[tuple[str, int]] = []
     lines = text.splitlines()
-    motion_line = None
-    for n, line in enumerate(lines, 1):
-        if line.strip().upper() == "MOTION":
-            motion_line = n
-            break
-        for t in re.findall(r"[{}]|[^\s{}]+", line):
-            toks.append((t, n))
     src = str(path)
-    if motion_line is None:
-        raise BvhFormatError(f"{src}: no MOTION section")
-    pos = 0
+    hierarchy = _Hierarchy(lines, src)
+    frame_time, values = _read_motion(lines, hierarchy.motion_line, hierarchy.channels, src)
+    cols, c0 = [], 0
+    for c in hierarchy.channels:
+        cols.append(slice(c0, c0 + len(c)))
+        c0 += len(c)
+    return BvhFile(
+        names=hierarchy.names,
+        parents=hierarchy.parents,
+        offsets=np.array(hierarchy.offsets, dtype=np.float64),
+        channels=hierarchy.channels,
+        end_sites=hierarchy.end_sites,
+        frame_time=frame_time,
+        values=values,
+        source=src,
+        _columns=cols,
+    )
 
-    def take(expect: str | None = None) -> tuple[str, int]:
-        nonlocal pos
-        if pos >= len(toks):
-            raise BvhFormatError(f"{src}: unexpected end of HIERARCHY (before line {motion_line})")
-        t, n = toks[pos]
-        pos += 1
+
+class _Hierarchy:
+    """The HIERARCHY section parsed: joint names, parents, offsets, channels and end sites, and
+    the line number of ``MOTION``. Errors name the file and line."""
+
+    def __init__(self, lines: list[str], src: str):
+        self.src = src
+        # tokens with their line numbers; braces may stick to words in hand-edited files
+        self.toks: list[tuple[str, int]] = []
+        self.motion_line = None
+        for n, line in enumerate(lines, 1):
+            if line.strip().upper() == "MOTION":
+                self.motion_line = n
+                break
+            for t in re.findall(r"[{}]|[^\s{}]+", line):
+                self.toks.append((t, n))
+        if self.motion_line is None:
+            raise BvhFormatError(f"{src}: no MOTION section")
+        self.pos = 0
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[list[float]] = []
+        self.channels: list[list[str]] = []
+        self.end_sites: dict[int, np.ndarray] = {}
+        self.take("HIERARCHY")
+        self.take("ROOT")
+        self.joint(-1)
+        if self.pos != len(self.toks):
+            t, n = self.toks[self.pos]
+            raise BvhFormatError(f"{src}:{n}: unexpected {t!r} after the root joint")
+
+    def take(self, expect: str | None = None) -> tuple[str, int]:
+        if self.pos >= len(self.toks):
+            raise BvhFormatError(f"{self.src}: unexpected end of HIERARCHY (before line {self.motion_line})")
+        t, n = self.toks[self.pos]
+        self.pos += 1
         if expect is not None and t.upper() != expect.upper():
-            raise BvhFormatError(f"{src}:{n}: expected {expect!r}, got {t!r}")
+            raise BvhFormatError(f"{self.src}:{n}: expected {expect!r}, got {t!r}")
         return t, n
 
-    def number() -> float:
-        t, n = take()
+    def number(self) -> float:
+        t, n = self.take()
         try:
             return float(t)
         except ValueError:
-            raise BvhFormatError(f"{src}:{n}: expected a number, got {t!r}") from None
+            raise BvhFormatError(f"{self.src}:{n}: expected a number, got {t!r}") from None
 
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[list[float]] = []
-    channels: list[list[str]] = []
-    end_sites: dict[int, np.ndarray] = {}
-
-    take("HIERARCHY")
-
-    def joint(parent: int) -> None:
-        name, n = take()
-        me = len(names)
-        names.append(name)
-        parents.append(parent)
-        take("{")
-        take("OFFSET")
-        offsets.append([number(), number(), number()])
-        t, n = take("CHANNELS")
-        k = int(number())
-        chans = [take()[0] for _ in range(k)]
+    def joint(self, parent: int) -> None:
+        name, n = self.take()
+        me = len(self.names)
+        self.names.append(name)
+        self.parents.append(parent)
+        self.take("{")
+        self.take("OFFSET")
+        self.offsets.append([self.number(), self.number(), self.number()])
+        t, n = self.take("CHANNELS")
+        k = int(self.number())
+        chans = [self.take()[0] for _ in range(k)]
         norm = [c[:1].upper() + c[1:].lower() for c in chans]  # "XROTATION" / "xrotation" -> "Xrotation"
         for c, nc in zip(chans, norm):
             if nc not in _VALID_CHANNELS:
-                raise BvhFormatError(f"{src}:{n}: unknown channel {c!r} for joint {name!r}")
-        channels.append(norm)
+                raise BvhFormatError(f"{self.src}:{n}: unknown channel {c!r} for joint {name!r}")
+        self.channels.append(norm)
         while True:
-            t, n = take()
+            t, n = self.take()
             u = t.upper()
             if u == "JOINT":
-                joint(me)
+                self.joint(me)
             elif u == "END":
-                take("Site")
-                take("{")
-                take("OFFSET")
-                end_sites[me] = np.array([number(), number(), number()])
-                take("}")
+                self.take("Site")
+                self.take("{")
+                self.take("OFFSET")
+                self.end_sites[me] = np.array([self.number(), self.number(), self.number()])
+                self.take("}")
             elif t == "}":
                 return
             else:
                 raise BvhFormatError(
-                    f"{src}:{n}: expected JOINT, End Site or '}}' in joint {name!r}, got {t!r}"
+                    f"{self.src}:{n}: expected JOINT, End Site or '}}' in joint {name!r}, got {t!r}"
                 )
 
-    take("ROOT")
-    joint(-1)
-    if pos != len(toks):
-        raise BvhFormatError(f"{src}:{toks[pos][1]}: unexpected {toks[pos][0]!r} after the root joint")
 
+def _read_motion(
+    lines: list[str], motion_line: int, channels: list[list[str]], src: str
+) -> tuple[float, np.ndarray]:
+    """The MOTION section: ``(frame time in seconds, values (frames, channels))``."""
     rest = lines[motion_line:]
 
     def header(i: int, key: str) -> str:
@@ -447,18 +474,4 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
     if not np.isfinite(values).all():
         bad = int(np.argmax(~np.isfinite(values).all(1)))
         raise BvhFormatError(f"{src}: frame {bad} has a non-finite value")
-    cols, c0 = [], 0
-    for c in channels:
-        cols.append(slice(c0, c0 + len(c)))
-        c0 += len(c)
-    return BvhFile(
-        names=names,
-        parents=parents,
-        offsets=np.array(offsets, dtype=np.float64),
-        channels=channels,
-        end_sites=end_sites,
-        frame_time=frame_time,
-        values=values,
-        source=src,
-        _columns=cols,
-    )
+    return frame_time, values
