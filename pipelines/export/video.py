@@ -701,6 +701,35 @@ def _make_renderer(
     return renderer
 
 
+def _x264_command(
+    ffmpeg: str, width: int, height: int, fps: float, preset: str, crf: int, x264_params: str | None,
+    out: Path, faststart: bool,
+) -> list[str]:  # fmt: skip
+    """ffmpeg reading raw yuv420p frames on stdin and writing H.264 to ``out``."""
+    return [
+        ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
+        "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
+        "-i", "pipe:0",
+        "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+        *(["-x264-params", x264_params] if x264_params else []),
+        "-r", f"{fps:g}", *(["-movflags", "+faststart"] if faststart else []),
+        "-f", "mp4", str(out),
+    ]  # fmt: skip
+
+
+def _mux(ffmpeg: str, video: Path, m4a: Path, out: Path, log: Path, path: Path, procs: list) -> None:
+    """Stream-copy the video and the AAC into ``out`` (faststart); errors name ``path``."""
+    mux = [
+        ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-i", str(video), "-i", str(m4a),
+        "-map", "0:v:0", "-map", "1:a:0", "-c", "copy", "-movflags", "+faststart",
+        "-f", "mp4", str(out),
+    ]  # fmt: skip
+    with open(log, "wb") as err:
+        mproc = subprocess.Popen(mux, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+    procs.append(mproc)
+    _wait(mproc, log, path)
+
+
 def render_frames(
     motion: Motion,
     lyrics: Sequence[LyricLine] | None = None,
@@ -980,15 +1009,9 @@ def render_video(
                 audio_job = _start_audio_encode(ffmpeg, seg, sr, tmpdir)
                 procs.append(audio_job[0])
             video_out = tmpdir / "video.mp4" if audio_job else tmp
-            cmd = [
-                ffmpeg, "-hide_banner", "-loglevel", "error", "-y",
-                "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-framerate", f"{fps:g}",
-                "-i", "pipe:0",
-                "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
-                *(["-x264-params", x264_params] if x264_params else []),
-                "-r", f"{fps:g}", *([] if audio_job else ["-movflags", "+faststart"]),
-                "-f", "mp4", str(video_out),
-            ]  # fmt: skip
+            cmd = _x264_command(
+                ffmpeg, width, height, fps, preset, crf, x264_params, video_out, not audio_job
+            )
             video_log = tmpdir / "video.log"
             with open(video_log, "wb") as err:
                 proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
@@ -1000,18 +1023,7 @@ def render_video(
             if audio_job:
                 aproc, m4a, audio_log = audio_job
                 _wait(aproc, audio_log, path)
-                mux_log = tmpdir / "mux.log"
-                mux = [
-                    ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-i", str(video_out), "-i", str(m4a),
-                    "-map", "0:v:0", "-map", "1:a:0", "-c", "copy", "-movflags", "+faststart",
-                    "-f", "mp4", str(tmp),
-                ]  # fmt: skip
-                with open(mux_log, "wb") as err:
-                    mproc = subprocess.Popen(
-                        mux, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err
-                    )
-                procs.append(mproc)
-                _wait(mproc, mux_log, path)
+                _mux(ffmpeg, video_out, m4a, tmp, tmpdir / "mux.log", path, procs)
         except BaseException:
             for p in procs:
                 if p.poll() is None:
