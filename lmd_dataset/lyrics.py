@@ -286,6 +286,14 @@ def parse_lrc(
         LyricsFormatError: a line without a timestamp, a malformed stamp or offset, negative
             times after the offset, ``start >= duration``; the message names source and line.
     """
+    pending, offset_ms = _lrc_stamped_lines(text, source)
+    items = _lrc_items(pending, offset_ms, source)
+    return _finish_lines(items, source, duration, last_line_seconds, sort)
+
+
+def _lrc_stamped_lines(text: str, source: str) -> tuple[list[tuple[list[float], str, int, str]], float]:
+    """LRC text -> ``([(stamps, text after them, line number, raw line)], [offset:] ms)``;
+    metadata tags skipped, every stamp and tag checked."""
     pending: list[tuple[list[float], str, int, str]] = []
     offset_ms = 0.0
     for lineno, raw in enumerate(_split_lines(text), start=1):
@@ -337,6 +345,12 @@ def parse_lrc(
             )
         pending.append((stamps, rest, lineno, raw))
 
+    return pending, offset_ms
+
+
+def _lrc_items(pending: list, offset_ms: float, source: str) -> list[_RawLine]:
+    """One line per stamp, on the audio's clock (``time = stamp - offset / 1000``), with its
+    enhanced word stamps."""
     shift = -offset_ms / 1000.0
     items: list[_RawLine] = []
     for stamps, body, lineno, raw in pending:
@@ -363,7 +377,7 @@ def parse_lrc(
             items.append(
                 _RawLine(LyricLine(line_text, start, end, ws), lineno, raw, explicit_end is not None)
             )
-    return _finish_lines(items, source, duration, last_line_seconds, sort)
+    return items
 
 
 # ----------------------------------------------------------------------------------------------
