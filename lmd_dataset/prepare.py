@@ -292,6 +292,16 @@ def run(args: argparse.Namespace) -> int:
             )
         t_done = time.perf_counter()
         del built  # release the memory-mapped cache files before the folder is removed
+    _print_summary(args, configs, raw, out, report, audio, t_built - t_start, t_done - t_built)
+    if args.push_to_hub:
+        _push(args, out)
+    return 0
+
+
+def _print_summary(
+    args, configs, raw: Path, out: Path, report: list[str], audio, built_s: float, export_s: float
+) -> None:
+    """What was built (rows per split, skipped songs, songs without audio) and how to load it."""
     names = ", ".join(configs) if args.config == ALL else args.config
     print(f"justlmd prepare: config{'s' if args.config == ALL else ''} '{names}' from {raw} -> {out}")
     print("\n".join(report))
@@ -302,15 +312,12 @@ def run(args: argparse.Namespace) -> int:
             "(noted in the card; --require-audio refuses such songs):"
         )
         print("    " + ", ".join(audio.without[:20]) + (f", ... ({n - 20} more)" if n > 20 else ""))
-    print(f"  built in {t_built - t_start:.1f} s, exported in {t_done - t_built:.1f} s")
+    print(f"  built in {built_s:.1f} s, exported in {export_s:.1f} s")
     if args.config == ALL:
         print(f"  load with: datasets.load_dataset({str(out)!r}, 'clips')  # or 'songs', 'sliced'")
         print(f"         or, run from {out.resolve().parent}: datasets.load_dataset({out.name!r}, 'clips')")
     else:
         print(f"  load with: datasets.load_dataset({str(out)!r})")
-    if args.push_to_hub:
-        _push(args, out)
-    return 0
 
 
 def _run_aistpp(args: argparse.Namespace, raw: Path, out: Path) -> int:
