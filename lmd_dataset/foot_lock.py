@@ -370,6 +370,50 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def _segment_corrections(
+    ankle: np.ndarray, foot_rot: np.ndarray, toe_offset: np.ndarray, probs: np.ndarray, clean: np.ndarray,
+    segments: list[tuple[int, int]], alpha: np.ndarray, floor: float | None, lock_heading: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Inside each contact segment: the ankle correction ``delta (T, 3)`` that holds the foot
+    (pivoting between heel and toe by ``alpha``), the heading correction ``dpsi (T,)`` and the
+    toe's lever arm ``(T,)``; zero outside the segments."""
+    num_frames = ankle.shape[0]
+    # Inside the segments: the heading correction first (the toe pivot uses the corrected foot).
+    dpsi = np.zeros(num_frames)
+    lever = np.zeros(num_frames)
+    if lock_heading:
+        psi, lever = _heading(foot_rot, toe_offset)
+        for s, e in segments:
+            w = lever[s:e] + 1e-9
+            mean = np.arctan2((w * np.sin(psi[s:e])).sum(), (w * np.cos(psi[s:e])).sum())
+            dpsi[s:e] = _wrap(mean - psi[s:e])
+    rot_in = np.where((dpsi != 0.0)[:, None, None], _rot_y(dpsi) @ foot_rot, foot_rot)
+    toe_from_ankle = np.einsum("tij,j->ti", rot_in, toe_offset)  # (T, 3)
+    delta = np.zeros((num_frames, 3))
+    for s, e in segments:
+        sl = slice(s, e)
+        a_frames = clean[sl, 0]
+        flat = a_frames if a_frames.any() else np.ones(e - s, dtype=bool)  # the heel is down
+        anchor_a = _robust_mean(ankle[sl][flat])
+        if floor is not None:
+            anchor_a[1] = max(anchor_a[1], floor)
+        tgt = np.broadcast_to(anchor_a, (e - s, 3))
+        if probs.shape[1] == 2:
+            # The toe's anchor is where the toe is while the heel is down (the same rigid foot),
+            # so moving between ankle and toe pivot never moves a foot that does not rotate.
+            anchor_t = anchor_a + _robust_mean(toe_from_ankle[sl][flat])
+            if floor is not None:
+                anchor_t[1] = max(anchor_t[1], floor)
+            al = alpha[sl, None]
+            tgt = al * anchor_a + (1.0 - al) * (anchor_t - toe_from_ankle[sl])
+        tgt = np.array(tgt)
+        if floor is not None:
+            tgt[:, 1] = np.maximum(tgt[:, 1], floor)
+        delta[sl] = tgt - ankle[sl]
+
+    return delta, dpsi, lever
+
+
 def _foot_targets(
     ankle: np.ndarray,
     foot_rot: np.ndarray,
@@ -409,38 +453,8 @@ def _foot_targets(
         alpha = np.convolve(np.pad(alpha, 2, mode="edge"), _ALPHA_KERNEL, mode="valid")
     else:
         alpha = np.ones(num_frames)
-    # Inside the segments: the heading correction first (the toe pivot uses the corrected foot).
-    dpsi = np.zeros(num_frames)
-    lever = np.zeros(num_frames)
-    if lock_heading:
-        psi, lever = _heading(foot_rot, toe_offset)
-        for s, e in segments:
-            w = lever[s:e] + 1e-9
-            mean = np.arctan2((w * np.sin(psi[s:e])).sum(), (w * np.cos(psi[s:e])).sum())
-            dpsi[s:e] = _wrap(mean - psi[s:e])
-    rot_in = np.where((dpsi != 0.0)[:, None, None], _rot_y(dpsi) @ foot_rot, foot_rot)
-    toe_from_ankle = np.einsum("tij,j->ti", rot_in, toe_offset)  # (T, 3)
-    delta = np.zeros((num_frames, 3))
-    for s, e in segments:
-        sl = slice(s, e)
-        a_frames = clean[sl, 0]
-        flat = a_frames if a_frames.any() else np.ones(e - s, dtype=bool)  # the heel is down
-        anchor_a = _robust_mean(ankle[sl][flat])
-        if floor is not None:
-            anchor_a[1] = max(anchor_a[1], floor)
-        tgt = np.broadcast_to(anchor_a, (e - s, 3))
-        if probs.shape[1] == 2:
-            # The toe's anchor is where the toe is while the heel is down (the same rigid foot),
-            # so moving between ankle and toe pivot never moves a foot that does not rotate.
-            anchor_t = anchor_a + _robust_mean(toe_from_ankle[sl][flat])
-            if floor is not None:
-                anchor_t[1] = max(anchor_t[1], floor)
-            al = alpha[sl, None]
-            tgt = al * anchor_a + (1.0 - al) * (anchor_t - toe_from_ankle[sl])
-        tgt = np.array(tgt)
-        if floor is not None:
-            tgt[:, 1] = np.maximum(tgt[:, 1], floor)
-        delta[sl] = tgt - ankle[sl]
+    delta, dpsi, lever = _segment_corrections(ankle, foot_rot, toe_offset, probs, clean, segments, alpha, floor,
+                                              lock_heading)  # fmt: skip
 
     # Outside: fade the edge corrections out, slowly enough that the foot (ankle and toe) moves
     # at most ``max_speed`` metres per frame faster than it did (a smoothstep's steepest slope
