@@ -56,6 +56,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -920,7 +921,39 @@ def choreograph(
     if not lines:
         raise ValueError("choreograph needs at least one lyric line: frame 0 is the first line's start")
     st = style if style is not None else draw_style(rng, plan)
-    t0 = float(lines[0].start)
+    tm = _dance_timing(plan, float(lines[0].start), st, fps)
+    bars = _bar_choreography(plan, lines, st, rng, tm)
+    _body_gesture_steps(plan, lines, st, rng, tm, bars)
+    keys = _key_states(st, tm, bars)
+    feet = _feet(plan, tm, keys)
+    gest_aa, gest_w, gesture_label, hip_flex, body_w = _gesture_track(
+        lines, plan, tm.times, tm.phi_w, tm.t0, fps, rng, st.arm_amp, beats_per_key=tm.cycle
+    )
+    pelvis, pel = _pelvis(plan, st, tm, keys, feet, hip_flex, body_w)
+
+    # ---- legs by IK
+    num_frames = tm.num_frames
+    rots = np.tile(np.eye(3), (num_frames, NUM_JOINTS, 1, 1))
+    rots[:, PELVIS] = pel.rot
+    for f, (hip, knee, ankle) in (("L", (L_HIP, L_KNEE, L_ANKLE)), ("R", (R_HIP, R_KNEE, R_ANKLE))):
+        r_hip, r_knee, r_ankle = solve_leg(f, pelvis, pel.rot, feet.ankle_t[f], feet.foot_rot[f])
+        rots[:, hip], rots[:, knee], rots[:, ankle] = r_hip, r_knee, r_ankle
+    _upper_body(rots, st, rng, tm, bars, feet, pel, gest_aa, gest_w, body_w["drop"], fps)
+    poses = _to_aa(rots).reshape(num_frames, NUM_JOINTS * 3)
+    return DanceResult(
+        poses=poses,
+        trans=pelvis,
+        t0=tm.t0,
+        planted=feet.planted,
+        gesture=gesture_label,
+        bar_moves=bars.bar_moves,
+    )
+
+
+def _dance_timing(plan: SongPlan, t0: float, st: DanceStyle, fps: int) -> SimpleNamespace:
+    """Frame times from ``t0`` to the end of the music, their beat phase ``phi`` and its eased
+    warp ``phi_w`` (the body's slowest moment on the beat), and the legs' key grid ("ticks": a
+    step every beat, or every other beat in half time)."""
     t_end = plan.music_end
     num_frames = int(round((t_end - t0) * fps))
     times = t0 + np.arange(num_frames) / fps
@@ -939,20 +972,29 @@ def choreograph(
     else:
         phi_w = beat_idx + _ease(frac, st.ease)
     nb = plan.num_beats
-    # The legs' key grid: a step every beat, or every other beat in half time ("ticks").
     tick = cycle
     nt = nb // tick
     tphi = phi / tick
     t_idx = np.floor(tphi + 1e-9).astype(np.int64)
     t_frac = np.clip(tphi - t_idx, 0.0, 1.0)
     tick_s = np.diff(plan.beat_time_array(np.arange(nt + 2) * tick))  # seconds of tick k -> k + 1
+    return SimpleNamespace(
+        t0=t0, num_frames=num_frames, times=times, phi=phi, cycle=cycle, half_time=half_time, phi_w=phi_w,
+        nb=nb, tick=tick, nt=nt, t_idx=t_idx, t_frac=t_frac, tick_s=tick_s,
+    )  # fmt: skip
 
-    # ---- per-bar choreography
+
+def _bar_choreography(
+    plan: SongPlan, lines: list[SynthLine], st: DanceStyle, rng: np.random.Generator, tm: SimpleNamespace
+) -> SimpleNamespace:
+    """Per bar: the leg move (steps per tick), the arm pattern (keys per half beat), an
+    occasional stepping turn, and where on the stage the dancer is (home offsets per tick)."""
+    nt, nb, tick, half_time = tm.nt, tm.nb, tm.tick, tm.half_time
     bar_of_section = {}
     for sec in plan.sections:
         for b in range(sec.num_bars):
             bar_of_section[sec.start_bar + b] = (sec, b)
-    first_bar = int(round(float(plan.beat_phase(t0)) / 4.0))
+    first_bar = int(round(float(plan.beat_phase(tm.t0)) / 4.0))
     gain_tick = _gain(_beat_energy(plan, np.arange(nt + 1) * tick, bar_of_section))
     keyword_bars = set()
     for ln in lines:
@@ -1013,20 +1055,45 @@ def choreograph(
                 steps[bar * tpb + k + 1] = move[pos_in + k]
                 home_off[bar * tpb + k + 1] = spot
         bar_moves[bar] = (leg, arms)
-        # Arm styling changes with the section (its own patterns) and follows the loudness.
-        keys, per_beat = arm_pattern(arms, st.arm_amp * g_move, st.elbow)
-        if mirrored:
-            keys = [mirror_pose(k) for k in keys]
-        for hk in range(8):
-            j = bar * 8 + hk
-            if half_time:  # one key every ``cycle`` beats: the arms turn round on those only
-                if hk % (2 * cycle) == 0:
-                    arm_keys[j] = keys[(hk // (2 * cycle) + b * 4 // cycle) % len(keys)]
-            elif per_beat == 2:
-                arm_keys[j] = keys[(hk + b * 8) % len(keys)]
-            elif hk % 2 == 0:
-                arm_keys[j] = keys[(hk // 2 + b * 4) % len(keys)]
-    # ---- whole-body gestures take over the legs while their line lasts
+        _arm_keys_of_bar(arm_keys, arms, mirrored, st, g_move, bar, b, tm)
+    return SimpleNamespace(
+        bar_moves=bar_moves, steps=steps, arm_keys=arm_keys, home_off=home_off, n_spots=n_spots,
+        gain_tick=gain_tick, start_tick=first_bar * tpb,
+    )  # fmt: skip
+
+
+def _arm_keys_of_bar(
+    arm_keys: list,
+    arms: str,
+    mirrored: bool,
+    st: DanceStyle,
+    g_move: float,
+    bar: int,
+    b: int,
+    tm: SimpleNamespace,
+) -> None:
+    """The bar's arm keys (in place): the section's pattern, scaled by the loudness."""
+    keys, per_beat = arm_pattern(arms, st.arm_amp * g_move, st.elbow)
+    if mirrored:
+        keys = [mirror_pose(k) for k in keys]
+    cycle = tm.cycle
+    for hk in range(8):
+        j = bar * 8 + hk
+        if tm.half_time:  # one key every ``cycle`` beats: the arms turn round on those only
+            if hk % (2 * cycle) == 0:
+                arm_keys[j] = keys[(hk // (2 * cycle) + b * 4 // cycle) % len(keys)]
+        elif per_beat == 2:
+            arm_keys[j] = keys[(hk + b * 8) % len(keys)]
+        elif hk % 2 == 0:
+            arm_keys[j] = keys[(hk // 2 + b * 4) % len(keys)]
+
+
+def _body_gesture_steps(
+    plan: SongPlan, lines: list[SynthLine], st: DanceStyle, rng: np.random.Generator, tm: SimpleNamespace,
+    bars: SimpleNamespace,
+) -> None:  # fmt: skip
+    """Whole-body gestures take over the legs while their line lasts (in place)."""
+    nt, tick, steps, home_off = tm.nt, tm.tick, bars.steps, bars.home_off
     for ln in lines:
         if ln.gesture not in BODY_GESTURES:
             continue
@@ -1039,15 +1106,19 @@ def choreograph(
         start_off, end_off = home_off[sb].copy(), home_off[sb].copy()
         if ln.gesture in ("step", "jump"):
             # Travelling steps (and jumps): cross to the next quarter of the stage.
-            end_off = _stage_spot(n_spots, rng)
-            n_spots += 1
+            end_off = _stage_spot(bars.n_spots, rng)
+            bars.n_spots += 1
         for q, s in enumerate(seq):
             steps[sb + 1 + q] = s
             home_off[sb + 1 + q] = start_off + (end_off - start_off) * min(
                 1.0, (q + 1) / max(1, len(seq) - 1)
             )
-    # ---- feet and pelvis key states per tick
-    start_tick = first_bar * tpb
+
+
+def _key_states(st: DanceStyle, tm: SimpleNamespace, bars: SimpleNamespace) -> SimpleNamespace:
+    """Feet and pelvis key states per tick: where each foot is and points, its lift, the
+    weight between the feet, the knee bounce, the heading and jump heights."""
+    nt, steps, home_off = tm.nt, bars.steps, bars.home_off
     home_l, home_r = np.array([st.stance, 0.0]), np.array([-st.stance, 0.0])
     pos = {"L": np.zeros((nt + 1, 2)), "R": np.zeros((nt + 1, 2))}
     air = {"L": np.zeros(nt + 1), "R": np.zeros(nt + 1)}
@@ -1062,7 +1133,7 @@ def choreograph(
     cur_yaw = {"L": math.radians(st.turn_out), "R": -math.radians(st.turn_out)}
     psi = 0.0
     for k in range(nt + 1):
-        s = steps[k] if k > start_tick else Step()
+        s = steps[k] if k > bars.start_tick else Step()
         psi_new = psi + math.radians(s.turn)
         if s.foot == "B":
             for f, target in (("L", s.to), ("R", s.to_r)):
@@ -1091,10 +1162,35 @@ def choreograph(
             pos[f][k] = cur[f]
             yaw[f][k] = cur_yaw[f]
         weight[k] = s.weight
-        bounce[k] = s.bounce * gain_tick[k]
+        bounce[k] = s.bounce * bars.gain_tick[k]
         heading[k] = psi_new
         psi = psi_new
-    # ---- per-frame feet
+    return SimpleNamespace(
+        pos=pos,
+        air=air,
+        arc=arc,
+        fwd=fwd,
+        yaw=yaw,
+        weight=weight,
+        bounce=bounce,
+        heading=heading,
+        flight=flight,
+    )
+
+
+def _feet(plan: SongPlan, tm: SimpleNamespace, keys: SimpleNamespace) -> SimpleNamespace:
+    """Per frame: each ankle's target and foot rotation between its tick keys (stepping arcs,
+    jumps airborne mid-tick), which feet are planted, and the heading."""
+    nt, t_idx, t_frac, tick_s, num_frames = tm.nt, tm.t_idx, tm.t_frac, tm.tick_s, tm.num_frames
+    pos, air, arc, fwd, yaw, heading, flight = (
+        keys.pos,
+        keys.air,
+        keys.arc,
+        keys.fwd,
+        keys.yaw,
+        keys.heading,
+        keys.flight,
+    )
     k0 = np.clip(t_idx, 0, nt - 1)
     k1 = k0 + 1
     e_feet = _smooth(_smooth(t_frac)) if plan.tempo > SHARP_BPM else _smooth(t_frac)
@@ -1132,11 +1228,23 @@ def choreograph(
             still[:-1] &= same
             still[1:] &= same
         planted[:, i] = (lift <= 1e-12) & still
-    gest_aa, gest_w, gesture_label, hip_flex, body_w = _gesture_track(
-        lines, plan, times, phi_w, t0, fps, rng, st.arm_amp, beats_per_key=cycle
-    )
+    return SimpleNamespace(
+        k0=k0, k1=k1, e_feet=e_feet, is_jump=is_jump, jump_prof=jump_prof, psi_f=psi_f, fwd_dir=fwd_dir,
+        ankle_t=ankle_t, foot_rot=foot_rot, planted=planted,
+    )  # fmt: skip
+
+
+def _pelvis(
+    plan: SongPlan, st: DanceStyle, tm: SimpleNamespace, keys: SimpleNamespace, feet: SimpleNamespace,
+    hip_flex: np.ndarray, body_w: dict,
+) -> tuple[np.ndarray, SimpleNamespace]:  # fmt: skip
+    """The pelvis position (T, 3) over the feet (weight shift, knee dip on the beat, squat, jump,
+    within reach of both ankles) and its rotation and sway terms."""
+    k0, k1, e_feet, ankle_t, fwd_dir = feet.k0, feet.k1, feet.e_feet, feet.ankle_t, feet.fwd_dir
+    weight, bounce, flight = keys.weight, keys.bounce, keys.flight
+    phi, phi_w, half_time, psi_f, num_frames = tm.phi, tm.phi_w, tm.half_time, feet.psi_f, tm.num_frames
+    is_jump, jump_prof = feet.is_jump, feet.jump_prof
     w_drop, w_back, w_shake = body_w["drop"], body_w["back"], body_w["shake"]
-    # ---- pelvis
     w = weight[k0] + (weight[k1] - weight[k0]) * e_feet
     mid = 0.5 * (ankle_t["L"][:, [0, 2]] + ankle_t["R"][:, [0, 2]])
     span = ankle_t["L"][:, [0, 2]] - ankle_t["R"][:, [0, 2]]
@@ -1171,16 +1279,19 @@ def choreograph(
     k_soft = 0.015
     pel_y = -k_soft * np.logaddexp(-want_y / k_soft, -limit / k_soft)
     pelvis = np.stack([pel_xz[:, 0], pel_y, pel_xz[:, 1]], -1)
+    return pelvis, SimpleNamespace(rot=pel_rot, yaw=pel_yaw, roll=pel_roll, pitch=pel_pitch, shim=shim)
 
-    # ---- legs by IK
-    rots = np.tile(np.eye(3), (num_frames, NUM_JOINTS, 1, 1))
-    rots[:, PELVIS] = pel_rot
-    for f, (hip, knee, ankle) in (("L", (L_HIP, L_KNEE, L_ANKLE)), ("R", (R_HIP, R_KNEE, R_ANKLE))):
-        r_hip, r_knee, r_ankle = solve_leg(f, pelvis, pel_rot, ankle_t[f], foot_rot[f])
-        rots[:, hip], rots[:, knee], rots[:, ankle] = r_hip, r_knee, r_ankle
 
-    # ---- upper body: base pattern track
-    upper = _catmull_rom(_fill_keys(arm_keys), 2.0 * phi_w)  # (T, 24, 3)
+def _upper_body(
+    rots: np.ndarray, st: DanceStyle, rng: np.random.Generator, tm: SimpleNamespace, bars: SimpleNamespace,
+    feet: SimpleNamespace, pel: SimpleNamespace, gest_aa: np.ndarray, gest_w: np.ndarray, w_drop: np.ndarray,
+    fps: int,
+) -> None:  # fmt: skip
+    """Upper-body rotations into ``rots`` (in place): the base arm pattern eased by loudness, the
+    gestures over it, a slow drift, and the spine countering the pelvis."""
+    k0, k1, e_feet, gain_tick, num_frames = feet.k0, feet.k1, feet.e_feet, bars.gain_tick, tm.num_frames
+    pel_roll, pel_yaw, pel_pitch, shim, psi_f = pel.roll, pel.yaw, pel.pitch, pel.shim, feet.psi_f
+    upper = _catmull_rom(_fill_keys(bars.arm_keys), 2.0 * tm.phi_w)  # (T, 24, 3)
     # Loudness: quieter passages pull the base pattern toward the rest pose (louder ones already
     # drew bigger patterns; no extrapolation past them, which would leave the joint ranges).
     g_frame = np.minimum(gain_tick[k0] + (gain_tick[k1] - gain_tick[k0]) * e_feet, 1.0)
@@ -1202,11 +1313,6 @@ def choreograph(
     )
     rots[:, SPINE1] = counter @ rots[:, SPINE1]
     rots[:, SPINE3] = _ry_batch(0.4 * shim) @ rots[:, SPINE3]
-
-    poses = _to_aa(rots).reshape(num_frames, NUM_JOINTS * 3)
-    return DanceResult(
-        poses=poses, trans=pelvis, t0=t0, planted=planted, gesture=gesture_label, bar_moves=bar_moves
-    )
 
 
 def _gesture_track(
