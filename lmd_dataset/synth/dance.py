@@ -350,159 +350,217 @@ def gesture_keys(gesture: str, jitter: np.ndarray, amp: float = 1.0) -> list[Upp
     j = np.asarray(jitter, dtype=np.float64)
     down_arm_l = Arm((0.13 + 0.04 * j[0], -1.0, 0.08), 18.0 + 6 * j[1], (0, 0, 1))
     down_arm_r = _mirror_arm(down_arm_l)
-    if gesture == "up":
-        sx, sz = 0.30 + 0.05 * j[0], 0.05 + 0.04 * j[1]
-        hi = UpperPose(reach("L", (sx, 0.50, sz), (1, 0, 0)), reach("R", (-sx, 0.50, sz), (-1, 0, 0)),
-                       spine=(-5, 0, 0), neck=(-14 + 4 * j[3], 0, 0), collars=16)  # fmt: skip
-        lo_y = 0.50 - 0.10 * amp
-        lo = UpperPose(reach("L", (sx - 0.02, lo_y, sz + 0.03), (1, 0, 0)), reach("R", (-sx + 0.02, lo_y, sz + 0.03), (-1, 0, 0)),
-                       spine=(-3, 0, 0), neck=(-10 + 4 * j[3], 0, 0), collars=12)  # fmt: skip
-        return [hi, lo]
-    if gesture == "down":
-        pitch = 40 + 5 * j[0]
-        # Hands reaching down toward the knees while the chest is pitched forward by ``pitch``:
-        # the world's down direction in the chest frame, tipped a little forward.
-        c, s = math.cos(math.radians(pitch)), math.sin(math.radians(pitch))
-        dn = np.array([0.0, -c, s]) * 0.5 + np.array([0.0, 0.05, 0.12])
-        l_arm = reach("L", (0.12 + 0.03 * j[1], dn[1], dn[2]), (1, 0, -0.5))
-        k0 = UpperPose(l_arm, _mirror_arm(l_arm), spine=(pitch + 5 * amp, 0, 0), neck=(-pitch * 0.5, 0, 0))
-        l_arm1 = reach("L", (0.12 + 0.03 * j[1], dn[1] + 0.06 * amp, dn[2]), (1, 0, -0.5))
-        k1 = UpperPose(l_arm1, _mirror_arm(l_arm1), spine=(pitch - 4 * amp, 0, 0), neck=(-pitch * 0.55, 0, 0))
-        return [k0, k1]
-    if gesture == "clap":
-        y, z = -0.12 + 0.04 * j[0], 0.36 + 0.03 * j[1]
-        hint = (1, -1, 0)
-        closed = UpperPose(reach("L", (0.025, y, z), hint), reach("R", (-0.025, y, z), (-1, -1, 0)),
-                           spine=(6, 0, 0), neck=(6, 0, 0))  # fmt: skip
-        w = 0.15 + 0.03 * amp
-        open_ = UpperPose(reach("L", (w, y + 0.03, z - 0.04), hint), reach("R", (-w, y + 0.03, z - 0.04), (-1, -1, 0)),
-                          spine=(2, 0, 0), neck=(0, 0, 0))  # fmt: skip
-        return [closed, open_]
-    if gesture == "wave":
-        x, y = -0.40 - 0.04 * j[0], 0.45 + 0.04 * j[1]
-        sw = 0.12 + 0.03 * amp
-        hint = (-1, -0.4, 0)
-        k0 = UpperPose(
-            down_arm_l,
-            reach("R", (x - sw, y - 0.04, 0.08), hint),
-            spine=(0, 6, 0),
-            neck=(-4, 6 * j[3], 0),
-            collars=4,
-        )
-        k1 = UpperPose(
-            down_arm_l,
-            reach("R", (x + sw, y, 0.08), hint),
-            spine=(0, 5, 0),
-            neck=(-4, 6 * j[3], 0),
-            collars=4,
-        )
-        return [k0, k1]
-    if gesture == "point":
-        x, y = -0.12 - 0.04 * j[0], 0.02 + 0.04 * j[1]
-        hint = (-1, -1, 0)
-        k0 = UpperPose(
-            down_arm_l, reach("R", (x, y, 0.52), hint), spine=(2, 0, -8 - 3 * j[2]), neck=(0, 0, 6)
-        )
-        k1 = UpperPose(
-            down_arm_l,
-            reach("R", (x, y + 0.07 * amp, 0.50), hint),
-            spine=(2, 0, -6 - 3 * j[2]),
-            neck=(-4, 0, 6),
-        )
-        return [k0, k1]
-    if gesture == "no":
-        # Forearms crossed in an X in front of the chest (left in front), head shaking.
-        y = -0.12 + 0.03 * j[0]
-        l_arm = reach("L", (-0.17, y, 0.30), (1, -0.6, 0))
-        r_arm = reach("R", (0.17, y + 0.04, 0.22), (-1, -0.6, 0))
-        k0 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, 22 + 5 * j[2]))
-        k1 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, -22 - 5 * j[2]))
-        return [k0, k1]
-    if gesture == "fly":
-        y = 0.02 + 0.04 * j[0]
-        f = 0.10 * amp
-        hi = UpperPose(reach("L", (0.69, y + f, 0.03 * j[1]), (0, 1, 0), -12), reach("R", (-0.69, y + f, 0.03 * j[1]), (0, 1, 0), -12),
-                       spine=(-3, 0, 0), neck=(-6, 0, 0), collars=8)  # fmt: skip
-        lo = UpperPose(reach("L", (0.68, y - f, 0.03 * j[1]), (0, 1, 0), 12), reach("R", (-0.68, y - f, 0.03 * j[1]), (0, 1, 0), 12),
-                       spine=(2, 0, 0), neck=(0, 0, 0), collars=0)  # fmt: skip
-        return [hi, lo]
-    if gesture == "left":
-        y, z = 0.0 + 0.03 * j[0], 0.08 + 0.04 * j[1]
-        k0 = UpperPose(
-            reach("L", (0.70, y, z), (0, -1, 0)), down_arm_r, spine=(0, -4, 8 + 3 * j[2]), neck=(0, 0, 32)
-        )
-        k1 = UpperPose(
-            reach("L", (0.69, y + 0.05 * amp, z), (0, -1, 0)),
-            down_arm_r,
-            spine=(0, -4, 6 + 3 * j[2]),
-            neck=(-4, 0, 30),
-        )
-        return [k0, k1]
-    if gesture == "right":
-        return [mirror_pose(k) for k in gesture_keys("left", jitter * np.array([1, 1, 1, 1, 1, 1]), amp)]
-    if gesture == "jump":
-        # Fists pumping at the sides: elbows bent, forearms forward, up on one beat, down on the next.
-        hint = (1, -0.3, -0.3)
-        lo = UpperPose(reach("L", (0.24 + 0.02 * j[0], -0.36, 0.22), hint), reach("R", (-0.24 - 0.02 * j[0], -0.36, 0.22), (-1, -0.3, -0.3)),
-                       spine=(4, 0, 0), neck=(6, 0, 0), collars=-2)  # fmt: skip
-        hi = UpperPose(reach("L", (0.25, -0.22 + 0.04 * amp, 0.24), hint), reach("R", (-0.25, -0.22 + 0.04 * amp, 0.24), (-1, -0.3, -0.3)),
-                       spine=(-2, 0, 0), neck=(-4, 0, 0), collars=8)  # fmt: skip
-        return [lo, hi]
-    if gesture == "turn":
-        # Arms held low and a little out while the body spins.
-        y = -0.42 + 0.03 * j[0]
-        k0 = UpperPose(reach("L", (0.33, y, 0.12), (1, 0, -0.3)), reach("R", (-0.33, y, 0.12), (-1, 0, -0.3)),
-                       spine=(2, 0, 0), neck=(4, 0, 0))  # fmt: skip
-        k1 = UpperPose(reach("L", (0.35, y + 0.04 * amp, 0.10), (1, 0, -0.3)), reach("R", (-0.35, y + 0.04 * amp, 0.10), (-1, 0, -0.3)),
-                       spine=(0, 0, 0), neck=(0, 0, 0), collars=4)  # fmt: skip
-        return [k0, k1]
-    if gesture == "drop":
-        # Hands on the knees of the squatting legs (the legs code lowers the pelvis).
-        y = -0.40 + 0.02 * j[0]
-        k0 = UpperPose(reach("L", (0.17, y, 0.30), (1, 0, -0.4)), reach("R", (-0.17, y, 0.30), (-1, 0, -0.4)),
-                       spine=(6, 0, 0), neck=(-8, 0, 0))  # fmt: skip
-        k1 = UpperPose(reach("L", (0.18, y + 0.03 * amp, 0.28), (1, 0, -0.4)), reach("R", (-0.18, y + 0.03 * amp, 0.28), (-1, 0, -0.4)),
-                       spine=(3, 0, 0), neck=(-10, 0, 0))  # fmt: skip
-        return [k0, k1]
-    if gesture == "step":
-        # Arms swinging opposite to the high-knee steps (the right arm forward with the left knee).
-        fwd = Arm((0.10, -0.85, 0.55 * max(amp, 0.7)), 75.0 + 8 * j[1], (0, 1, 0.3))
-        back = Arm((0.10, -0.95, -0.35), 30.0, (0, 0, 1))
-        k0 = UpperPose(back, _mirror_arm(fwd), spine=(3, 0, 6), neck=(4, 0, 0))
-        return [k0, mirror_pose(k0)]
-    if gesture == "shake":
-        # Elbows bent low at the sides; the shimmy itself is added by the dance (fast chest twist).
-        y = -0.40 + 0.03 * j[0]
-        k0 = UpperPose(reach("L", (0.30, y, 0.20), (1, -0.5, -0.2)), reach("R", (-0.30, y, 0.20), (-1, -0.5, -0.2)),
-                       spine=(4, 0, 0), neck=(4, 0, 0), collars=6)  # fmt: skip
-        k1 = UpperPose(reach("L", (0.31, y + 0.02, 0.18), (1, -0.5, -0.2)), reach("R", (-0.31, y + 0.02, 0.18), (-1, -0.5, -0.2)),
-                       spine=(2, 0, 0), neck=(0, 0, 0), collars=10)  # fmt: skip
-        return [k0, k1]
-    if gesture == "stop":
-        # Both hands pushed forward at shoulder height, palms out (wrists bent back), a small push
-        # on every beat; the legs freeze (see choreograph).
-        x, y = 0.17 + 0.02 * j[0], 0.0 + 0.03 * j[1]
-        k0 = UpperPose(reach("L", (x, y, 0.47), (1, -1, 0), -55), reach("R", (-x, y, 0.47), (-1, -1, 0), -55),
-                       spine=(2, 0, 0), neck=(0, 0, 0))  # fmt: skip
-        k1 = UpperPose(reach("L", (x, y, 0.43), (1, -1, 0), -50), reach("R", (-x, y, 0.43), (-1, -1, 0), -50),
-                       spine=(0, 0, 0), neck=(-3, 0, 0))  # fmt: skip
-        return [k0, k1]
-    if gesture == "heart":
-        # Both hands on the heart (the left chest), pulsing toward it on the beat.
-        y = -0.17 + 0.02 * j[0]
-        k0 = UpperPose(reach("L", (0.13, y, 0.10), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.11), (-1, -1, 0)),
-                       spine=(2, 0, 4), neck=(6, 4, 0))  # fmt: skip
-        k1 = UpperPose(reach("L", (0.13, y, 0.13), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.14), (-1, -1, 0)),
-                       spine=(-2, 0, 4), neck=(2, 4, 0))  # fmt: skip
-        return [k0, k1]
-    if gesture == "back":
-        # Arms low and a little back; the legs step back and the torso leans back (choreograph).
-        a = Arm((0.18 + 0.03 * j[0], -0.95, -0.30), 20.0, (0, 0, 1))
-        k0 = UpperPose(a, _mirror_arm(a), spine=(-BACK_LEAN_DEG, 0, 0), neck=(8, 0, 0))
-        a1 = Arm((0.20, -0.95, -0.22 - 0.06 * amp), 25.0, (0, 0, 1))
-        k1 = UpperPose(a1, _mirror_arm(a1), spine=(-BACK_LEAN_DEG + 4, 0, 0), neck=(6, 0, 0))
-        return [k0, k1]
-    raise ValueError(f"unknown gesture {gesture!r}")
+    keys = _GESTURE_KEYS.get(gesture)
+    if keys is None:
+        raise ValueError(f"unknown gesture {gesture!r}")
+    return keys(j, amp, down_arm_l, down_arm_r)
+
+
+# One function per keyword gesture: its key poses from the jitter ``j`` (6,), the rhythm's
+# amplitude ``amp``, and the relaxed arms hanging down (for the one-handed gestures).
+def _keys_up(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    sx, sz = 0.30 + 0.05 * j[0], 0.05 + 0.04 * j[1]
+    hi = UpperPose(reach("L", (sx, 0.50, sz), (1, 0, 0)), reach("R", (-sx, 0.50, sz), (-1, 0, 0)),
+                   spine=(-5, 0, 0), neck=(-14 + 4 * j[3], 0, 0), collars=16)  # fmt: skip
+    lo_y = 0.50 - 0.10 * amp
+    lo = UpperPose(reach("L", (sx - 0.02, lo_y, sz + 0.03), (1, 0, 0)), reach("R", (-sx + 0.02, lo_y, sz + 0.03), (-1, 0, 0)),
+                   spine=(-3, 0, 0), neck=(-10 + 4 * j[3], 0, 0), collars=12)  # fmt: skip
+    return [hi, lo]
+
+
+def _keys_down(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    pitch = 40 + 5 * j[0]
+    # Hands reaching down toward the knees while the chest is pitched forward by ``pitch``:
+    # the world's down direction in the chest frame, tipped a little forward.
+    c, s = math.cos(math.radians(pitch)), math.sin(math.radians(pitch))
+    dn = np.array([0.0, -c, s]) * 0.5 + np.array([0.0, 0.05, 0.12])
+    l_arm = reach("L", (0.12 + 0.03 * j[1], dn[1], dn[2]), (1, 0, -0.5))
+    k0 = UpperPose(l_arm, _mirror_arm(l_arm), spine=(pitch + 5 * amp, 0, 0), neck=(-pitch * 0.5, 0, 0))
+    l_arm1 = reach("L", (0.12 + 0.03 * j[1], dn[1] + 0.06 * amp, dn[2]), (1, 0, -0.5))
+    k1 = UpperPose(l_arm1, _mirror_arm(l_arm1), spine=(pitch - 4 * amp, 0, 0), neck=(-pitch * 0.55, 0, 0))
+    return [k0, k1]
+
+
+def _keys_clap(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    y, z = -0.12 + 0.04 * j[0], 0.36 + 0.03 * j[1]
+    hint = (1, -1, 0)
+    closed = UpperPose(reach("L", (0.025, y, z), hint), reach("R", (-0.025, y, z), (-1, -1, 0)),
+                       spine=(6, 0, 0), neck=(6, 0, 0))  # fmt: skip
+    w = 0.15 + 0.03 * amp
+    open_ = UpperPose(reach("L", (w, y + 0.03, z - 0.04), hint), reach("R", (-w, y + 0.03, z - 0.04), (-1, -1, 0)),
+                      spine=(2, 0, 0), neck=(0, 0, 0))  # fmt: skip
+    return [closed, open_]
+
+
+def _keys_wave(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    x, y = -0.40 - 0.04 * j[0], 0.45 + 0.04 * j[1]
+    sw = 0.12 + 0.03 * amp
+    hint = (-1, -0.4, 0)
+    k0 = UpperPose(
+        down_arm_l,
+        reach("R", (x - sw, y - 0.04, 0.08), hint),
+        spine=(0, 6, 0),
+        neck=(-4, 6 * j[3], 0),
+        collars=4,
+    )
+    k1 = UpperPose(
+        down_arm_l,
+        reach("R", (x + sw, y, 0.08), hint),
+        spine=(0, 5, 0),
+        neck=(-4, 6 * j[3], 0),
+        collars=4,
+    )
+    return [k0, k1]
+
+
+def _keys_point(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    x, y = -0.12 - 0.04 * j[0], 0.02 + 0.04 * j[1]
+    hint = (-1, -1, 0)
+    k0 = UpperPose(down_arm_l, reach("R", (x, y, 0.52), hint), spine=(2, 0, -8 - 3 * j[2]), neck=(0, 0, 6))
+    k1 = UpperPose(
+        down_arm_l,
+        reach("R", (x, y + 0.07 * amp, 0.50), hint),
+        spine=(2, 0, -6 - 3 * j[2]),
+        neck=(-4, 0, 6),
+    )
+    return [k0, k1]
+
+
+def _keys_no(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Forearms crossed in an X in front of the chest (left in front), head shaking.
+    y = -0.12 + 0.03 * j[0]
+    l_arm = reach("L", (-0.17, y, 0.30), (1, -0.6, 0))
+    r_arm = reach("R", (0.17, y + 0.04, 0.22), (-1, -0.6, 0))
+    k0 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, 22 + 5 * j[2]))
+    k1 = UpperPose(l_arm, r_arm, spine=(4, 0, 0), neck=(2, 0, -22 - 5 * j[2]))
+    return [k0, k1]
+
+
+def _keys_fly(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    y = 0.02 + 0.04 * j[0]
+    f = 0.10 * amp
+    hi = UpperPose(reach("L", (0.69, y + f, 0.03 * j[1]), (0, 1, 0), -12), reach("R", (-0.69, y + f, 0.03 * j[1]), (0, 1, 0), -12),
+                   spine=(-3, 0, 0), neck=(-6, 0, 0), collars=8)  # fmt: skip
+    lo = UpperPose(reach("L", (0.68, y - f, 0.03 * j[1]), (0, 1, 0), 12), reach("R", (-0.68, y - f, 0.03 * j[1]), (0, 1, 0), 12),
+                   spine=(2, 0, 0), neck=(0, 0, 0), collars=0)  # fmt: skip
+    return [hi, lo]
+
+
+def _keys_left(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    y, z = 0.0 + 0.03 * j[0], 0.08 + 0.04 * j[1]
+    k0 = UpperPose(
+        reach("L", (0.70, y, z), (0, -1, 0)), down_arm_r, spine=(0, -4, 8 + 3 * j[2]), neck=(0, 0, 32)
+    )
+    k1 = UpperPose(
+        reach("L", (0.69, y + 0.05 * amp, z), (0, -1, 0)),
+        down_arm_r,
+        spine=(0, -4, 6 + 3 * j[2]),
+        neck=(-4, 0, 30),
+    )
+    return [k0, k1]
+
+
+def _keys_right(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    return [mirror_pose(k) for k in gesture_keys("left", j * np.array([1, 1, 1, 1, 1, 1]), amp)]
+
+
+def _keys_jump(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Fists pumping at the sides: elbows bent, forearms forward, up on one beat, down on the next.
+    hint = (1, -0.3, -0.3)
+    lo = UpperPose(reach("L", (0.24 + 0.02 * j[0], -0.36, 0.22), hint), reach("R", (-0.24 - 0.02 * j[0], -0.36, 0.22), (-1, -0.3, -0.3)),
+                   spine=(4, 0, 0), neck=(6, 0, 0), collars=-2)  # fmt: skip
+    hi = UpperPose(reach("L", (0.25, -0.22 + 0.04 * amp, 0.24), hint), reach("R", (-0.25, -0.22 + 0.04 * amp, 0.24), (-1, -0.3, -0.3)),
+                   spine=(-2, 0, 0), neck=(-4, 0, 0), collars=8)  # fmt: skip
+    return [lo, hi]
+
+
+def _keys_turn(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Arms held low and a little out while the body spins.
+    y = -0.42 + 0.03 * j[0]
+    k0 = UpperPose(reach("L", (0.33, y, 0.12), (1, 0, -0.3)), reach("R", (-0.33, y, 0.12), (-1, 0, -0.3)),
+                   spine=(2, 0, 0), neck=(4, 0, 0))  # fmt: skip
+    k1 = UpperPose(reach("L", (0.35, y + 0.04 * amp, 0.10), (1, 0, -0.3)), reach("R", (-0.35, y + 0.04 * amp, 0.10), (-1, 0, -0.3)),
+                   spine=(0, 0, 0), neck=(0, 0, 0), collars=4)  # fmt: skip
+    return [k0, k1]
+
+
+def _keys_drop(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Hands on the knees of the squatting legs (the legs code lowers the pelvis).
+    y = -0.40 + 0.02 * j[0]
+    k0 = UpperPose(reach("L", (0.17, y, 0.30), (1, 0, -0.4)), reach("R", (-0.17, y, 0.30), (-1, 0, -0.4)),
+                   spine=(6, 0, 0), neck=(-8, 0, 0))  # fmt: skip
+    k1 = UpperPose(reach("L", (0.18, y + 0.03 * amp, 0.28), (1, 0, -0.4)), reach("R", (-0.18, y + 0.03 * amp, 0.28), (-1, 0, -0.4)),
+                   spine=(3, 0, 0), neck=(-10, 0, 0))  # fmt: skip
+    return [k0, k1]
+
+
+def _keys_step(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Arms swinging opposite to the high-knee steps (the right arm forward with the left knee).
+    fwd = Arm((0.10, -0.85, 0.55 * max(amp, 0.7)), 75.0 + 8 * j[1], (0, 1, 0.3))
+    back = Arm((0.10, -0.95, -0.35), 30.0, (0, 0, 1))
+    k0 = UpperPose(back, _mirror_arm(fwd), spine=(3, 0, 6), neck=(4, 0, 0))
+    return [k0, mirror_pose(k0)]
+
+
+def _keys_shake(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Elbows bent low at the sides; the shimmy itself is added by the dance (fast chest twist).
+    y = -0.40 + 0.03 * j[0]
+    k0 = UpperPose(reach("L", (0.30, y, 0.20), (1, -0.5, -0.2)), reach("R", (-0.30, y, 0.20), (-1, -0.5, -0.2)),
+                   spine=(4, 0, 0), neck=(4, 0, 0), collars=6)  # fmt: skip
+    k1 = UpperPose(reach("L", (0.31, y + 0.02, 0.18), (1, -0.5, -0.2)), reach("R", (-0.31, y + 0.02, 0.18), (-1, -0.5, -0.2)),
+                   spine=(2, 0, 0), neck=(0, 0, 0), collars=10)  # fmt: skip
+    return [k0, k1]
+
+
+def _keys_stop(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Both hands pushed forward at shoulder height, palms out (wrists bent back), a small push
+    # on every beat; the legs freeze (see choreograph).
+    x, y = 0.17 + 0.02 * j[0], 0.0 + 0.03 * j[1]
+    k0 = UpperPose(reach("L", (x, y, 0.47), (1, -1, 0), -55), reach("R", (-x, y, 0.47), (-1, -1, 0), -55),
+                   spine=(2, 0, 0), neck=(0, 0, 0))  # fmt: skip
+    k1 = UpperPose(reach("L", (x, y, 0.43), (1, -1, 0), -50), reach("R", (-x, y, 0.43), (-1, -1, 0), -50),
+                   spine=(0, 0, 0), neck=(-3, 0, 0))  # fmt: skip
+    return [k0, k1]
+
+
+def _keys_heart(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Both hands on the heart (the left chest), pulsing toward it on the beat.
+    y = -0.17 + 0.02 * j[0]
+    k0 = UpperPose(reach("L", (0.13, y, 0.10), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.11), (-1, -1, 0)),
+                   spine=(2, 0, 4), neck=(6, 4, 0))  # fmt: skip
+    k1 = UpperPose(reach("L", (0.13, y, 0.13), (1, -1, 0)), reach("R", (0.03, y + 0.02, 0.14), (-1, -1, 0)),
+                   spine=(-2, 0, 4), neck=(2, 4, 0))  # fmt: skip
+    return [k0, k1]
+
+
+def _keys_back(j: np.ndarray, amp: float, down_arm_l: Arm, down_arm_r: Arm) -> list[UpperPose]:
+    # Arms low and a little back; the legs step back and the torso leans back (choreograph).
+    a = Arm((0.18 + 0.03 * j[0], -0.95, -0.30), 20.0, (0, 0, 1))
+    k0 = UpperPose(a, _mirror_arm(a), spine=(-BACK_LEAN_DEG, 0, 0), neck=(8, 0, 0))
+    a1 = Arm((0.20, -0.95, -0.22 - 0.06 * amp), 25.0, (0, 0, 1))
+    k1 = UpperPose(a1, _mirror_arm(a1), spine=(-BACK_LEAN_DEG + 4, 0, 0), neck=(6, 0, 0))
+    return [k0, k1]
+
+
+_GESTURE_KEYS = {
+    "up": _keys_up,
+    "down": _keys_down,
+    "clap": _keys_clap,
+    "wave": _keys_wave,
+    "point": _keys_point,
+    "no": _keys_no,
+    "fly": _keys_fly,
+    "left": _keys_left,
+    "right": _keys_right,
+    "jump": _keys_jump,
+    "turn": _keys_turn,
+    "drop": _keys_drop,
+    "step": _keys_step,
+    "shake": _keys_shake,
+    "stop": _keys_stop,
+    "heart": _keys_heart,
+    "back": _keys_back,
+}
 
 
 # ----------------------------------------------------------------------------------------------
