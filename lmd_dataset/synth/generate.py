@@ -165,7 +165,7 @@ def generate_song(
     song = synthesize(
         seed, duration_s, keyword_rate, tempo, recording=recording, max_seconds=max_seconds, library=library
     )
-    plan, lines, res, motion = song.plan, song.lines, song.dance, song.motion
+    plan, lines, motion = song.plan, song.lines, song.motion
     distance, tilt = song.camera
     smpl_path = out / "output-smpl-3d" / "smplfull.json" if test_layout else out / "smplfull.json"
     smpl_path.parent.mkdir(parents=True, exist_ok=True)
@@ -190,7 +190,31 @@ def generate_song(
         )
 
     gestures = [ln.gesture for ln in lines]
-    truth = {
+    truth = _ground_truth(song, seed, duration_s, vocals, recording, recording_info, library)
+    _dump_json(out / "synth.json", truth, indent=1)
+    return {
+        "song": out.name,
+        "seed": int(seed),
+        "duration": plan.duration,
+        "requested_seconds": _r(plan.duration) if is_rec else float(duration_s),
+        "motion_seconds": motion.duration,
+        "tempo": plan.tempo,
+        "source": plan.source,
+        "lines": len(lines),
+        "keyword_lines": sum(g is not None for g in gestures),
+        **_gesture_check(song),
+    }
+
+
+def _ground_truth(
+    song, seed: int, duration_s: float, vocals: bool, recording, recording_info, library
+) -> dict:
+    """``synth.json``: the song's plan (beats, downbeats, sections, music), its lyric lines and
+    gestures, the dancer and the camera."""
+    plan, lines, res, motion = song.plan, song.lines, song.dance, song.motion
+    distance, tilt = song.camera
+    is_rec = plan.source == "recording"
+    return {
         "synthetic": True,
         "generator": REAL_GENERATOR_VERSION if library is not None else GENERATOR_VERSION,
         "seed": int(seed),
@@ -236,19 +260,6 @@ def generate_song(
         },  # fmt: skip
         "camera": {"distance": _r(distance, 4), "tilt_deg": _r(tilt, 4)},
         "moves": [None if m is None else list(m) for m in res.bar_moves],
-    }
-    _dump_json(out / "synth.json", truth, indent=1)
-    return {
-        "song": out.name,
-        "seed": int(seed),
-        "duration": plan.duration,
-        "requested_seconds": _r(plan.duration) if is_rec else float(duration_s),
-        "motion_seconds": motion.duration,
-        "tempo": plan.tempo,
-        "source": plan.source,
-        "lines": len(lines),
-        "keyword_lines": sum(g is not None for g in gestures),
-        **_gesture_check(song),
     }
 
 
@@ -545,6 +556,85 @@ Regenerate: the same command and seed give byte-identical files.
 """
 
 
+def _readme_args(seed, tiny, hours, min_seconds, max_seconds, vocals, music_dir, real, keyword_rate) -> dict:
+    """The command line the README shows for this set (placeholders for paths, so the README
+    does not depend on where it was made)."""
+    args = {"out": "DIR", "seed": seed}  # not the real path: the README must not depend on it
+    if tiny:
+        args["tiny"] = True
+    else:
+        args.update(hours=hours, min_seconds=min_seconds, max_seconds=max_seconds)
+    if vocals:
+        args["vocals"] = True
+    if music_dir is not None:
+        args["music"] = "MUSIC_DIR"
+    if real is not None:
+        args["aistpp"] = "AISTPP_DIR"
+        if keyword_rate != 0.6:
+            args["keyword_rate"] = keyword_rate
+    return args
+
+
+def _run_jobs(jobs: list, root: Path, workers: int, progress: bool) -> list[dict]:
+    """Every song job, in ``workers`` processes (librosa's kernels compiled once before the
+    fork: two workers compiling at once corrupted numba's cache), with a progress bar."""
+    from tqdm.auto import tqdm
+
+    results: list[dict] = []
+    bar = tqdm(total=len(jobs), desc="LMD-Synth songs", unit="song", disable=not progress)
+    if workers == 1:
+        for job in jobs:
+            results.append(_run_job(job, str(root)))
+            bar.update(1)
+    else:
+        _warm_up_before_fork(jobs)
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_job, job, str(root)) for job in jobs]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                bar.update(1)
+    bar.close()
+    return results
+
+
+def _manifest(seed: int, test_fraction: float, real, results: list[dict], info: dict, skipped: list) -> dict:
+    """``manifest.json``: generator, seed, the dancers (and their credit), one entry per song."""
+    return {
+        "synthetic": True,
+        "generator": REAL_GENERATOR_VERSION if real else GENERATOR_VERSION,
+        "seed": int(seed),
+        "test_fraction": test_fraction,
+        "dancers": (
+            {"kind": "aistpp", "excluded_dancers": list(real[1]), "credit": _credit()}
+            if real
+            else {"kind": "procedural"}
+        ),  # fmt: skip
+        "songs": [
+            {
+                k: r[k]
+                for k in (
+                    "song",
+                    "split",
+                    "seed",
+                    "duration",
+                    "requested_seconds",
+                    "tempo",
+                    "source",
+                    "lines",
+                    "keyword_lines",
+                )
+            }
+            | (
+                {"recording": Path(r["recording"]).name, **(info.get(Path(r["recording"]).name) or {})}
+                if r.get("recording")
+                else {}
+            )
+            for r in results
+        ],
+        "skipped": skipped,
+    }
+
+
 def generate_dataset(
     out: str | os.PathLike,
     hours: float = 1.0,
@@ -576,7 +666,6 @@ def generate_dataset(
     Raises FileExistsError when ``out`` already holds a data set and ``overwrite`` is False;
     FileNotFoundError / ValueError for a missing ``music_dir`` or one without recordings.
     """
-    from tqdm.auto import tqdm
 
     root = Path(out)
     info: dict[str, dict] = {}
@@ -613,20 +702,7 @@ def generate_dataset(
             if (root / sub).exists():
                 shutil.rmtree(root / sub)
     t_start = time.perf_counter()
-    results: list[dict] = []
-    bar = tqdm(total=len(jobs), desc="LMD-Synth songs", unit="song", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            results.append(_run_job(job, str(root)))
-            bar.update(1)
-    else:
-        _warm_up_before_fork(jobs)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_job, job, str(root)) for job in jobs]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                bar.update(1)
-    bar.close()
+    results = _run_jobs(jobs, root, workers, progress)
     wall = time.perf_counter() - t_start
     results.sort(key=lambda r: r["index"])
     skipped = [
@@ -638,19 +714,7 @@ def generate_dataset(
     for r in results:
         if r.get("recording"):
             r.update(info.get(Path(r["recording"]).name) or {})
-    args = {"out": "DIR", "seed": seed}  # not the real path: the README must not depend on it
-    if tiny:
-        args["tiny"] = True
-    else:
-        args.update(hours=hours, min_seconds=min_seconds, max_seconds=max_seconds)
-    if vocals:
-        args["vocals"] = True
-    if music_dir is not None:
-        args["music"] = "MUSIC_DIR"
-    if real is not None:
-        args["aistpp"] = "AISTPP_DIR"
-        if keyword_rate != 0.6:
-            args["keyword_rate"] = keyword_rate
+    args = _readme_args(seed, tiny, hours, min_seconds, max_seconds, vocals, music_dir, real, keyword_rate)
     readme = _readme(root, seed, results, args, real)
     quality = None
     if real is not None and results:
@@ -661,40 +725,7 @@ def generate_dataset(
         readme += "\n" + card_section(quality)
     with atomic_path(root / "README.md") as tmp:
         tmp.write_text(readme, encoding="utf-8")
-    manifest = {
-        "synthetic": True,
-        "generator": REAL_GENERATOR_VERSION if real else GENERATOR_VERSION,
-        "seed": int(seed),
-        "test_fraction": test_fraction,
-        "dancers": (
-            {"kind": "aistpp", "excluded_dancers": list(real[1]), "credit": _credit()}
-            if real
-            else {"kind": "procedural"}
-        ),  # fmt: skip
-        "songs": [
-            {
-                k: r[k]
-                for k in (
-                    "song",
-                    "split",
-                    "seed",
-                    "duration",
-                    "requested_seconds",
-                    "tempo",
-                    "source",
-                    "lines",
-                    "keyword_lines",
-                )
-            }
-            | (
-                {"recording": Path(r["recording"]).name, **(info.get(Path(r["recording"]).name) or {})}
-                if r.get("recording")
-                else {}
-            )
-            for r in results
-        ],
-        "skipped": skipped,
-    }
+    manifest = _manifest(seed, test_fraction, real, results, info, skipped)
     if quality is not None:
         manifest["quality"] = quality
     _dump_json(root / "manifest.json", manifest, indent=1)
