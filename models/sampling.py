@@ -344,7 +344,9 @@ def predict_x0(
     return predict_x0_guided(denoiser, x_t, t, guided)
 
 
-def _step_kwargs(scheduler, generator, eta: float) -> dict:
+def step_kwargs(scheduler, generator, eta: float) -> dict:
+    """The keywords ``scheduler.step`` takes of ``generator`` and ``eta`` (DDIM and DDPM take a
+    generator, DDIM an eta; the others neither)."""
     params = inspect.signature(scheduler.step).parameters
     kw: dict = {}
     if "generator" in params:
@@ -426,25 +428,66 @@ def sample(
     elif tuple(latents.shape) != tuple(shape):
         raise ValueError(f"latents must have shape {tuple(shape)}, got {tuple(latents.shape)}")
     x = latents.to(device=device, dtype=torch.float32) * scheduler.init_noise_sigma
-    step_kw = _step_kwargs(scheduler, generator, eta)
+    step_kw = step_kwargs(scheduler, generator, eta)
 
     # The conditions do not change between steps: expand and encode them once.
     guided = prepare_guidance(
         denoiser, cond, guidance_scale, lyrics_guidance_scale, batch_size=b, num_frames=n
     )
+
+    def checked_hook(i, t, x0):
+        x0 = step_hook(i, t, x0)
+        if x0 is None or tuple(x0.shape) != tuple(shape):
+            raise ValueError(f"step_hook must return an x0 tensor of shape {tuple(shape)}")
+        return x0.float()
+
+    def after_step(i, t, x, x0):
+        new = callback(i, t, x, x0)
+        return x if new is None else new.float()
+
     timesteps = scheduler.timesteps
-    iterator = progress_bar(timesteps) if progress_bar is not None else timesteps
-    for i, t in enumerate(iterator):
-        model_in = scheduler.scale_model_input(x, t).to(model_dtype)
-        x0 = predict_x0_guided(denoiser, model_in, t, guided)
+    x, _ = denoising_loop(
+        scheduler,
+        x,
+        lambda model_in, t: predict_x0_guided(denoiser, model_in.to(model_dtype), t, guided),
+        step_kw,
+        timesteps=progress_bar(timesteps) if progress_bar is not None else timesteps,
+        step_hook=checked_hook if step_hook is not None else None,
+        after_step=after_step if callback is not None else None,
+    )
+    return x
+
+
+def denoising_loop(
+    scheduler,
+    latents: torch.Tensor,
+    predict: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    step_kw: dict,
+    *,
+    timesteps: Iterable | None = None,
+    step_hook: Callable[[int, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    after_step: Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    skip: Callable[[], bool] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The one denoising loop of the project (:func:`sample` and ``LMDPipeline``): per time step
+    ``t`` (of ``timesteps``, default ``scheduler.timesteps``, already set)::
+
+        x0 = predict(scheduler.scale_model_input(x, t), t)   # the x0 prediction (guided, windowed, ...)
+        x0 = step_hook(i, t, x0)                              # optional (inpainting, agreement)
+        x  = scheduler_step(scheduler, x0, t, x, **step_kw)   # float32
+        x  = after_step(i, t, x, x0)                          # optional (callbacks)
+
+    A step for which ``skip()`` is true is passed over (a pipeline's ``interrupt``). Returns the
+    last latent and the last x0 prediction (None when no step ran)."""
+    x, last_x0 = latents, None
+    for i, t in enumerate(scheduler.timesteps if timesteps is None else timesteps):
+        if skip is not None and skip():
+            continue
+        x0 = predict(scheduler.scale_model_input(x, t), t)
         if step_hook is not None:
             x0 = step_hook(i, t, x0)
-            if x0 is None or tuple(x0.shape) != tuple(shape):
-                raise ValueError(f"step_hook must return an x0 tensor of shape {tuple(shape)}")
-            x0 = x0.float()
         x = scheduler_step(scheduler, x0, t, x, **step_kw).float()
-        if callback is not None:
-            new = callback(i, t, x, x0)
-            if new is not None:
-                x = new.float()
-    return x
+        last_x0 = x0
+        if after_step is not None:
+            x = after_step(i, t, x, x0)
+    return x, last_x0

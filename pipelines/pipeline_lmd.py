@@ -10,7 +10,6 @@ evaluated in chunks of ``window_batch_size``, so memory is bounded whatever the 
 from __future__ import annotations
 
 import importlib
-import inspect
 import json
 import math
 import numbers
@@ -18,6 +17,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -42,8 +42,14 @@ from justlmd.lmd_dataset.music import (
 )
 from justlmd.lmd_dataset.pops import smooth_pop_features
 from justlmd.lmd_dataset.skeleton import FPS, WINDOW_FRAMES
-from justlmd.models.diffusion import add_noise, scheduler_step
-from justlmd.models.sampling import Conditioning, predict_x0_guided, prepare_guidance
+from justlmd.models.diffusion import add_noise
+from justlmd.models.sampling import (
+    Conditioning,
+    denoising_loop,
+    predict_x0_guided,
+    prepare_guidance,
+    step_kwargs,
+)
 
 from ._inputs import (
     check_lyric_times,
@@ -511,6 +517,22 @@ class LMDPipeline(DiffusionPipeline):
             context_seconds: how much of ``continue_from`` the new piece sees (default 2 s, at
                 most the earlier dance's length).
 
+        Examples:
+            >>> from justlmd.pipelines import LMDPipeline
+            >>> pipe = LMDPipeline.from_pretrained("pipelines/pretrained/lmd-synth-tiny")
+            >>> out = pipe("song.wav", "lyrics.lrc", start=10.0, duration=20.0,
+            ...            generator=torch.Generator().manual_seed(0))
+            >>> out.poses.shape, out.fps        # (1, 600, 72) SMPL axis-angle at 30 fps
+            >>> out.motion(0).save_npz("dance.npz")
+
+        Returns:
+            :class:`~justlmd.pipelines.outputs.LMDPipelineOutput` (``return_dict=True``) with
+            ``poses (N, T, 72)``, ``trans (N, T, 3)`` metres, ``joints (N, T, 24, 3)`` metres,
+            ``features (N, T, 151)``, ``fps``, the lyric ``lines`` sung in the excerpt and its
+            ``start`` (seconds, audio clock); arrays for "smpl" / "np", tensors for "pt", only
+            joints for "joints", only features for "features". With ``return_dict=False`` the
+            same fields as a tuple.
+
         Raises:
             ValueError: naming the argument, before any work, for a number that is not finite
                 or out of range (``guidance_scale=nan``, ``eta < 0``, ...), a ``generator``
@@ -521,12 +543,47 @@ class LMDPipeline(DiffusionPipeline):
             in the excerpt (and what the dance then follows), lyrics none of whose lines is sung
             in the excerpt (how many, and where they are), lyrics with no lines at all.
         """
+        # 1. Check the inputs: every number and option, before any work.
+        chk = self.check_inputs(
+            output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
+            window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
+        )  # fmt: skip
+        # 2. The edit or continuation: what is kept, read and checked before the (slower) audio.
+        known, context, ctx_frames, start, duration = self.prepare_edit(
+            motion, motion_mask, continue_from, context_seconds, chk.start, chk.duration
+        )
+        # 3. The audio span, the frames to generate, the lyric lines (with their warnings).
+        req = self.prepare_excerpt(audio, sampling_rate, lyrics, start, duration)
+        # 4. The kept entries in model space (an edit's known motion, or the continued context).
+        edit, known_raw, keep_t = self._kept_entries(known, context, ctx_frames, motion_mask, req)
+        # 5. The conditions: music features and lyric embeddings per frame.
+        cond = self.encode_conditions(
+            req.y, req.sr, req.lines, req.start, req.num_frames, audio_start=req.audio_start
+        )
+        # 6. The denoising loop (long songs as jointly denoised windows).
+        with intra_op_threads(self.intra_op_threads()):
+            x = self._denoise(
+                cond, req.num_frames, chk.num_dances_per_prompt, chk.num_inference_steps, chk.guidance_scale,
+                chk.lyrics_guidance_scale, chk.generator, chk.eta, chk.window_batch_size, callback_on_step_end,
+                chk.tensor_inputs, edit,
+            )  # fmt: skip
+        # 7. Post-process: kept entries, foot lock, pop guard, decoding.
+        out = self.postprocess(x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames)
+        self.maybe_free_model_hooks()
+        if not return_dict:
+            return out.to_tuple()
+        return out
+
+    def check_inputs(
+        self, output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
+        window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
+    ) -> SimpleNamespace:  # fmt: skip
+        """Step 1 of :meth:`__call__`: every number and option checked (a NaN guidance would
+        otherwise run the whole sampling and return NaN motion); returns them resolved (this
+        model's defaults, a student's unguided forward pass, the callback's tensors)."""
         if output_type not in OUTPUT_TYPES:
             raise ValueError(f"output_type must be one of {OUTPUT_TYPES}, got {output_type!r}")
-        # Every number is checked before any work: a NaN guidance would otherwise run the whole
-        # sampling and return NaN motion.
         settings = self.sampler_settings(num_inference_steps, guidance_scale, lyrics_guidance_scale, eta)
-        num_inference_steps, eta = settings["num_inference_steps"], settings["eta"]
         # A student's guidance is in its weights: its forward pass runs unguided (one row).
         guidance_scale, lyrics_guidance_scale = (
             (1.0, 0.0)
@@ -564,8 +621,18 @@ class LMDPipeline(DiffusionPipeline):
         for name in tensor_inputs:
             if name not in self._callback_tensor_inputs:
                 raise ValueError(f"callback tensor {name!r} not in {self._callback_tensor_inputs}")
+        return SimpleNamespace(
+            num_inference_steps=settings["num_inference_steps"], eta=settings["eta"], guidance_scale=guidance_scale,
+            lyrics_guidance_scale=lyrics_guidance_scale, num_dances_per_prompt=num_dances_per_prompt,
+            window_batch_size=window_batch_size, start=start, duration=duration, generator=generator,
+            tensor_inputs=tensor_inputs,
+        )  # fmt: skip
 
-        # Editing inputs are read and checked before the audio is (a bad file is a quick error).
+    def prepare_edit(self, motion, motion_mask, continue_from, context_seconds, start: float, duration):
+        """Step 2 of :meth:`__call__`: the known motion of an edit, or the last ``context_seconds``
+        of a dance to continue (placed just before ``start``). Returns ``(known Motion or None,
+        context features or None, context frames, start, duration)``, the span widened by the
+        context."""
         known, context, ctx_frames = None, None, 0
         if motion is None and motion_mask is not None:
             raise ValueError("motion_mask= needs motion= (the known motion whose masked part is kept)")
@@ -605,7 +672,12 @@ class LMDPipeline(DiffusionPipeline):
             start = max(0.0, start - ctx_frames / FPS)
             if duration is not None:
                 duration = duration + ctx_frames / FPS
+        return known, context, ctx_frames, start, duration
 
+    def prepare_excerpt(self, audio, sampling_rate, lyrics, start: float, duration) -> SimpleNamespace:
+        """Step 3 of :meth:`__call__`: the decoded span of the audio around the excerpt, the frames
+        to generate and the lyric lines, with a warning for a silent excerpt or lyrics outside it.
+        Returns ``y, sr, name, audio_start, audio_seconds, start, end, num_frames, lines``."""
         y, sr, name, audio_start, audio_seconds = self._audio_around(audio, sampling_rate, start, duration)
         if not (0.0 <= start < audio_seconds):
             raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
@@ -639,49 +711,49 @@ class LMDPipeline(DiffusionPipeline):
             else:
                 what = ": the dance will follow the lyrics only"
             _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
+        return SimpleNamespace(
+            y=y, sr=sr, name=name, audio_start=audio_start, audio_seconds=audio_seconds, start=start, end=end,
+            num_frames=num_frames, lines=lines,
+        )  # fmt: skip
 
+    def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: SimpleNamespace):
+        """Step 4 of :meth:`__call__`: ``(edit, known_raw, keep_t)``: the kept entries as the loop
+        takes them (``(normalised known (1, T, 151), mask (1, T, 151))``), and in raw features;
+        all None when nothing is kept."""
+        num_frames = req.num_frames
         known_np = keep_np = None
         if known is not None:
             if known.num_frames != num_frames:
                 raise ValueError(
                     f"motion has {known.num_frames} frames ({known.num_frames / FPS:.2f} s at {FPS} fps) but the "
-                    f"requested span from start={start:g} s has {num_frames} ({num_frames / FPS:.2f} s): give a "
+                    f"requested span from start={req.start:g} s has {num_frames} ({num_frames / FPS:.2f} s): give a "
                     "motion that covers the span exactly, or leave duration out to use the motion's length"
                 )
             known_np, keep_np = known.features, resolve_mask(motion_mask, num_frames)
         elif context is not None:
             if num_frames <= ctx_frames:
                 raise ValueError(
-                    f"continue_from: nothing left to generate after {start + ctx_frames / FPS:.2f} s of {name} "
-                    f"({audio_seconds:.2f} s long)"
+                    f"continue_from: nothing left to generate after {req.start + ctx_frames / FPS:.2f} s of "
+                    f"{req.name} ({req.audio_seconds:.2f} s long)"
                 )
             known_np = np.zeros((num_frames, MOTION_DIM), np.float32)
             known_np[:ctx_frames] = context
             keep_np = np.zeros((num_frames, MOTION_DIM), bool)
             keep_np[:ctx_frames] = True
-        edit = None
-        if keep_np is not None:
-            ndev = self.normalizer.data_min.device
-            known_raw = torch.as_tensor(known_np, dtype=torch.float32, device=ndev)[None]
-            keep_t = torch.as_tensor(keep_np, device=ndev)[None]
-            edit = (self.normalizer.normalize(known_raw), keep_t)
+        if keep_np is None:
+            return None, None, None
+        ndev = self.normalizer.data_min.device
+        known_raw = torch.as_tensor(known_np, dtype=torch.float32, device=ndev)[None]
+        keep_t = torch.as_tensor(keep_np, device=ndev)[None]
+        return (self.normalizer.normalize(known_raw), keep_t), known_raw, keep_t
 
-        cond = self.encode_conditions(y, sr, lines, start, num_frames, audio_start=audio_start)
-        with intra_op_threads(self.intra_op_threads()):
-            x = self._denoise(
-                cond,
-                num_frames,
-                num_dances_per_prompt,
-                num_inference_steps,
-                guidance_scale,
-                lyrics_guidance_scale,
-                generator,
-                eta,
-                window_batch_size,
-                callback_on_step_end,
-                tensor_inputs,
-                edit,
-            )
+    def postprocess(
+        self, x: torch.Tensor, req: SimpleNamespace, output_type: str, foot_lock: bool, pop_guard: bool, edit,
+        known_raw, keep_t, ctx_frames: int,
+    ) -> LMDPipelineOutput:  # fmt: skip
+        """Step 7 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
+        entries exactly, lock the feet and guard against pops (motion outputs only), drop a
+        continuation's context, and decode to ``output_type``."""
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
         if edit is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).
@@ -698,15 +770,12 @@ class LMDPipeline(DiffusionPipeline):
             # No dancer moves a joint 0.45 m in one frame: such a jump (a lyric line change has
             # made the model's arm jump 0.85 m) is spread over the frames around it.
             feats, _ = smooth_pop_features(feats, keep_t if edit is not None else None)
+        start = req.start
         if ctx_frames:
             feats = feats[:, ctx_frames:]
             start = start + ctx_frames / FPS
-        used = [ln for ln in lines if ln.end > start and ln.start < end]
-        out = self._format(feats, output_type, used, start)
-        self.maybe_free_model_hooks()
-        if not return_dict:
-            return out.to_tuple()
-        return out
+        used = [ln for ln in req.lines if ln.end > start and ln.start < req.end]
+        return self._format(feats, output_type, used, start)
 
     @property
     def distillation(self) -> dict | None:
@@ -796,17 +865,7 @@ class LMDPipeline(DiffusionPipeline):
         """
         device = self._execution_device
         dtype = self.denoiser.dtype
-        window = self.window_frames
-        hop = max(1, window // 2)
-        starts = window_starts(num_frames, window, hop)
-        wlen = min(window, num_frames)
-        ramp = wlen - hop if len(starts) > 1 else 0
-        weights = [
-            _window_weights(wlen, ramp, i == 0, i == len(starts) - 1).to(device) for i in range(len(starts))
-        ]
-        total_w = torch.zeros(num_frames, device=device)
-        for s, w in zip(starts, weights):
-            total_w[s : s + wlen] += w
+        starts, wlen, weights, total_w = self._windows(num_frames, device)
         cond = cond.repeat(n).to(device, dtype)
 
         self.scheduler.set_timesteps(steps, device=device)
@@ -824,12 +883,6 @@ class LMDPipeline(DiffusionPipeline):
                 latents = torch.where(
                     keep, add_noise(self.scheduler, known.expand(n, -1, -1), latents, t0), latents
                 )
-        step_kwargs = {}
-        params = inspect.signature(self.scheduler.step).parameters
-        if "eta" in params:
-            step_kwargs["eta"] = eta
-        if "generator" in params:
-            step_kwargs["generator"] = generator
         timesteps = self.scheduler.timesteps
         chunk = max(1, window_batch_size // n)
         groups = [starts[c : c + chunk] for c in range(0, len(starts), chunk)]
@@ -846,36 +899,62 @@ class LMDPipeline(DiffusionPipeline):
             )
             for group in groups
         ]
-        last_x0 = None
+
+        def predict(model_in, t):
+            """The windows' guided x0 predictions, blended into one full-length x0."""
+            x0 = torch.zeros_like(model_in)
+            for c, (group, gc) in enumerate(zip(groups, guided)):
+                xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
+                pred = predict_x0_guided(self.denoiser, xw, t, gc)
+                for k, s in enumerate(group):
+                    w = weights[c * chunk + k][None, :, None]
+                    x0[:, s : s + wlen] += pred[k * n : (k + 1) * n] * w
+            return x0 / total_w[None, :, None]
+
+        def inpaint(i, t, x0):
+            return torch.where(keep, known, x0 + border_fade(keep, known - x0, BORDER_FRAMES))
+
         with self.progress_bar(total=len(timesteps)) as bar:
-            for i, t in enumerate(timesteps):
+
+            def after_step(i, t, x, x0):
+                if callback is not None:
+                    local = {"latents": x, "x0": x0}
+                    result = callback(self, i, t, {k: local[k] for k in tensor_inputs}) or {}
+                    x = result.get("latents", x)
+                bar.update()
+                return x
+
+            def skip() -> bool:
                 if self.interrupt:
                     bar.update()
-                    continue
-                model_in = self.scheduler.scale_model_input(latents, t)
-                x0 = torch.zeros_like(latents)
-                for c, (group, gc) in enumerate(zip(groups, guided)):
-                    xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
-                    pred = predict_x0_guided(self.denoiser, xw, t, gc)
-                    for k, s in enumerate(group):
-                        w = weights[c * chunk + k][None, :, None]
-                        x0[:, s : s + wlen] += pred[k * n : (k + 1) * n] * w
-                x0 = x0 / total_w[None, :, None]
-                if edit is not None:
-                    x0 = torch.where(keep, known, x0 + border_fade(keep, known - x0, BORDER_FRAMES))
-                latents = scheduler_step(self.scheduler, x0, t, latents, **step_kwargs).float()
-                last_x0 = x0
-                if callback is not None:
-                    local = {"latents": latents, "x0": x0}
-                    result = callback(self, i, t, {k: local[k] for k in tensor_inputs}) or {}
-                    latents = result.get("latents", latents)
-                bar.update()
+                return self.interrupt
+
+            latents, last_x0 = denoising_loop(
+                self.scheduler, latents, predict, step_kwargs(self.scheduler, generator, eta),
+                step_hook=inpaint if edit is not None else None, after_step=after_step, skip=skip,
+            )  # fmt: skip
         if self.interrupt and last_x0 is not None:
             # Stopped early: the model's last clean-motion estimate, not a half-noisy latent.
             latents = last_x0.float()
         if edit is not None:
             latents = torch.where(keep, known, latents)
         return latents
+
+    def _windows(self, num_frames: int, device) -> tuple[list[int], int, list[torch.Tensor], torch.Tensor]:
+        """The long-form plan: window starts (half overlapping), window length, each window's
+        blending weights (linear ramps at inner edges) and their sum per frame."""
+        window = self.window_frames
+        hop = max(1, window // 2)
+        starts = window_starts(num_frames, window, hop)
+        wlen = min(window, num_frames)
+        ramp = wlen - hop if len(starts) > 1 else 0
+        weights = [
+            _window_weights(wlen, ramp, i == 0, i == len(starts) - 1).to(device) for i in range(len(starts))
+        ]
+        total_w = torch.zeros(num_frames, device=device)
+        for s, w in zip(starts, weights):
+            total_w[s : s + wlen] += w
+        return starts, wlen, weights, total_w
 
     def _format(self, feats: torch.Tensor, output_type: str, lines, start: float) -> LMDPipelineOutput:
         if output_type == "features":

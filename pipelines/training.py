@@ -631,18 +631,7 @@ class Trainer:
             mine = idx_global.reshape(cfg.gradient_accumulation_steps, self.world, per_rank)[:, self.rank]
             gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + self.step * 101 + self.rank)
             torch.manual_seed(cfg.seed * 7_919 + self.step * 31 + self.rank)  # dropout
-            logs: dict[str, float] = {}
-            for micro in mine:
-                with acc.accumulate(self.model):
-                    losses = self._loss(self._tensors(self.train_set, micro), gen, train=True)
-                    acc.backward(losses["total"])
-                    if acc.sync_gradients:
-                        acc.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
-                    self.optimizer.step()
-                    self.lr_scheduler.step()
-                    self.optimizer.zero_grad(set_to_none=True)
-                for k2, v in losses.items():
-                    logs[k2] = logs.get(k2, 0.0) + float(v.detach()) / len(mine)
+            logs = self._optimiser_step(mine, gen)
             self.ema.step(acc.unwrap_model(self.model).parameters())
             self._after_optimiser_step()
             self.step += 1
@@ -678,28 +667,7 @@ class Trainer:
                 for k2, v in row.items():
                     if k2 != "step" and v is not None:
                         writer.add_scalar(k2, v, self.step)
-                if csv_writer is None:
-                    csv_writer = csv.DictWriter(
-                        csv_file,
-                        fieldnames=sorted(
-                            {
-                                *row,
-                                "val_total",
-                                "val_simple",
-                                "val_velocity",
-                                "val_fk",
-                                "val_foot_skate",
-                                "sample_bas",
-                                "sample_pfc",
-                                "sample_gesture_accuracy",
-                            }
-                        ),
-                        extrasaction="ignore",
-                    )
-                    if csv_file.tell() == 0:
-                        csv_writer.writeheader()
-                csv_writer.writerow(row)
-                csv_file.flush()
+                csv_writer = self._csv_row(csv_file, csv_writer, row)
                 bar.set_postfix(loss=f"{logs['total']:.4f}")
             if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
                 self.save_checkpoint()
@@ -716,6 +684,38 @@ class Trainer:
             "stop_reason": stop_reason,
             "last": history[-1] if history else {},
         }
+
+    def _optimiser_step(self, mine, gen: torch.Generator) -> dict[str, float]:
+        """One optimiser step over this rank's micro-batches ``mine`` (gradient accumulation,
+        clipping, the LR schedule); returns the mean of each loss term."""
+        cfg, acc = self.cfg, self.accelerator
+        logs: dict[str, float] = {}
+        for micro in mine:
+            with acc.accumulate(self.model):
+                losses = self._loss(self._tensors(self.train_set, micro), gen, train=True)
+                acc.backward(losses["total"])
+                if acc.sync_gradients:
+                    acc.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                self.lr_scheduler.step()
+                self.optimizer.zero_grad(set_to_none=True)
+            for k2, v in losses.items():
+                logs[k2] = logs.get(k2, 0.0) + float(v.detach()) / len(mine)
+        return logs
+
+    @staticmethod
+    def _csv_row(csv_file, csv_writer, row: dict):
+        """Append ``row`` to ``log.csv`` (the writer is made, and the header written, with the
+        first row: every validation and sample column is there from the start); returns the writer."""
+        if csv_writer is None:
+            fields = {*row, "val_total", "val_simple", "val_velocity", "val_fk", "val_foot_skate", "sample_bas",
+                      "sample_pfc", "sample_gesture_accuracy"}  # fmt: skip
+            csv_writer = csv.DictWriter(csv_file, fieldnames=sorted(fields), extrasaction="ignore")
+            if csv_file.tell() == 0:
+                csv_writer.writeheader()
+        csv_writer.writerow(row)
+        csv_file.flush()
+        return csv_writer
 
     def _after_optimiser_step(self) -> None:
         """Hook after each optimiser + EMA step (the distillation updates its target network)."""

@@ -191,6 +191,30 @@ def _imports_across_packages():
     return found
 
 
+def test_no_function_in_the_package_is_over_100_lines():
+    # Lines of code from the signature to the end, its docstring not counted: a long function is
+    # one that does many things, and documenting the arguments well must not count against it.
+    long = []
+    for layer in LAYERS:
+        for f in sorted((REPO / layer).rglob("*.py")):
+            if "pretrained" in f.parts:
+                continue
+            for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    continue
+                n = node.end_lineno - node.lineno + 1
+                first = node.body[0]
+                if (
+                    isinstance(first, ast.Expr)
+                    and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)
+                ):
+                    n -= first.end_lineno - first.lineno + 1
+                if n > 100:
+                    long.append(f"{f.relative_to(REPO)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, f"functions over 100 lines (split them into named steps): {long}"
+
+
 def test_no_private_name_or_module_is_imported_from_another_package():
     private = [
         (where, str(target), names)
