@@ -1125,10 +1125,32 @@ expect LMD-Synth's moves (steps, sways, and arm gestures for the words {keywords
 It runs on {device}: at most **{cap:g} s** of dance per request (choose the part with *Start*).
 """
 
+NOTE_REAL = """
+**Real dancers, synthetic songs.** This model is small and was trained on **LMD-Synth 3**: songs and lyrics made
+by this project, danced by pieces of **real AIST++ dancers** warped onto their beats (AIST++: Li et al., ICCV 2021,
+CC BY 4.0), with procedural arm gestures for the words {keywords}. It moves more like a person than the
+default model, but keeps the beat and acts out the words less reliably. It runs on {device}: at most **{cap:g} s**
+of dance per request (choose the part with *Start*).
+"""
+
 NOTE_OTHER = """
 **Model:** `{name}` (see its README for its training data). It runs on {device}: at most **{cap:g} s** of dance
 per request (choose the part with *Start*).
 """
+
+
+def _model_note(model: str | os.PathLike | None) -> str:
+    """The page's note on what the model was trained on (from its model card)."""
+    if not _trained_on_lmd_synth(model):
+        return NOTE_OTHER
+    readme = Path(model) / "README.md" if model else None
+    if (
+        readme is not None
+        and readme.is_file()
+        and "AIST++" in readme.read_text(encoding="utf-8", errors="replace")
+    ):
+        return NOTE_REAL
+    return NOTE
 
 
 def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
@@ -1218,7 +1240,7 @@ def build_demo(
         with gr.Column(elem_id="jl-header"):
             gr.Markdown(INTRO)
             gr.Markdown(
-                (NOTE if _trained_on_lmd_synth(model_path) else NOTE_OTHER).format(
+                _model_note(model_path).format(
                     device="a GPU" if on_gpu else "CPU", cap=cap, keywords=keywords, name=model_name
                 ),
                 elem_id="jl-note",
