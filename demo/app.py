@@ -1279,13 +1279,16 @@ def _make_runner(pipe_or_path, device, max_seconds, output_root, video_size, fas
         path = resolve_model_path(pipe_or_path)
         pipe, model_name, model_path = get_pipeline(path, device, warm_up is True), path.name, path
     on_gpu = pipe.device.type == "cuda"
-    # One process-wide thread count, the model's choice (justlmd.pipelines.threads): requests
-    # overlap (DANCE_CONCURRENCY), so per-call changes of torch's setting would race.
-    threads = pipe.intra_op_threads()
-    if threads:
+    # One process-wide thread count: requests overlap (DANCE_CONCURRENCY), one dancing while
+    # another's video is drawn, so each gets its share of the cores, and per-call changes of
+    # torch's setting (the pipeline's "auto") would race between them.
+    if pipe.device.type == "cpu":
         import torch
 
-        torch.set_num_threads(threads)
+        from justlmd.pipelines.threads import cpu_count
+
+        torch.set_num_threads(max(1, cpu_count() // DANCE_CONCURRENCY))
+        pipe.num_threads = None
     cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
     fast_pipe = _fast_pipeline(fast_model, model_path, device, warm_up is True)
     runner = DanceDemo(

@@ -119,8 +119,8 @@ class LMDPipeline(DiffusionPipeline):
     _optional_components = ["text_encoder", "tokenizer"]
     _callback_tensor_inputs = ["latents", "x0"]
     #: torch intra-op threads for the denoising loop: "auto" (:func:`justlmd.pipelines.threads.auto_num_threads`:
-    #: one thread for small models on the CPU, where a second one costs more than it gives on a
-    #: busy machine), a number, or None (torch's own setting). Restored after each call.
+    #: the CPUs other processes leave free when the call starts; a thread waiting for a busy core
+    #: made a 30 s dance 2x slower), a number, or None (torch's own setting). Restored after each call.
     num_threads: int | str | None = "auto"
 
     def __init__(
@@ -150,7 +150,7 @@ class LMDPipeline(DiffusionPipeline):
         """The thread count :attr:`num_threads` asks for on this pipeline's device (None: leave
         torch's setting alone)."""
         if self.num_threads == "auto":
-            return auto_num_threads(self.denoiser.num_parameters(), self.device)
+            return auto_num_threads(self.device)
         if self.num_threads is None:
             return None
         if (

@@ -1,51 +1,78 @@
 """How many intra-op threads torch should use for a pipeline run, and a scope that sets them.
 
-Measured on 2 CPU cores (``benchmarks/bench_generate.py --threads 1,2 --busy``): the bundled
-denoisers (2.2 M parameters) run small ops (50-token windows, d = 128) where a second thread saves
-little on a quiet machine and costs a lot on a busy one (each op waits for a descheduled sibling
-thread). So small models run on one thread, larger ones on the cores there are (at most 8).
-``LMDPipeline`` applies :func:`auto_num_threads` inside each call and restores torch's setting
-afterwards; ``pipe.num_threads = N`` overrides it (0 or None: leave torch's setting alone).
+Measured on 2 CPU cores, 30 s of dance (``benchmarks/bench_generate.py --threads 1,2 [--busy]``,
+``benchmarks/results/generate_threads_{quiet,busy}.json``): the bundled teacher took 6.13 s on one
+thread and 4.28 s on two on a quiet machine, but 7.01 s and 14.38 s beside one CPU-bound process:
+its small ops (50-token windows, d = 128) wait for a descheduled sibling thread. So the pipeline
+looks at the machine when a call starts (:func:`busy_cpus`, 50 ms of ``/proc/stat``) and gives
+torch the cores nobody else is using (at most :data:`MAX_THREADS`, at least 1). ``LMDPipeline``
+applies :func:`auto_num_threads` inside each call and restores torch's setting afterwards;
+``pipe.num_threads = N`` fixes it (None: leave torch's setting alone).
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import torch
 
-__all__ = ["SMALL_MODEL_PARAMETERS", "auto_num_threads", "intra_op_threads"]
+__all__ = ["MAX_THREADS", "auto_num_threads", "busy_cpus", "cpu_count", "intra_op_threads"]
 
-#: Below this many parameters a model runs on one intra-op thread on the CPU.
-SMALL_MODEL_PARAMETERS = 20_000_000
+MAX_THREADS = 8
 
 
-def _cpus() -> int:
+def cpu_count() -> int:
+    """CPUs this process may use (its affinity mask)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # not on Linux
         return max(1, os.cpu_count() or 1)
 
 
+def _jiffies() -> tuple[int, int] | None:
+    """(busy jiffies of the whole machine, of this process) from /proc; None elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            cpu = [int(v) for v in f.readline().split()[1:]]
+        with open("/proc/self/stat") as f:
+            mine = f.read().rsplit(")", 1)[1].split()
+    except (OSError, ValueError, IndexError):
+        return None
+    busy = sum(cpu) - cpu[3] - (cpu[4] if len(cpu) > 4 else 0)  # all but idle and iowait
+    return busy, int(mine[11]) + int(mine[12])  # this process's utime + stime
+
+
+def busy_cpus(sample_s: float = 0.05) -> float:
+    """How many CPUs other processes keep busy right now (0 where /proc is not there)."""
+    a, t0 = _jiffies(), time.monotonic()
+    time.sleep(sample_s)
+    b, t1 = _jiffies(), time.monotonic()
+    if a is None or b is None:
+        return 0.0
+    ticks = os.sysconf("SC_CLK_TCK") * (t1 - t0)
+    return max(0.0, ((b[0] - a[0]) - (b[1] - a[1])) / max(ticks, 1e-9))
+
+
 def auto_num_threads(
-    num_parameters: int, device: torch.device | str = "cpu", cpus: int | None = None
+    device: torch.device | str = "cpu", cpus: int | None = None, busy: float | None = None
 ) -> int | None:
-    """Intra-op threads for a model of ``num_parameters`` on ``device``; None off the CPU (the
-    threads then only feed the GPU and torch's own choice stands).
+    """Intra-op threads on ``device`` now: the CPUs other processes leave free (at least one, at
+    most :data:`MAX_THREADS`); None off the CPU (the threads then only feed the GPU and torch's
+    own choice stands).
 
     Args:
-        num_parameters: the denoiser's parameter count.
-        device: where it runs.
+        device: where the model runs.
         cpus: CPUs this process may use (default: its affinity mask).
+        busy: CPUs kept busy by other processes (default: measured now, :func:`busy_cpus`).
     """
     if torch.device(device).type != "cpu":
         return None
-    cpus = _cpus() if cpus is None else max(1, int(cpus))
-    if num_parameters < SMALL_MODEL_PARAMETERS:
-        return 1
-    return min(cpus, 8)
+    cpus = cpu_count() if cpus is None else max(1, int(cpus))
+    busy = busy_cpus() if busy is None else float(busy)
+    return max(1, min(MAX_THREADS, cpus - int(round(busy))))
 
 
 @contextmanager

@@ -22,3 +22,26 @@ def test_bundled_cards_name_their_data_and_the_student_its_teacher():
         assert meta["library_name"] == "diffusers" and meta["datasets"] == ["lmd-synth-2"]
     assert student["base_model"] == "lmd-synth-tiny" and student["base_model_relation"] == "finetune"
     assert (PRETRAINED / student["base_model"] / "model_index.json").is_file()
+
+
+def test_the_real_dancer_model_credits_aistpp_and_loads():
+    from justlmd.pipelines import LMDPipeline
+
+    card = PRETRAINED / "lmd-synth3-tiny" / "README.md"
+    meta = _front_matter(card)
+    assert meta["datasets"] == ["lmd-synth-3", "aist++"] and meta["base_model"] == "lmd-synth-tiny"
+    assert (PRETRAINED / meta["base_model"] / "model_index.json").is_file()
+    text = card.read_text(encoding="utf-8")
+    assert "CC BY 4.0" in text and "Li, S. Yang" in text and "not the default model" in text
+    pipe = LMDPipeline.from_pretrained(str(PRETRAINED / "lmd-synth3-tiny"))
+    assert pipe.music_recipe == "beat41" and pipe.distillation is None
+
+
+def test_the_demo_tells_which_models_were_trained_on_real_dancers():
+    import pytest
+
+    pytest.importorskip("gradio")
+    from justlmd.demo import app
+
+    assert app._model_note(PRETRAINED / "lmd-synth3-tiny") is app.NOTE_REAL
+    assert app._model_note(PRETRAINED / "lmd-synth-tiny") is app.NOTE

@@ -1146,3 +1146,17 @@ def test_cli_warnings_are_one_clear_line(monkeypatch, tmp_path, files, saved_dir
         "check the lyrics' time stamps"
     ], err
     assert "UserWarning" not in err and "warnings.warn" not in err
+
+
+def test_auto_threads_leave_the_busy_cores_to_their_owners_and_restore_torchs_setting():
+    from justlmd.pipelines.threads import auto_num_threads, intra_op_threads
+
+    assert auto_num_threads("cpu", cpus=2, busy=0.0) == 2
+    assert auto_num_threads("cpu", cpus=2, busy=1.1) == 1
+    assert auto_num_threads("cpu", cpus=2, busy=5.0) == 1  # never zero
+    assert auto_num_threads("cpu", cpus=64, busy=0.0) == 8  # small ops gain nothing from more
+    assert auto_num_threads("cuda", cpus=2, busy=0.0) is None  # the GPU's threads are torch's choice
+    before = torch.get_num_threads()
+    with intra_op_threads(1):
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == before
