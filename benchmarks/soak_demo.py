@@ -66,7 +66,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--request-timeout", type=float, default=300.0)
     p.add_argument("--max-minutes", type=float, default=60.0)
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "soak_demo.json")
-    return p.parse_args(argv)
+    p.add_argument("--quick", action="store_true", help="5 + 1 x 4 requests: a smoke test, not a measurement")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.sequential, args.rounds = 5, 1
+    return args
 
 
 def _free_port() -> int:
