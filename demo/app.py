@@ -1291,6 +1291,8 @@ def _make_runner(pipe_or_path, device, max_seconds, output_root, video_size, fas
         pipe.num_threads = None
     cap = float(max_seconds) if max_seconds is not None else (MAX_SECONDS_GPU if on_gpu else MAX_SECONDS_CPU)
     fast_pipe = _fast_pipeline(fast_model, model_path, device, warm_up is True)
+    if fast_pipe is not None and fast_pipe.device.type == "cpu":
+        fast_pipe.num_threads = None  # the process-wide share set above, as for the diffusion model
     runner = DanceDemo(
         pipe, max_seconds=cap, output_root=output_root, model_name=str(model_name), video_size=video_size,
         fast_pipe=fast_pipe,
