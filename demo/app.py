@@ -53,6 +53,8 @@ if (_root / "justlmd" / "__init__.py").is_file() and str(_root) not in sys.path:
 import gradio as gr  # noqa: E402
 import numpy as np  # noqa: E402
 
+from justlmd.pipelines import defaults  # noqa: E402  (light: constants only)
+
 if TYPE_CHECKING:
     from justlmd.lmd_dataset.lyrics import LyricLine
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
@@ -65,7 +67,7 @@ MAX_SECONDS_CPU = 60.0  # per request; 20 s of dance took ~30 s on 2 CPU cores a
 MAX_SECONDS_GPU = 180.0
 MIN_SECONDS = 1.0  # the pipeline needs at least a second of music
 DEFAULT_SECONDS = 20.0
-DEFAULT_STEPS = 50
+DEFAULT_STEPS = defaults.NUM_INFERENCE_STEPS
 MAX_STEPS = 200
 DEFAULT_QUEUE_SIZE = 16
 # Requests in flight at once (generate and edit together). Each model still runs one request at a
@@ -653,8 +655,8 @@ class DanceDemo:
         start: float | None = 0.0,
         duration: float | None = DEFAULT_SECONDS,
         steps: int = DEFAULT_STEPS,
-        guidance: float = 2.0,
-        lyrics_guidance: float = 1.0,
+        guidance: float = defaults.GUIDANCE_SCALE,
+        lyrics_guidance: float = defaults.LYRICS_GUIDANCE_SCALE,
         seed: int = 0,
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
@@ -944,8 +946,8 @@ class DanceDemo:
         span_start: float | None,
         span_end: float | None,
         steps: int = DEFAULT_STEPS,
-        guidance: float = 2.0,
-        lyrics_guidance: float = 1.0,
+        guidance: float = defaults.GUIDANCE_SCALE,
+        lyrics_guidance: float = defaults.LYRICS_GUIDANCE_SCALE,
         seed: int = 1,
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
@@ -1346,11 +1348,13 @@ def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
             info=f"1 to {MAX_STEPS}; fewer = faster, rougher", elem_id="jl-steps",
         )  # fmt: skip
         with gr.Row():
-            guidance = gr.Slider(0.0, 6.0, value=2.0, step=0.1, label="Guidance", info="music + lyrics")
+            guidance = gr.Slider(
+                0.0, 6.0, value=defaults.GUIDANCE_SCALE, step=0.1, label="Guidance", info="music + lyrics"
+            )
             lyrics_guidance = gr.Slider(
                 0.0,
                 4.0,
-                value=1.0,
+                value=defaults.LYRICS_GUIDANCE_SCALE,
                 step=0.1,
                 label="Lyrics guidance",
                 info="extra push to the words",

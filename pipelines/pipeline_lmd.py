@@ -51,6 +51,7 @@ from justlmd.models.sampling import (
     step_kwargs,
 )
 
+from . import defaults
 from ._inputs import (
     check_lyric_times,
     check_number,
@@ -800,7 +801,11 @@ class LMDPipeline(DiffusionPipeline):
         d = self.distillation or {}
         steps = num_inference_steps
         if steps is None:
-            steps = int(d.get("num_inference_steps", 4)) if d else 50
+            steps = (
+                int(d.get("num_inference_steps", defaults.STUDENT_STEPS))
+                if d
+                else defaults.NUM_INFERENCE_STEPS
+            )
         steps = check_whole("num_inference_steps", steps)
         g = None if guidance_scale is None else check_number("guidance_scale", guidance_scale)
         g_l = (
@@ -808,9 +813,10 @@ class LMDPipeline(DiffusionPipeline):
             if lyrics_guidance_scale is None
             else check_number("lyrics_guidance_scale", lyrics_guidance_scale)
         )
-        eta = check_number("eta", float(d.get("eta", 1.0)) if eta is None else eta, minimum=0.0)
+        eta = check_number("eta", float(d.get("eta", defaults.ETA)) if eta is None else eta, minimum=0.0)
         if not d:
-            g, g_l = (2.0 if g is None else g), (1.0 if g_l is None else g_l)
+            g = defaults.GUIDANCE_SCALE if g is None else g
+            g_l = defaults.LYRICS_GUIDANCE_SCALE if g_l is None else g_l
             return {
                 "num_inference_steps": steps,
                 "guidance_scale": g,

@@ -30,6 +30,8 @@ from justlmd.lmd_dataset.motion import MOTION_DIM
 from justlmd.lmd_dataset.music import BEAT
 from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES
 
+from . import defaults
+
 DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
 
 
@@ -66,11 +68,11 @@ class DistillConfig:
     # "guidance": the teacher's guided x0 regressed at every noise level (guidance folded in,
     # sampled by DDIM with few steps).
     method: str = "consistency"
-    guidance_scale: float = 2.0  # the teacher's guidance folded into the student
-    lyrics_guidance_scale: float = 1.0
+    guidance_scale: float = defaults.GUIDANCE_SCALE  # the teacher's guidance folded into the student
+    lyrics_guidance_scale: float = defaults.LYRICS_GUIDANCE_SCALE
     num_inference_steps: int = 4  # the student's default step count
     eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
-    original_steps: int = 50  # teacher DDIM grid (trailing: 999, 979, ..., 19)
+    original_steps: int = defaults.NUM_INFERENCE_STEPS  # teacher DDIM grid (trailing: 999, 979, ..., 19)
     target_ema_decay: float = 0.95  # consistency target network
 
 
@@ -545,7 +547,7 @@ class Trainer:
 
     def sampler_settings(self) -> tuple[str, int, float, float]:
         """(scheduler name, steps, guidance, lyrics guidance) of the sample metrics and the export."""
-        return "ddim", self.cfg.sample_steps, 2.0, 1.0
+        return "ddim", self.cfg.sample_steps, defaults.GUIDANCE_SCALE, defaults.LYRICS_GUIDANCE_SCALE
 
     @torch.no_grad()
     def sample_metrics(self, model=None, num_windows: int | None = None) -> dict[str, float | None]:

@@ -229,7 +229,7 @@ def test_the_demo_uses_only_the_pipeline_layers_public_modules():
     # The demo may use what a user would: justlmd.pipelines and its documented public modules.
     public = {"pipelines", "pipelines/pipeline_lmd", "pipelines/editing", "pipelines/outputs", "pipelines/export",
               "pipelines/export/video", "pipelines/export/bvh", "pipelines/export/gltf", "pipelines/generate_cli",
-              "pipelines/threads"}  # fmt: skip
+              "pipelines/threads", "pipelines/defaults"}  # fmt: skip
     used = {
         (where, str(target))
         for where, here, target, _ in _imports_across_packages()

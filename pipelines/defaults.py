@@ -1,0 +1,9 @@
+"""A diffusion model's sampler defaults (EDGE's settings), in one place for the pipeline, training
+(its sample metrics and export), distillation, the CLI and the demo. A distilled student's come
+from its own config (``LMDPipeline.distillation``)."""
+
+NUM_INFERENCE_STEPS = 50  # DDIM steps
+GUIDANCE_SCALE = 2.0  # g in x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)
+LYRICS_GUIDANCE_SCALE = 1.0  # g_l
+ETA = 1.0  # DDIM noise
+STUDENT_STEPS = 4  # a distilled student that does not say its own
