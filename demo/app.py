@@ -28,6 +28,7 @@ os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
 
+import functools  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
@@ -347,18 +348,25 @@ def release_memory() -> None:
     hundreds of MB of numpy / torch buffers of varying sizes from several threads; glibc keeps
     such freed blocks in per-thread arenas, so the server's resident size ratchets up request
     after request unless the arenas are trimmed (``malloc_trim``, glibc only)."""
-    import ctypes
-    import ctypes.util
     import gc
 
     gc.collect()
-    libc_name = ctypes.util.find_library("c")
-    if not libc_name or not sys.platform.startswith("linux"):
-        return
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim():
+    """glibc's ``malloc_trim``, looked up once (``find_library`` runs ldconfig); None elsewhere."""
+    import ctypes
+    import ctypes.util
+
+    libc_name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
     try:
-        ctypes.CDLL(libc_name).malloc_trim(0)
+        return ctypes.CDLL(libc_name).malloc_trim if libc_name else None
     except (OSError, AttributeError):  # musl and others have no malloc_trim
-        pass
+        return None
 
 
 def _whole(value, name: str, lo: int, hi: int) -> int:

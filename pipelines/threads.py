@@ -45,8 +45,22 @@ def _jiffies() -> tuple[int, int] | None:
     return busy, int(mine[11]) + int(mine[12])  # this process's utime + stime
 
 
-def busy_cpus(sample_s: float = 0.05) -> float:
-    """How many CPUs other processes keep busy right now (0 where /proc is not there)."""
+_LAST: dict[str, float] = {}  # the last measurement and when it was taken
+
+
+def busy_cpus(sample_s: float = 0.05, max_age_s: float = 2.0) -> float:
+    """How many CPUs other processes keep busy right now (0 where /proc is not there). A
+    measurement younger than ``max_age_s`` is reused, so back-to-back calls do not each wait
+    ``sample_s`` (0 forces a new one)."""
+    now = time.monotonic()
+    if max_age_s > 0 and "at" in _LAST and now - _LAST["at"] < max_age_s:
+        return _LAST["busy"]
+    busy = _measure_busy(sample_s)
+    _LAST.update(at=time.monotonic(), busy=busy)
+    return busy
+
+
+def _measure_busy(sample_s: float) -> float:
     a, t0 = _jiffies(), time.monotonic()
     time.sleep(sample_s)
     b, t1 = _jiffies(), time.monotonic()
