@@ -6,8 +6,8 @@ Two sets with exact beats:
   downbeats are MIDI note-on times.
 * The reserved real recordings (``--music-test``, rhythm-game charts, see ``scripts/fetch_music.sh``).
 
-Per tracker — EDGE's (``justlmd.lmd_dataset.music.beat_frames``, the ``edge35`` BEAT column) and the
-``beat41`` one (``justlmd.lmd_dataset.music.estimate_beat_grid``, which ``justlmd synth --music`` also
+Per tracker — EDGE's (``justlmd.lmd_dataset.core.music.beat_frames``, the ``edge35`` BEAT column) and the
+``beat41`` one (``justlmd.lmd_dataset.core.music.estimate_beat_grid``, which ``justlmd synth --music`` also
 dances to) — it prints the tempo ratio (tracked / true), the F-measure of the beats at ±70 ms
 (the tracker's one-frame onset latency, 33 ms, is subtracted first), the F-measure allowing
 half/double tempo ("any level"), the phase locking (PLV) of the tracked beats in the true grid,
@@ -32,7 +32,7 @@ LATENCY = 1.0 / 30  # seconds: onset-envelope latency of both trackers (tests/te
 
 
 def f_measure(est: np.ndarray, ref: np.ndarray, tol: float = 0.07) -> float:
-    from justlmd.lmd_dataset.metrics import beat_f_measure
+    from justlmd.lmd_dataset.core.metrics import beat_f_measure
 
     return beat_f_measure(est, ref, tol)
 
@@ -46,13 +46,13 @@ def any_level(est: np.ndarray, ref: np.ndarray) -> float:
 
 
 def plv(est: np.ndarray, ref: np.ndarray) -> float:
-    from justlmd.lmd_dataset.metrics import phase_locking
+    from justlmd.lmd_dataset.core.metrics import phase_locking
 
     return phase_locking(est, ref)
 
 
 def score(y: np.ndarray, sr: int, beats: np.ndarray, downbeats: np.ndarray | None, tempo: float) -> dict:
-    from justlmd.lmd_dataset.music import beat_frames, estimate_beat_grid
+    from justlmd.lmd_dataset.core.music import beat_frames, estimate_beat_grid
 
     out = {}
     edge = beat_frames(y, sr).astype(np.float64) / 30.0 - LATENCY
@@ -76,7 +76,7 @@ def score(y: np.ndarray, sr: int, beats: np.ndarray, downbeats: np.ndarray | Non
 
 
 def midi_set(n: int, seed: int) -> list[tuple[str, dict]]:
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
     from justlmd.lmd_dataset.synth import music as sm
 
     rows = []
@@ -97,7 +97,7 @@ def midi_set(n: int, seed: int) -> list[tuple[str, dict]]:
 
 
 def real_set(root: Path) -> list[tuple[str, dict]]:
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
 
     rows = []
     for d in sorted(p for p in root.iterdir() if (p / "beats.json").is_file()):

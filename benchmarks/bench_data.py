@@ -70,7 +70,7 @@ def make_raw(sample: Path, dst: Path) -> dict[str, dict]:
     import numpy as np
     import soundfile as sf
 
-    from justlmd.lmd_dataset.lyrics import read_lyrics
+    from justlmd.lmd_dataset.core.lyrics import read_lyrics
 
     facts = {}
     motions = sorted(sample.glob("Songs_*/*/smplfull.json")) + sorted(
@@ -100,7 +100,7 @@ def make_raw(sample: Path, dst: Path) -> dict[str, dict]:
 
 
 def build(raw: Path, config: str, cache: Path, force: bool = True, **kw):
-    from justlmd.lmd_dataset.builder import build_dataset
+    from justlmd.lmd_dataset.hub.builder import build_dataset
 
     t = time.perf_counter()
     dd = build_dataset(raw, config, cache_dir=cache, force=force, validation_fraction=0.0, **kw)
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     import datasets
 
     datasets.disable_progress_bars()
-    from justlmd.lmd_dataset.hub_export import export_to_hub_layout
+    from justlmd.lmd_dataset.hub.export import export_to_hub_layout
 
     t_import = time.perf_counter() - t_import
     try:
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import datasets as ds_mod
 
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     payload = {
         "benchmark": "data",

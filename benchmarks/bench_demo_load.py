@@ -38,7 +38,7 @@ os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 
 import psutil  # noqa: E402
 
-from justlmd.lmd_dataset.io_utils import atomic_path  # noqa: E402
+from justlmd.lmd_dataset.core.io_utils import atomic_path  # noqa: E402
 
 MB = 2**20
 _COLUMNS = (("ok", "d"), ("queue_full", "d"), ("first_ok_s", ".1f"), ("last_ok_s", ".1f"),

@@ -42,7 +42,7 @@ def five_minute_song(folder: Path, seconds: float) -> Path:
     """A ``seconds``-long Ogg file: a reserved recording looped (real music, an upload's format)."""
     import soundfile
 
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
 
     src = sorted((REPO / "data" / "music" / "test").glob("*/audio.ogg"))
     if not src:

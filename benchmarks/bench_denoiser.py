@@ -496,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         "configs": configs,
         "target": target,
     }
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as tmp:

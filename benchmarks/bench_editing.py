@@ -17,8 +17,8 @@ Figures, per case (mean over songs):
   ``free`` is the same number for the reference dance at the same frames (the model's own moves).
   For the body-part cases (no border in time) it is the largest displacement over the median of
   the whole dance. ``seam`` is the displacement across the border itself (frame b-1 to b).
-* gesture accuracy (``justlmd.lmd_dataset.synth.gestures.lyric_gesture_accuracy``) and BAS
-  (``justlmd.lmd_dataset.metrics.beat_align_score``, music beats from ``synth.json``) of the generated
+* gesture accuracy (``justlmd.lmd_dataset.core.metrics.lyric_gesture_accuracy``) and BAS
+  (``justlmd.lmd_dataset.core.metrics.beat_align_score``, music beats from ``synth.json``) of the generated
   span, beside the reference dance's on the same span.
 
     python benchmarks/bench_editing.py            # 8 songs x 12 s, DDIM 50 steps
@@ -82,11 +82,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from _machine import MachineProbe
 
-    from justlmd.lmd_dataset.lyrics import lyrics_from_any
-    from justlmd.lmd_dataset.metrics import beat_align_score
-    from justlmd.lmd_dataset.motion import features_to_joints
-    from justlmd.lmd_dataset.music import load_audio
-    from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+    from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.core.metrics import beat_align_score, lyric_gesture_accuracy
+    from justlmd.lmd_dataset.core.motion import features_to_joints
+    from justlmd.lmd_dataset.core.music import load_audio
     from justlmd.pipelines import load_pipeline
     from justlmd.pipelines.editing import keep_frames, keep_joints, redance
     from justlmd.pipelines.evaluation import song_beat_frames

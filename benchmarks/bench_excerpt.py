@@ -4,7 +4,7 @@ The pipeline (the bundled model, default sampler and settings) generates a dance
 ``--seconds`` (30) of music starting in the middle of a recording of at least 4 minutes:
 
 * ``excerpt``: ``pipe(path, start=..., duration=...)``: decodes only the excerpt plus the
-  music context around it (``justlmd.lmd_dataset.music.EXCERPT_CONTEXT_S`` = 10 s each side; Ogg, FLAC
+  music context around it (``justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`` = 10 s each side; Ogg, FLAC
   and WAV seek exactly) and computes the music features on that window;
 * ``own file``: the same samples written to a file of their own (same container), from 0 s;
 * ``whole-song features``: what the pipeline did before: the whole file decoded and the music
@@ -228,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "feature_agreement": agreement,
     }
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as tmp_json:

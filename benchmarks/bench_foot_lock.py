@@ -1,14 +1,14 @@
-"""Benchmark: the foot-contact clean-up (``justlmd.lmd_dataset.foot_lock``) on the bundled model.
+"""Benchmark: the foot-contact clean-up (``justlmd.lmd_dataset.core.foot_lock``) on the bundled model.
 
 A few LMD-Synth songs (synthetic; seeds that are not the training set's, rendered in a temporary
 folder) are danced by the bundled pipeline with their timed lyrics, over the span the synth's own
 dance covers. Each generated dance is scored raw (``foot_lock=False``) and after the lock (the
 pipeline's default, here applied to the same raw features with
-:func:`justlmd.lmd_dataset.foot_lock.lock_features`, which is exactly what ``LMDPipeline`` does), beside
+:func:`justlmd.lmd_dataset.core.foot_lock.lock_features`, which is exactly what ``LMDPipeline`` does), beside
 the synth's ground-truth dance raw and locked with its own velocity contacts:
 
-* foot sliding (``justlmd.lmd_dataset.metrics.foot_sliding``): cm per planted frame (lower is better);
-* PFC (EDGE, ``justlmd.lmd_dataset.metrics.physical_foot_contact``), mean over 5 s segments as
+* foot sliding (``justlmd.lmd_dataset.core.metrics.foot_sliding``): cm per planted frame (lower is better);
+* PFC (EDGE, ``justlmd.lmd_dataset.core.metrics.physical_foot_contact``), mean over 5 s segments as
   ``justlmd evaluate`` scores it (lower is better);
 * pop: the largest increase, over joints, of a joint's largest frame-to-frame displacement (cm;
   0 = the lock made no joint faster than it ever was), and the increase of the dance's largest
@@ -65,7 +65,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def segment_pfc(joints: np.ndarray) -> float:
     """PFC averaged over the 5 s segments of a dance (a shorter dance: the whole clip)."""
-    from justlmd.lmd_dataset.metrics import physical_foot_contact
+    from justlmd.lmd_dataset.core.metrics import physical_foot_contact
 
     n = joints.shape[0]
     starts = range(0, n - SEGMENT + 1, SEGMENT) if n >= SEGMENT else [0]
@@ -78,7 +78,7 @@ def max_step(joints: np.ndarray) -> np.ndarray:
 
 
 def score(raw_joints: np.ndarray, joints: np.ndarray) -> dict:
-    from justlmd.lmd_dataset.metrics import foot_sliding
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
 
     return {
         "foot_sliding_cm": foot_sliding(joints),
@@ -89,7 +89,7 @@ def score(raw_joints: np.ndarray, joints: np.ndarray) -> dict:
 
 
 def timed_lock(features: np.ndarray, repeats: int) -> tuple[np.ndarray, object, float]:
-    from justlmd.lmd_dataset.foot_lock import lock_features
+    from justlmd.lmd_dataset.core.foot_lock import lock_features
 
     locked, info = lock_features(features, return_info=True)  # warm-up (and the result)
     times = []
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    from justlmd.lmd_dataset.motion import features_to_joints
+    from justlmd.lmd_dataset.core.motion import features_to_joints
     from justlmd.lmd_dataset.synth import music
     from justlmd.lmd_dataset.synth.generate import synthesize
     from justlmd.pipelines.pipeline_lmd import load_pipeline

@@ -11,7 +11,7 @@ Reported per (song, sampler, steps): median wall seconds of the timed runs, seco
 wall-clock second (``realtime x``), CPU seconds, and the quality of the generated dances:
 
 * BAS, Bailando's direction (mean over music beats, sigma^2 = 9), music beats from the BEAT column
-  of the music features (``justlmd.lmd_dataset.music.music_features_at``), per 5 s segment as
+  of the music features (``justlmd.lmd_dataset.core.music.music_features_at``), per 5 s segment as
   ``justlmd evaluate`` scores it;
 * PFC (EDGE), mean over 5 s segments (lower is better);
 * lyric-gesture accuracy on the whole song from the ``synth.json`` lines (LMD-Synth ground truth).
@@ -182,8 +182,8 @@ def _cpu_seconds() -> float:
 
 def make_songs(root: Path, seconds: list[float], seed: int) -> list[dict]:
     """LMD-Synth songs (synthetic) of about ``seconds`` each; returns their facts and ground truth."""
-    from justlmd.lmd_dataset.easymocap import load_smplfull
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.easymocap import load_smplfull
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
     from justlmd.lmd_dataset.synth.generate import generate_song
 
     songs = []
@@ -215,7 +215,7 @@ def load_model(path: Path, random_weights: bool, songs: list[dict]):
     """The pipeline to time: ``path`` as saved, or a random denoiser of its config."""
     import torch
 
-    from justlmd.lmd_dataset.music import load_audio, music_features
+    from justlmd.lmd_dataset.core.music import load_audio, music_features
     from justlmd.lmd_dataset.normalizer import MotionNormalizer
     from justlmd.models.denoiser import LMDDenoiser
     from justlmd.models.diffusion import make_scheduler
@@ -271,8 +271,11 @@ def set_sampler(pipe, name: str) -> None:
 def song_quality(joints: np.ndarray, beat_col: np.ndarray, lines: list[dict], t0: float) -> dict:
     """BAS / PFC over 5 s segments and lyric-gesture accuracy over the song (``t0``: audio time of
     frame 0). ``beat_col``: the BEAT column of the music features for the same frames."""
-    from justlmd.lmd_dataset.metrics import beat_align_score, physical_foot_contact
-    from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+    from justlmd.lmd_dataset.core.metrics import (
+        beat_align_score,
+        lyric_gesture_accuracy,
+        physical_foot_contact,
+    )
 
     n = joints.shape[0]
     starts = list(range(0, n - SEGMENT + 1, SEGMENT)) or [0]
@@ -340,8 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
-    from justlmd.lmd_dataset.music import BEAT, EXCERPT_CONTEXT_S, load_audio, music_features_at
-    from justlmd.lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.core.music import BEAT, EXCERPT_CONTEXT_S, load_audio, music_features_at
+    from justlmd.lmd_dataset.core.skeleton import FPS
 
     with tempfile.TemporaryDirectory(prefix="justlmd-bench-gen-") as tmp:
         songs = make_songs(Path(tmp), seconds, args.seed)
@@ -384,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
             # Where the time goes besides the denoiser (default sampler's share), median of 3.
             parts: dict[str, list[float]] = {"load_audio_s": [], "music_features_s": [], "lyrics_s": []}
             enc = pipe.lyrics_encoder
-            from justlmd.lmd_dataset.lyrics import read_lyrics
+            from justlmd.lmd_dataset.core.lyrics import read_lyrics
 
             lines = read_lyrics(s["lrc"])
             for _ in range(1 if args.quick else 3):
@@ -588,7 +591,7 @@ def main(argv: list[str] | None = None) -> int:
         "student_target": student_target,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     with atomic_path(args.out) as tmp_json:
         tmp_json.write_text(json.dumps(result, indent=2, default=str) + "\n")

@@ -1,7 +1,7 @@
 """Benchmark: how human is a dance, and does it still keep the beat and act out the words?
 
 Models and data folders side by side, against **real dancers kept out of training** (AIST++
-dancers :data:`justlmd.lmd_dataset.aistpp.HELD_OUT_DANCERS`, one of the two dancers of four genres;
+dancers :data:`justlmd.lmd_dataset.ingest.aistpp.HELD_OUT_DANCERS`, one of the two dancers of four genres;
 ``--aistpp``, default ``../shared/aistpp``). Printed as tables and written to ``--out`` as JSON.
 
 1. **How human** (DESIGN §8): 5 s segments (150 frames) of joint positions; ``fid_k`` / ``fid_g``
@@ -21,7 +21,7 @@ dancers :data:`justlmd.lmd_dataset.aistpp.HELD_OUT_DANCERS`, one of the two danc
    mean to the other songs' grids (DESIGN §6), per model, and per tempo band from 80 to 190 BPM
    (the recordings plus MIDI songs rendered at 80, 100, 120, 140 and 160 BPM with exact beats).
 3. **Words**: lyric-gesture accuracy on the first data folder's test songs with their lyrics and
-   music only (17 keywords, ``justlmd.lmd_dataset.synth.gestures``).
+   music only (17 keywords, ``justlmd.lmd_dataset.core.gestures``).
 4. **Pops and feet**: per-frame hand movement at 30 fps (99.9th percentile over all frames of all
    dances, and the 99th within ±3 frames of a lyric line's start or end), the same for the root's
    turn (degrees per frame), beside the held-out real dancers'; foot sliding (cm per planted
@@ -46,13 +46,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from justlmd.lmd_dataset.metrics import (  # noqa: E402
+from justlmd.lmd_dataset.core.metrics import (  # noqa: E402
     beat_lock_or_nan,
     fid_and_diversity,
     root_turn_per_frame,
     segments,
 )
-from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES  # noqa: E402
+from justlmd.lmd_dataset.core.skeleton import WINDOW_FRAMES  # noqa: E402
 from justlmd.lmd_dataset.synth.quality import hand_steps, near_line_frames  # noqa: E402
 
 GLITCH_M = 0.8
@@ -63,9 +63,9 @@ TEMPO_BANDS = ((80, 100), (100, 120), (120, 140), (140, 160), (160, 190))
 def real_dancers(root: str, floor_segments: int, seed: int) -> dict:
     """Held-out reference segments, the floor sample of training dancers, and their pop figures;
     segments where a joint moves more than GLITCH_M in one frame (fitting glitches) are dropped."""
-    from justlmd.lmd_dataset.aistpp import HELD_OUT_DANCERS, read_npz, sequence_files
-    from justlmd.lmd_dataset.easymocap import canonicalize
-    from justlmd.lmd_dataset.kinematics import smpl_to_joints
+    from justlmd.lmd_dataset.core.easymocap import canonicalize
+    from justlmd.lmd_dataset.core.kinematics import smpl_to_joints
+    from justlmd.lmd_dataset.ingest.aistpp import HELD_OUT_DANCERS, read_npz, sequence_files
 
     ref, others, hand, turn = [], [], [], []
     for f in sequence_files(root):
@@ -105,8 +105,8 @@ def human_row(reference: list[np.ndarray], segs: list[np.ndarray]) -> dict:
 
 def load_test_split(data_dir: Path, seconds: float) -> list[dict]:
     """Test songs of an LMD-Synth folder: audio, lyric lines, ground-truth joints, beats, t0."""
-    from justlmd.lmd_dataset.lyrics import LyricLine
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.lyrics import LyricLine
+    from justlmd.lmd_dataset.core.motion import Motion
 
     songs = []
     for d in sorted((data_dir / "Songs_Test").iterdir()):
@@ -132,7 +132,7 @@ def recordings(music_test: Path | None, synth_songs: list[dict], seconds: float)
     """Real recordings to dance to: chart songs (exact beats) and the data's test recordings."""
     from bench_quality import excerpt_start, load_test_songs
 
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
 
     out = []
     if music_test is not None and music_test.is_dir():
@@ -164,11 +164,14 @@ def midi_sweep(tmp: Path, seconds: float, seed: int) -> list[dict]:
     return out
 
 
-def dance_songs(pipe, songs: list[dict], seconds: float, seed: int, steps: int | None, lyrics: bool = False):
-    """Joints (and poses) of one dance per song; ``lyrics`` uses each song's lyric lines."""
+def dance_songs(
+    pipe, songs: list[dict], seconds: float, seed: int, steps: int | None, lyrics: bool = False, **guidance
+):
+    """Joints (and poses) of one dance per song; ``lyrics`` uses each song's lyric lines;
+    ``guidance``: ``guidance_scale`` / ``lyrics_guidance_scale`` (default: the pipeline's)."""
     import torch
 
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
 
     out = []
     for i, s in enumerate(songs):
@@ -177,7 +180,7 @@ def dance_songs(pipe, songs: list[dict], seconds: float, seed: int, steps: int |
         res = pipe(
             y, s["lines"] if lyrics else None, sampling_rate=sr, start=s.get("start", s.get("t0")),
             duration=dur, num_inference_steps=steps, output_type="smpl",
-            generator=torch.Generator().manual_seed(seed + i),
+            generator=torch.Generator().manual_seed(seed + i), **guidance,
         )  # fmt: skip
         out.append((np.asarray(res.joints[0], np.float64), np.asarray(res.poses[0], np.float64)))
     return out
@@ -205,7 +208,7 @@ def _band_summary(per: dict) -> dict:
 
 def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None = None) -> dict:
     """Hand and root-turn step percentiles; near lyric line boundaries when ``songs`` are given."""
-    from justlmd.lmd_dataset.metrics import foot_sliding
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
 
     hand = np.concatenate([hand_steps(j) for j, _ in dances])
     turn = np.concatenate([root_turn_per_frame(p) for _, p in dances])
@@ -229,7 +232,7 @@ def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None =
 
 
 def gesture_accuracy(dances, songs) -> float:
-    from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+    from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
 
     accs = []
     for (j, _), s in zip(dances, songs):
@@ -282,10 +285,29 @@ def print_tables(res: dict) -> None:
     )
 
 
+def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
+    """``NAME=PATH[@STEPS][,g=G][,gl=GL]`` -> name, path, steps, guidance keyword arguments."""
+    name, _, rest = spec.partition("=")
+    path, *opts = rest.split(",")
+    path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
+    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale"}
+    guidance = {}
+    for o in opts:
+        k, _, v = o.partition("=")
+        if k not in keys:
+            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G or gl=GL)")
+        guidance[keys[k]] = float(v)
+    return name, path, int(n) if at else default_steps, guidance
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
-        "--model", action="append", default=[], metavar="NAME=PATH[@STEPS]", help="a pipeline folder"
+        "--model",
+        action="append",
+        default=[],
+        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL]",
+        help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
     ap.add_argument("--aistpp", default="../shared/aistpp", help="AIST++ folder (motions/*.npz)")
@@ -321,15 +343,13 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         sweep = midi_sweep(Path(tmp), 30.0, args.seed)
         for spec in args.model:
-            name, _, path = spec.partition("=")
-            path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
-            steps = int(n) if at else args.steps
+            name, path, steps, guidance = parse_model_spec(spec, args.steps)
             pipe = LMDPipeline.from_pretrained(path)
             pipe.set_progress_bar_config(disable=True)
             t0 = time.perf_counter()
-            rec = dance_songs(pipe, recs, args.seconds, args.seed, steps)
+            rec = dance_songs(pipe, recs, args.seconds, args.seed, steps, **guidance)
             res["human"][name] = human_row(real["reference"], [s for j, _ in rec for s in segments(j)])
-            sw = dance_songs(pipe, sweep, 30.0, args.seed, steps)
+            sw = dance_songs(pipe, sweep, 30.0, args.seed, steps, **guidance)
             per = beat_part([j for j, _ in rec], recs)
             per.update(beat_part([j for j, _ in sw], sweep))
             rec_only = [v for k, v in per.items() if not k.startswith("midi_")]
@@ -338,11 +358,13 @@ def main(argv: list[str] | None = None) -> int:
                 "other": float(np.nanmean([r["other"] for r in rec_only])),
                 "bands": _band_summary(per), "per_song": per,
             }  # fmt: skip
-            with_lyrics = dance_songs(pipe, test_songs, args.seconds, args.seed, steps, lyrics=True)
+            with_lyrics = dance_songs(
+                pipe, test_songs, args.seconds, args.seed, steps, lyrics=True, **guidance
+            )
             res["words"][name] = {
                 "gesture_lyrics": gesture_accuracy(with_lyrics, test_songs),
                 "gesture_music_only": gesture_accuracy(
-                    dance_songs(pipe, test_songs, args.seconds, args.seed, steps), test_songs),
+                    dance_songs(pipe, test_songs, args.seconds, args.seed, steps, **guidance), test_songs),
                 "pops": {**pops(rec), **{k: v for k, v in pops(with_lyrics, test_songs).items() if "near" in k}},
             }  # fmt: skip
             res["human"][name]["seconds"] = time.perf_counter() - t0

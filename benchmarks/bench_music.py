@@ -1,4 +1,4 @@
-"""Benchmark: the 35-d music features (``justlmd.lmd_dataset.music.music_features``) of a 3-minute song.
+"""Benchmark: the 35-d music features (``justlmd.lmd_dataset.core.music.music_features``) of a 3-minute song.
 
 The song is an LMD-Synth song (``justlmd.lmd_dataset.synth``, seed 90212 by default, rendered in a
 temporary folder), or ``--audio FILE``. Three figures, each from fresh subprocesses:
@@ -10,7 +10,7 @@ temporary folder), or ``--audio FILE``. Three figures, each from fresh subproces
   ``~/.cache/justlmd/numba``);
 * ``warm``: the median of ``--repeats`` further calls in the same process.
 
-Each cold figure is split into the import (``justlmd.lmd_dataset.music`` + librosa) and the first call;
+Each cold figure is split into the import (``justlmd.lmd_dataset.core.music`` + librosa) and the first call;
 ``load_audio`` (decode + mono) is timed separately. Results go to ``benchmarks/results/music.json``.
 
     python benchmarks/bench_music.py
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         "cold_runs": cold,
         "cold_numba_cached_runs": cached,
     }
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as f:

@@ -9,7 +9,7 @@ Two parts, each printed as a table (and written to ``--out`` as JSON):
 
    * motion beats per second (local minima of the σ = 5 smoothed mean joint speed) beside the
      song's beats per second;
-   * beat lock (PLV, ``justlmd.lmd_dataset.metrics.beat_lock``) to the song's own chart grid over the
+   * beat lock (PLV, ``justlmd.lmd_dataset.core.metrics.beat_lock``) to the song's own chart grid over the
      excerpt, and the mean lock of the same dance to the other songs' grids (their own
      excerpts' clocks) — the baseline of no locking;
    * BAS (Bailando direction) against the own and the other songs' beats.
@@ -67,7 +67,7 @@ def excerpt_start(beats: np.ndarray, duration: float, seconds: float) -> float:
 
 def score(joints: np.ndarray, own: np.ndarray, others: list[np.ndarray]) -> dict:
     """Beat figures of one dance: ``own`` and ``others`` are beat grids in frames of the dance."""
-    from justlmd.lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
+    from justlmd.lmd_dataset.core.metrics import beat_align_score, beat_lock, motion_beat_frames
 
     n = joints.shape[0]
 
@@ -99,7 +99,7 @@ def real_music_part(
 ) -> dict:
     import torch
 
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
     from justlmd.pipelines import LMDPipeline
 
     audio = {}

@@ -39,10 +39,10 @@ if str(REPO) not in sys.path:
 
 from _machine import MachineProbe, cpu_seconds  # noqa: E402
 
-from justlmd.lmd_dataset.io_utils import atomic_path  # noqa: E402
-from justlmd.lmd_dataset.lyrics import LyricLine  # noqa: E402
-from justlmd.lmd_dataset.motion import Motion  # noqa: E402
-from justlmd.lmd_dataset.skeleton import NUM_JOINTS  # noqa: E402
+from justlmd.lmd_dataset.core.io_utils import atomic_path  # noqa: E402
+from justlmd.lmd_dataset.core.lyrics import LyricLine  # noqa: E402
+from justlmd.lmd_dataset.core.motion import Motion  # noqa: E402
+from justlmd.lmd_dataset.core.skeleton import NUM_JOINTS  # noqa: E402
 
 #: The last commit whose pipelines/export/video.py drew with PIL (the baseline).
 BASELINE_REV = "fef435d"
@@ -81,7 +81,7 @@ def click_track(seconds: float, sr: int = 44100) -> tuple[np.ndarray, int]:
 
 def recording(path: str, seconds: float) -> tuple[np.ndarray, int]:
     """``seconds`` of a recording (from its middle when longer, looped when shorter), (N, C), sr."""
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.music import load_audio
 
     y, sr = load_audio(path, sr=None, mono=False)
     y = np.asarray(y, np.float32)

@@ -5,17 +5,17 @@
 
 Reports, over the generated songs (read back from ``smplfull.json`` exactly as the builder does):
 
-* beat lock (PLV, ``../shared/DESIGN.md`` §6, ``justlmd.lmd_dataset.metrics.beat_lock``): the
-  phase-locking value of the motion beats (``justlmd.lmd_dataset.metrics.motion_beat_frames``: local
+* beat lock (PLV, ``../shared/DESIGN.md`` §6, ``justlmd.lmd_dataset.core.metrics.beat_lock``): the
+  phase-locking value of the motion beats (``justlmd.lmd_dataset.core.metrics.motion_beat_frames``: local
   minima of the σ = 5 frames smoothed mean joint speed) inside the song's own beat grid, beside the same dance against every other
   song's grid (the mismatched baseline) and their ratio;
 * BAS against the known beats (``synth.json``), Bailando's direction (mean over music beats) and
   the motion direction (FACT's averaging over motion beats with Bailando's beat detector, not
   FACT's exact score), beside Bailando's against other songs' beats, and
-  Bailando's against librosa's beats of the audio (``justlmd.lmd_dataset.music.beat_frames``);
-* PFC (EDGE's physical foot contact, ``justlmd.lmd_dataset.metrics``) per song and averaged over 5 s
+  Bailando's against librosa's beats of the audio (``justlmd.lmd_dataset.core.music.beat_frames``);
+* PFC (EDGE's physical foot contact, ``justlmd.lmd_dataset.core.metrics``) per song and averaged over 5 s
   clips as EDGE reports it (AIST++ ground truth: 1.332);
-* foot sliding: ``justlmd.lmd_dataset.metrics.foot_sliding`` (cm per planted frame, contacts by the 1 cm
+* foot sliding: ``justlmd.lmd_dataset.core.metrics.foot_sliding`` (cm per planted frame, contacts by the 1 cm
   per frame speed rule) and the horizontal drift of the feet on the frames the generator planted;
 * the floor after the read-back (levelling a tilted camera): the 10th percentile of the lowest
   foot joint per frame, cm (0 = levelled and grounded);
@@ -53,7 +53,7 @@ def _noisy_joints(motion, rng: np.random.Generator, deg: float = 5.0) -> np.ndar
     """Joints of ``motion`` with smooth random rotation noise (~``deg`` deg, 0.3 s correlation)."""
     from scipy.ndimage import gaussian_filter1d
 
-    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.core.motion import smpl_to_joints
 
     poses = motion.poses.astype(np.float64).reshape(-1, 24, 3)
     noise = gaussian_filter1d(rng.standard_normal(poses.shape), sigma=9.0, axis=0)
@@ -64,13 +64,14 @@ def _noisy_joints(motion, rng: np.random.Generator, deg: float = 5.0) -> np.ndar
 
 def _per_keyword(joints: np.ndarray, lines: list[dict], t0: float, counts: dict, hits: dict) -> None:
     """Add one song's keyword lines (``counts``) and correctly performed ones (``hits``)."""
-    from justlmd.lmd_dataset.synth import gestures
+    from justlmd.lmd_dataset.core import gestures
+    from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
 
     for kw in gestures.KEYWORDS:
         n = sum(ln["gesture"] == kw for ln in lines)
         if n == 0:
             continue
-        acc = gestures.lyric_gesture_accuracy(joints, lines, t0=t0, keywords=[kw])
+        acc = lyric_gesture_accuracy(joints, lines, t0=t0, keywords=[kw])
         if acc is None:
             continue
         counts[kw] = counts.get(kw, 0) + n
@@ -122,7 +123,7 @@ def _jittered_set(n: int, seed: int) -> dict:
     from scipy.ndimage import gaussian_filter1d
 
     from justlmd.lmd_dataset import metrics
-    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.core.motion import smpl_to_joints
     from justlmd.lmd_dataset.synth import music
     from justlmd.lmd_dataset.synth.dance import choreograph
     from justlmd.lmd_dataset.synth.lyrics import write_lyrics
@@ -185,11 +186,12 @@ def main(argv: list[str] | None = None) -> int:
     import soundfile as sf
 
     from justlmd.lmd_dataset import metrics
-    from justlmd.lmd_dataset.easymocap import load_smplfull
-    from justlmd.lmd_dataset.io_utils import atomic_path
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
-    from justlmd.lmd_dataset.music import beat_frames
-    from justlmd.lmd_dataset.synth import gestures
+    from justlmd.lmd_dataset.core import gestures
+    from justlmd.lmd_dataset.core.easymocap import load_smplfull
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.music import beat_frames
     from justlmd.lmd_dataset.synth.generate import GENERATOR_VERSION, generate_dataset, synthesize
 
     tmp = None
@@ -245,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             lines = [dict(ln) for ln in t["lines"]]
             for i, k in zip(kw, perm):
                 lines[i]["gesture"] = t["lines"][kw[k]]["gesture"]
-            shuffled.append(gestures.lyric_gesture_accuracy(j, lines, t0=t["t0"]))
+            shuffled.append(lyric_gesture_accuracy(j, lines, t0=t["t0"]))
         _per_keyword(j, t["lines"], t["t0"], counts, hits)
         # The whole grid (one beat past the last bar too) in motion frames.
         beats_s = np.asarray(t["beats"], dtype=np.float64)
@@ -267,11 +269,11 @@ def main(argv: list[str] | None = None) -> int:
                 "planted_drift_max_mm": float(drift.max() * 1000.0) if len(drift) else 0.0,
                 "floor_p10_cm": float(np.percentile(j[:, [7, 8, 10, 11], 1].min(axis=1), 10) * 100.0),
                 "keyword_lines": len(kw),
-                "gesture_acc": gestures.lyric_gesture_accuracy(j, t["lines"], t0=t["t0"]),
+                "gesture_acc": lyric_gesture_accuracy(j, t["lines"], t0=t["t0"]),
                 "gesture_acc_shuffled": float(np.mean([a for a in shuffled if a is not None]))
                 if kw
                 else None,
-                "gesture_acc_noisy": gestures.lyric_gesture_accuracy(
+                "gesture_acc_noisy": lyric_gesture_accuracy(
                     _noisy_joints(motion, rng), t["lines"], t0=t["t0"]
                 ),
                 "librosa_lag_frames": lag,
@@ -287,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     cross = []
     for i, j in enumerate(joints_all):
         other = truths[(i + 1) % len(truths)]
-        a = gestures.lyric_gesture_accuracy(j, other["lines"], t0=other["t0"])
+        a = lyric_gesture_accuracy(j, other["lines"], t0=other["t0"])
         if a is not None and len(truths) > 1:
             cross.append(a)
 

@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         facts = make_data(data, args.hours, args.seed, tiny=args.quick)
         synth_s = time.perf_counter() - t
         # Build the windows once (the runs then reuse the datasets cache, as a second run would).
-        from justlmd.lmd_dataset.builder import build_dataset
+        from justlmd.lmd_dataset.hub.builder import build_dataset
 
         dc: DataConfig = cfg.data
         t = time.perf_counter()
@@ -278,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
             "1 proc x 2 threads / 1 proc x 1 thread": ratio("1 proc x 2 threads", "1 proc x 1 thread"),
         },
     }
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out) as f:

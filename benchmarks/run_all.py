@@ -423,7 +423,7 @@ def write_summary(results: Path, machine: dict, runs: list[dict]) -> Path:
         "",
     ]
     path = results / "SUMMARY.md"
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(parts))

@@ -57,7 +57,7 @@ import numpy as np  # noqa: E402
 from justlmd.pipelines import defaults  # noqa: E402  (light: constants only)
 
 if TYPE_CHECKING:
-    from justlmd.lmd_dataset.lyrics import LyricLine
+    from justlmd.lmd_dataset.core.lyrics import LyricLine
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
 log = logging.getLogger("justlmd.demo")
@@ -516,7 +516,7 @@ class DanceDemo:
 
     def _song_length(self, song: str | None) -> tuple[Path, float]:
         """The upload's path and length in seconds (from its header where the format has one)."""
-        from justlmd.lmd_dataset.music import audio_duration
+        from justlmd.lmd_dataset.core.music import audio_duration
 
         if song is None or (isinstance(song, str) and not song.strip()):
             raise _user_error(
@@ -550,7 +550,7 @@ class DanceDemo:
         """``(mono, channels (C, N), sr, offset)`` of the excerpt plus the music features' context
         on each side, ``offset`` = song time (s) of its first sample. Only that span is decoded
         where the container seeks (wav, flac, ogg), so a long upload costs what the excerpt does."""
-        from justlmd.lmd_dataset.music import EXCERPT_CONTEXT_S, load_audio_span
+        from justlmd.lmd_dataset.core.music import EXCERPT_CONTEXT_S, load_audio_span
 
         try:
             channels, sr, offset, _ = load_audio_span(
@@ -567,7 +567,7 @@ class DanceDemo:
         self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
         notes: list[str],
     ) -> list[LyricLine]:  # fmt: skip
-        from justlmd.lmd_dataset.lyrics import LyricsFormatError, lyrics_from_any, shift_lines
+        from justlmd.lmd_dataset.core.lyrics import LyricsFormatError, lyrics_from_any, shift_lines
 
         source: Any
         if file:
@@ -863,8 +863,8 @@ class DanceDemo:
     def _timeline(self, req: _Request, motion, lyrics, path: Path) -> Path:
         """Step 5: the timeline of the excerpt, from the decoded span (song time = span time +
         offset): the plot shows the excerpt only."""
-        from justlmd.lmd_dataset.music import beat_frames
-        from justlmd.lmd_dataset.skeleton import FPS
+        from justlmd.lmd_dataset.core.music import beat_frames
+        from justlmd.lmd_dataset.core.skeleton import FPS
 
         beats = beat_frames(req.y, req.sr).astype(np.float64) / FPS + req.offset
         return timeline_plot(
@@ -893,7 +893,7 @@ class DanceDemo:
 
     def _edit_request(self, edit: dict, audio_seconds: float, notes: list[str]) -> tuple[float, float, dict]:
         """(start, duration, pipeline keywords) for an edit of the current dance."""
-        from justlmd.lmd_dataset.skeleton import FPS
+        from justlmd.lmd_dataset.core.skeleton import FPS
         from justlmd.pipelines.editing import keep_joints, load_known_motion, redance
 
         npz, mode = edit.get("npz"), edit.get("mode")
@@ -1111,7 +1111,7 @@ def timeline_plot(
         for side in ("top", "right", "left"):
             ax.spines[side].set_visible(False)
     fig.subplots_adjust(left=0.075, right=0.965, top=0.97, bottom=0.2)  # room for the last x label
-    from justlmd.lmd_dataset.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
 
     path = Path(path)
     with atomic_path(path) as tmp:
@@ -1235,7 +1235,7 @@ def build_demo(
     it streams the status line (stage and progress) while it runs
     (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
     """
-    from justlmd.lmd_dataset.synth.lyrics import KEYWORDS
+    from justlmd.lmd_dataset.core.keywords import KEYWORDS
 
     runner, model_path, model_name = _make_runner(pipe_or_path, device, max_seconds, output_root, video_size,
                                                   fast_model, warm_up)  # fmt: skip

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from justlmd.lmd_dataset.skeleton import NUM_JOINTS, PARENTS
+from justlmd.lmd_dataset.core.skeleton import NUM_JOINTS, PARENTS
 
 __all__ = ["VIEWER_CSS", "VIEWER_JS", "VIEWER_TEMPLATE", "motion_payload", "parse_payload"]
 

@@ -15,12 +15,12 @@ import warnings
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "prepare": (
-        "justlmd.lmd_dataset.prepare",
+        "justlmd.lmd_dataset.hub.prepare",
         "build the JustLMD dataset from a raw download and export Parquet + card",
     ),
     "synth": ("justlmd.lmd_dataset.synth.cli", "generate LMD-Synth, a synthetic music + lyrics + dance set"),
     "ingest": (
-        "justlmd.lmd_dataset.ingest",
+        "justlmd.lmd_dataset.ingest.song",
         "add a new song from a video (or audio), an EasyMocap fit and an LRC",
     ),
     "train": (

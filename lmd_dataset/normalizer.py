@@ -13,7 +13,7 @@ import torch
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from .motion import MOTION_DIM
+from .core.motion import MOTION_DIM
 
 
 class MotionNormalizer(ModelMixin, ConfigMixin):

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-    from justlmd.lmd_dataset.lyrics import LyricLine
+    from justlmd.lmd_dataset.core.lyrics import LyricLine
 
 SUPPORTED_DEVICES = ("cpu", "cuda", "cuda:N", "mps")
 

@@ -4,7 +4,7 @@
 of ``known`` exactly and generates the rest to the music and lyrics (in-betweening, body-part
 conditioning, re-dancing a span); ``continue_from=`` continues an earlier dance without a seam.
 
-The mask lives in the 151-d feature space of :mod:`justlmd.lmd_dataset.motion`: a ``(T, 151)`` bool
+The mask lives in the 151-d feature space of :mod:`justlmd.lmd_dataset.core.motion`: a ``(T, 151)`` bool
 array, True = keep the known value (a ``(T,)`` array keeps whole frames). Channel layout::
 
     0:4     foot contacts (l_ankle, r_ankle, l_foot, r_foot)
@@ -20,7 +20,7 @@ The named masks below are :class:`EditMask` objects: they know their channels an
     keep_joints("lower_body") | keep_frames(0, 30)
     redance(10.0, 15.0)                         # everything except seconds 10-15 of the motion
 
-What each named body part keeps (SMPL joint names, :data:`justlmd.lmd_dataset.skeleton.JOINT_NAMES`):
+What each named body part keeps (SMPL joint names, :data:`justlmd.lmd_dataset.core.skeleton.JOINT_NAMES`):
 
 * ``"upper_body"``: the local rotations of spine1-3, neck, head, both collars, shoulders,
   elbows, wrists and hands. The pelvis is not part of it (it carries the legs), so the kept upper
@@ -48,8 +48,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from justlmd.lmd_dataset.motion import CONTACT_SLICE, MOTION_DIM, ROOT_SLICE, Motion, read_npz_metadata
-from justlmd.lmd_dataset.skeleton import FPS, JOINT_NAMES
+from justlmd.lmd_dataset.core.motion import CONTACT_SLICE, MOTION_DIM, ROOT_SLICE, Motion, read_npz_metadata
+from justlmd.lmd_dataset.core.skeleton import FPS, JOINT_NAMES
 
 __all__ = [
     "BODY_PARTS",
@@ -280,7 +280,7 @@ class KnownMotion:
     """A known motion coerced for editing.
 
     Attributes:
-        features: ``(T, 151)`` float32 de-normalised features (:mod:`justlmd.lmd_dataset.motion`).
+        features: ``(T, 151)`` float32 de-normalised features (:mod:`justlmd.lmd_dataset.core.motion`).
         source: what it came from, for messages.
         start: song time (s) of its frame 0 when known (an ``LMDPipelineOutput`` or an npz written
             by ``justlmd generate``), else None.
@@ -345,7 +345,7 @@ def _from_path(path: Path, name: str) -> KnownMotion:
 def load_known_motion(motion, name: str = "motion") -> KnownMotion:
     """Coerce a known motion to ``(T, 151)`` float32 features at 30 fps.
 
-    Accepts a :class:`justlmd.lmd_dataset.motion.Motion`; an ``LMDPipelineOutput`` (its first dance, and
+    Accepts a :class:`justlmd.lmd_dataset.core.motion.Motion`; an ``LMDPipelineOutput`` (its first dance, and
     the song time it starts at); ``(poses (T, 72), trans (T, 3))`` SMPL axis-angle and metres, or
     a dict with ``poses``/``trans`` (or ``smpl_poses``/``smpl_trans``); ``(T, 151)`` features
     (numpy or torch, de-normalised); or a path to an ``.npz`` (AIST++ keys; the metadata of

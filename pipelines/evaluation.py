@@ -3,7 +3,7 @@
 For every song of the split the model dances to the song's music (and lyrics) over the span of
 the ground-truth motion (capped by ``--max-seconds``); generated and real motion are cut into
 the same 5 s segments (150 frames, 30 fps), on which the set metrics of
-:mod:`justlmd.lmd_dataset.metrics` are computed:
+:mod:`justlmd.lmd_dataset.core.metrics` are computed:
 
 * FID_k / FID_g against the real segments of the same split, Div_k / Div_g (z-scored by the real
   set's statistics; a zero-std dimension is only centred, where Bailando divides by std + 1e-10)
@@ -14,7 +14,7 @@ the same 5 s segments (150 frames, 30 fps), on which the set metrics of
   beats from the BEAT column of the 35-d music features (librosa);
 * PFC (EDGE), mean over segments;
 * foot sliding (cm per planted frame) over whole songs;
-* beat lock (PLV of the motion beats to the song's beat grid, ``justlmd.lmd_dataset.metrics.beat_lock``)
+* beat lock (PLV of the motion beats to the song's beat grid, ``justlmd.lmd_dataset.core.metrics.beat_lock``)
   and, as its baseline, to the next song's grid over the same span (``beat_lock_other``);
   beats from ``synth.json`` when present (LMD-Synth), else librosa's;
 * lyric-gesture accuracy over whole songs, on LMD-Synth only (``synth.json`` present).
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES
+from justlmd.lmd_dataset.core.skeleton import WINDOW_FRAMES
 
 SEGMENT_FRAMES = WINDOW_FRAMES
 METRIC_KEYS = (
@@ -46,7 +46,7 @@ def song_beat_frames(song: dict[str, Any], y: np.ndarray, sr: int, n: int) -> np
     """The song's beats as (fractional) frames of its motion: ``synth.json``'s beats (exact for
     MIDI songs, estimated for recordings) when the song folder has one, else librosa's beats
     (the BEAT column of the music features)."""
-    from justlmd.lmd_dataset.music import BEAT, music_features_at
+    from justlmd.lmd_dataset.core.music import BEAT, music_features_at
 
     truth = Path(song["audio"]).parent / "synth.json"
     if truth.is_file():
@@ -62,7 +62,7 @@ def _segments(joints: np.ndarray, n: int = SEGMENT_FRAMES) -> list[tuple[int, np
 
 def load_songs(data_dir: str | Path, split: str, max_songs: int | None = None) -> list[dict[str, Any]]:
     """Rows of the builder's ``songs`` config for ``split`` (motion and lyrics, audio by path)."""
-    from justlmd.lmd_dataset.builder import build_dataset
+    from justlmd.lmd_dataset.hub.builder import build_dataset
 
     ds = build_dataset(data_dir, config_name="songs")
     if split not in ds:
@@ -107,9 +107,9 @@ def evaluate(
     """Generate for each song of ``split`` and score the rows described in the module docstring."""
     from tqdm.auto import tqdm
 
-    from justlmd.lmd_dataset.lyrics import LyricLine
-    from justlmd.lmd_dataset.metrics import foot_sliding
-    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.core.lyrics import LyricLine
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
+    from justlmd.lmd_dataset.core.motion import smpl_to_joints
 
     songs = load_songs(data_dir, split, max_songs)
     if not songs:
@@ -141,7 +141,7 @@ def evaluate(
         for name, j in per.items():
             systems[name].extend(seg for _, seg in _segments(j))
             if synthetic:
-                from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+                from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
 
                 acc = lyric_gesture_accuracy(j, lines, fps=30.0, t0=song["motion_offset"])
                 if acc is not None:
@@ -178,7 +178,7 @@ def _song_dances(pipe, song: dict, lines: list, gt_joints: list, i: int, run: di
     the model's lyric run took."""
     import torch
 
-    from justlmd.lmd_dataset.music import BEAT, load_audio, music_features_at
+    from justlmd.lmd_dataset.core.music import BEAT, load_audio, music_features_at
 
     fps = 30.0
     n = gt_joints[i].shape[0]
@@ -210,7 +210,7 @@ def _system_row(
 ) -> dict:
     """One system's row: the motion-set metrics, gesture accuracy, foot sliding and beat lock
     on each song's own grid beside the next song's."""
-    from justlmd.lmd_dataset.metrics import beat_lock, evaluate_motion_set
+    from justlmd.lmd_dataset.core.metrics import beat_lock, evaluate_motion_set
 
     m = evaluate_motion_set(segs, real, beats_per_seg, faithful=faithful)
     m["gesture_accuracy"] = float(np.mean(gesture)) if gesture else None
@@ -258,8 +258,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from justlmd.lmd_dataset.io_utils import atomic_path
-    from justlmd.lmd_dataset.metrics import format_table
+    from justlmd.lmd_dataset.core.io_utils import atomic_path
+    from justlmd.lmd_dataset.core.metrics import format_table
 
     from .pipeline_lmd import load_pipeline
 

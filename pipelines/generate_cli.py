@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     pipeline, then the npz files and a JSON summary on stdout."""
     import torch
 
-    from justlmd.lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.core.skeleton import FPS
 
     from ._inputs import check_number, check_whole, resolve_device
     from .pipeline_lmd import load_pipeline
@@ -267,9 +267,9 @@ def _check_song_and_lyrics(args: argparse.Namespace, start: float, duration: flo
     non-empty lyric lines."""
     import warnings
 
-    from justlmd.lmd_dataset.lyrics import lyrics_from_any
-    from justlmd.lmd_dataset.music import audio_duration
-    from justlmd.lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.core.music import audio_duration
+    from justlmd.lmd_dataset.core.skeleton import FPS
 
     from ._inputs import check_lyric_times
     from .pipeline_lmd import MIN_AUDIO_SECONDS
@@ -400,7 +400,7 @@ def _edit_mask(args: argparse.Namespace, known, start: float, duration: float):
     checked against the --from dance."""
     import math
 
-    from justlmd.lmd_dataset.skeleton import FPS
+    from justlmd.lmd_dataset.core.skeleton import FPS
 
     from .editing import redance, resolve_mask
 
@@ -450,7 +450,7 @@ def _joined(known, motion, meta: dict, result):
     """The earlier dance followed by the continuation, as one Motion, and its metadata."""
     import numpy as np
 
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
 
     prev = known.motion if known.motion is not None else Motion.from_features(known.features)
     joined = Motion(

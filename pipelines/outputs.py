@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from diffusers.utils import BaseOutput
 
-from justlmd.lmd_dataset.lyrics import LyricLine
-from justlmd.lmd_dataset.motion import Motion
+from justlmd.lmd_dataset.core.lyrics import LyricLine
+from justlmd.lmd_dataset.core.motion import Motion
 
 
 @dataclass
@@ -42,7 +42,7 @@ class LMDPipelineOutput(BaseOutput):
     start: float = 0.0
 
     def motion(self, index: int = 0) -> Motion:
-        """Dance ``index`` as a :class:`justlmd.lmd_dataset.motion.Motion` (for the exporters)."""
+        """Dance ``index`` as a :class:`justlmd.lmd_dataset.core.motion.Motion` (for the exporters)."""
         if self.poses is None or self.trans is None:
             raise ValueError("this output holds no SMPL parameters (output_type 'joints' or 'features')")
         p, t = self.poses[index], self.trans[index]

@@ -29,10 +29,10 @@ from diffusers.utils.torch_utils import randn_tensor
 # model_index.json) only among modules already imported: import them with the pipeline.
 import justlmd.lmd_dataset.normalizer  # noqa: F401
 import justlmd.models.denoiser  # noqa: F401
-from justlmd.lmd_dataset.foot_lock import lock_features
-from justlmd.lmd_dataset.lyrics import LyricLine, lyrics_from_any
-from justlmd.lmd_dataset.motion import MOTION_DIM, decode_motion, features_to_joints
-from justlmd.lmd_dataset.music import (
+from justlmd.lmd_dataset.core.foot_lock import lock_features
+from justlmd.lmd_dataset.core.lyrics import LyricLine, lyrics_from_any
+from justlmd.lmd_dataset.core.motion import MOTION_DIM, decode_motion, features_to_joints
+from justlmd.lmd_dataset.core.music import (
     EXCERPT_CONTEXT_S,
     MUSIC_DIM,
     audio_duration,
@@ -40,8 +40,8 @@ from justlmd.lmd_dataset.music import (
     load_audio_span,
     music_features_at,
 )
-from justlmd.lmd_dataset.pops import smooth_pop_features
-from justlmd.lmd_dataset.skeleton import FPS, WINDOW_FRAMES
+from justlmd.lmd_dataset.core.pops import smooth_pop_features
+from justlmd.lmd_dataset.core.skeleton import FPS, WINDOW_FRAMES
 from justlmd.models.diffusion import add_noise
 from justlmd.models.sampling import (
     Conditioning,
@@ -166,8 +166,8 @@ class LMDPipeline(DiffusionPipeline):
 
     @property
     def lyrics_encoder(self):
-        """The :class:`justlmd.lmd_dataset.text_encoder.LyricsEncoder` over this pipeline's text model."""
-        from justlmd.lmd_dataset.text_encoder import LyricsEncoder
+        """The :class:`justlmd.lmd_dataset.core.text_encoder.LyricsEncoder` over this pipeline's text model."""
+        from justlmd.lmd_dataset.core.text_encoder import LyricsEncoder
 
         if self._lyrics_encoder is None:
             if self.text_encoder is None or self.tokenizer is None:
@@ -365,8 +365,8 @@ class LMDPipeline(DiffusionPipeline):
         sample (s), whole length (s))``.
 
         A path decodes only ``[start - c, start + duration + c]`` (``c`` =
-        :data:`justlmd.lmd_dataset.music.EXCERPT_CONTEXT_S`, what the music features analyse) where the
-        container seeks exactly (wav, flac, ogg; :func:`justlmd.lmd_dataset.music.load_audio_span`),
+        :data:`justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`, what the music features analyse) where the
+        container seeks exactly (wav, flac, ogg; :func:`justlmd.lmd_dataset.core.music.load_audio_span`),
         else the whole file; arrays are used whole (:meth:`prepare_audio`).
         """
         if not isinstance(audio, str | os.PathLike):
@@ -387,7 +387,7 @@ class LMDPipeline(DiffusionPipeline):
 
     @property
     def music_recipe(self) -> str:
-        """The music-feature recipe of the denoiser (``justlmd.lmd_dataset.music.MUSIC_RECIPES``)."""
+        """The music-feature recipe of the denoiser (``justlmd.lmd_dataset.core.music.MUSIC_RECIPES``)."""
         return str(getattr(self.denoiser.config, "music_recipe", None) or "edge35")
 
     def encode_conditions(
@@ -402,10 +402,10 @@ class LMDPipeline(DiffusionPipeline):
     ) -> Conditioning:
         """Music features and frame-aligned lyric embeddings for frames ``[start, start + T/fps)``.
 
-        Music features come from :func:`justlmd.lmd_dataset.music.music_features_at` with the recipe
+        Music features come from :func:`justlmd.lmd_dataset.core.music.music_features_at` with the recipe
         the denoiser was trained on (``denoiser.config.music_recipe``; ``edge35`` for models
         saved before recipes existed), analysing the excerpt plus ``context`` seconds on each
-        side (default :data:`justlmd.lmd_dataset.music.EXCERPT_CONTEXT_S`; ``None``: the whole track,
+        side (default :data:`justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`; ``None``: the whole track,
         then sliced, exactly as the dataset builder computes them for training).
 
         Args:
@@ -485,7 +485,7 @@ class LMDPipeline(DiffusionPipeline):
                 the tensors named in ``callback_on_step_end_tensor_inputs`` ("latents", "x0").
             foot_lock: clean up foot sliding (default on): every foot the model itself marks as
                 in contact (its 4 contact channels) is held at a fixed world position by two-bone
-                leg IK, blended in and out smoothly (:func:`justlmd.lmd_dataset.foot_lock.lock_features`).
+                leg IK, blended in and out smoothly (:func:`justlmd.lmd_dataset.core.foot_lock.lock_features`).
                 Only hip, knee and ankle rotations change; ``trans`` does not. It applies to
                 every output type that returns motion ("smpl", "np", "pt", "joints"; there the
                 ``features`` field holds the locked motion, contact channels as predicted);
@@ -493,7 +493,7 @@ class LMDPipeline(DiffusionPipeline):
                 gives exactly the output of the pipeline without the lock.
             pop_guard: (default on) any joint that moves more than 0.45 m in one frame (a pop no
                 dancer makes) is spread over the 9 frames around it by slerp / lerp
-                (:func:`justlmd.lmd_dataset.pops.smooth_pop_features`); a dance without pops is
+                (:func:`justlmd.lmd_dataset.core.pops.smooth_pop_features`); a dance without pops is
                 returned unchanged, and an edit's kept frames are never touched. Like the foot
                 lock it applies to the motion output types, not to "features".
             motion: a known motion to edit (in-betweening, body-part conditioning, re-dancing a

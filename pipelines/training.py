@@ -26,9 +26,9 @@ import numpy as np
 import torch
 import yaml
 
-from justlmd.lmd_dataset.motion import MOTION_DIM
-from justlmd.lmd_dataset.music import BEAT
-from justlmd.lmd_dataset.skeleton import WINDOW_FRAMES
+from justlmd.lmd_dataset.core.motion import MOTION_DIM
+from justlmd.lmd_dataset.core.music import BEAT
+from justlmd.lmd_dataset.core.skeleton import WINDOW_FRAMES
 
 from . import defaults
 
@@ -46,7 +46,7 @@ class DataConfig:
     stride_frames: int = 15
     validation_fraction: float = 0.1
     cache_dir: str | None = None
-    music_recipe: str = "edge35"  # justlmd.lmd_dataset.music.MUSIC_RECIPES; the model records it
+    music_recipe: str = "edge35"  # justlmd.lmd_dataset.core.music.MUSIC_RECIPES; the model records it
 
 
 @dataclass
@@ -211,7 +211,7 @@ def load_windows(
 
     Songs without audio give windows with ``has_music`` False and zero music features (their
     ``music`` column is None): they train on motion + lyrics only (see ``Trainer._loss``)."""
-    from justlmd.lmd_dataset.builder import build_dataset
+    from justlmd.lmd_dataset.hub.builder import build_dataset
 
     if dc.config not in ("clips", "sliced"):
         raise ValueError(f"data.config must be 'clips' (fixed windows) or 'sliced', got {dc.config!r}")
@@ -277,7 +277,7 @@ def batch_indices(n: int, batch: int, step: int, seed: int) -> np.ndarray:
 
 
 def build_denoiser(mc: ModelConfig, lyrics_dim: int, music_recipe: str = "edge35"):
-    from justlmd.lmd_dataset.music import music_dim
+    from justlmd.lmd_dataset.core.music import music_dim
     from justlmd.models.denoiser import LMDDenoiser
 
     kw = {"music_dim": music_dim(music_recipe), "music_recipe": music_recipe, **(mc.overrides or {})}
@@ -366,7 +366,7 @@ class Trainer:
 
     def _load_data(self) -> None:
         """Training/validation windows and the lyric-line embedding table."""
-        from justlmd.lmd_dataset.text_encoder import LyricsEncoder
+        from justlmd.lmd_dataset.core.text_encoder import LyricsEncoder
 
         cfg = self.cfg
         self.texts: dict[str, int] = {}
@@ -553,9 +553,9 @@ class Trainer:
     def sample_metrics(self, model=None, num_windows: int | None = None) -> dict[str, float | None]:
         """Generate validation windows and score them: BAS against the music-feature beats and
         PFC (always), lyric-gesture accuracy (LMD-Synth: windows whose lines carry keywords)."""
-        from justlmd.lmd_dataset.lyrics import LyricLine
-        from justlmd.lmd_dataset.metrics import beat_align_score, physical_foot_contact
-        from justlmd.lmd_dataset.motion import features_to_joints
+        from justlmd.lmd_dataset.core.lyrics import LyricLine
+        from justlmd.lmd_dataset.core.metrics import beat_align_score, physical_foot_contact
+        from justlmd.lmd_dataset.core.motion import features_to_joints
         from justlmd.models.diffusion import make_scheduler
         from justlmd.models.sampling import Conditioning, sample
 
@@ -594,7 +594,7 @@ class Trainer:
             "sample_gesture_accuracy": None,
         }
         if ws.synthetic:
-            from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
+            from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
 
             accs = []
             for i, j in enumerate(joints):
@@ -749,7 +749,7 @@ class Trainer:
     def export(
         self, path: str | Path | None = None, summary: dict | None = None, metrics_table: str | None = None
     ) -> Path:
-        from justlmd.lmd_dataset.io_utils import atomic_dir
+        from justlmd.lmd_dataset.core.io_utils import atomic_dir
 
         path = Path(path or self.cfg.export_dir or self.out / "pipeline")
         pipe = make_pipeline(
@@ -864,7 +864,7 @@ def model_card(
             else "See the dataset's card for what the training data covers."
         ),
         "- A small model trained briefly on a CPU; quality is far below published models trained on GPUs.",
-        f"- Music features: recipe `{cfg.data.music_recipe}` (`justlmd.lmd_dataset.music`; librosa, no Jukebox).",
+        f"- Music features: recipe `{cfg.data.music_recipe}` (`justlmd.lmd_dataset.core.music`; librosa, no Jukebox).",
         "",
     ]
     return "\n".join(lines)

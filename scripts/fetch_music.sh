@@ -71,6 +71,6 @@ done
 force=()
 [[ "${FORCE:-0}" == 1 ]] && force=(--force)
 cd "$REPO"
-OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" "$PYTHON" -m justlmd.lmd_dataset.music_library build \
+OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" "$PYTHON" -m justlmd.lmd_dataset.ingest.music_library build \
   --root "$DEST" --cache "$CACHE" --tracks "$TRACKS" "${force[@]}"
 echo "fetch_music: done in $(( $(date +%s) - start )) s; manifest: $DEST/manifest.json"

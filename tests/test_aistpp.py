@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from justlmd.lmd_dataset import aistpp
-from justlmd.lmd_dataset.kinematics import smpl_to_joints
+from justlmd.lmd_dataset.core.kinematics import smpl_to_joints
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "aistpp"
 
@@ -134,9 +134,8 @@ def _library(tmp_path):
 
 
 def test_real_dancers_are_warped_onto_the_song_beats_with_gestures_and_no_pops(tmp_path):
-    from justlmd.lmd_dataset.metrics import beat_lock
+    from justlmd.lmd_dataset.core.metrics import beat_lock, lyric_gesture_accuracy
     from justlmd.lmd_dataset.synth import music
-    from justlmd.lmd_dataset.synth.gestures import lyric_gesture_accuracy
     from justlmd.lmd_dataset.synth.lyrics import write_lyrics
     from justlmd.lmd_dataset.synth.real_dance import choreograph_real
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from justlmd.lmd_dataset.motion import Motion
-from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS
+from justlmd.lmd_dataset.core.motion import Motion
+from justlmd.lmd_dataset.core.skeleton import JOINT_NAMES, NUM_JOINTS
 from justlmd.pipelines.export.bvh import write_bvh
 from justlmd.pipelines.export.gltf import write_glb
 

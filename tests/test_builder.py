@@ -23,7 +23,11 @@ import torch
 import yaml
 
 from justlmd.cli import main as cli_main
-from justlmd.lmd_dataset.builder import (
+from justlmd.lmd_dataset.core.easymocap import load_smplfull, write_smplfull
+from justlmd.lmd_dataset.core.lyrics import LyricLine, LyricWord, parse_timestamp, read_lyrics, write_lrc
+from justlmd.lmd_dataset.core.motion import Motion, smplfit_to_motion
+from justlmd.lmd_dataset.core.music import load_audio, music_features
+from justlmd.lmd_dataset.hub.builder import (
     BadSongError,
     JustLMD,
     assign_split,
@@ -31,11 +35,7 @@ from justlmd.lmd_dataset.builder import (
     find_songs,
     is_validation_song,
 )
-from justlmd.lmd_dataset.easymocap import load_smplfull, write_smplfull
-from justlmd.lmd_dataset.hub_export import CITATION, FIELD_DOCS, export_to_hub_layout
-from justlmd.lmd_dataset.lyrics import LyricLine, LyricWord, parse_timestamp, read_lyrics, write_lrc
-from justlmd.lmd_dataset.motion import Motion, smplfit_to_motion
-from justlmd.lmd_dataset.music import load_audio, music_features
+from justlmd.lmd_dataset.hub.export import CITATION, FIELD_DOCS, export_to_hub_layout
 
 FPS = 30
 
@@ -97,7 +97,7 @@ def make_song(
             LyricWord("high", t0 + 1.1, t0 + 1.8),
         ]
     write_lrc(folder / "lyrics.lrc", lines)
-    from justlmd.lmd_dataset.lyrics import sliced_groups
+    from justlmd.lmd_dataset.core.lyrics import sliced_groups
 
     (folder / "sliced.json").write_text(json.dumps(sliced_groups(folder / "lyrics.lrc"), indent=4))
     if audio_seconds is None:
@@ -526,7 +526,7 @@ def test_skip_bad_songs(one_song, tmp_path, caplog):
     # The only test song is bad too: the test split is left out, not returned empty.
     make_song(one_song / "Songs_Test" / "BadTest", motion_seconds=2.0, seed=6, audio_seconds=9.6)
     (one_song / "Songs_Test" / "BadTest" / "lyrics.lrc").write_text("[00:01.000] hi\n[00:09.900] late\n")
-    with caplog.at_level(logging.WARNING, logger="justlmd.lmd_dataset.builder"):
+    with caplog.at_level(logging.WARNING, logger="justlmd.lmd_dataset.hub.builder"):
         builder = JustLMD(
             config_name="songs",
             data_dir=str(one_song),
@@ -603,7 +603,7 @@ def test_failed_prepare_leaves_no_output(one_song, tmp_path, capsys, monkeypatch
 
     # A failure in the middle of the export (after shards were written) leaves nothing either.
     write_smplfull(one_song / "Songs_2021" / "Bad" / "smplfull.json", _synthetic_motion(3.0, 0))
-    import justlmd.lmd_dataset.hub_export as hub
+    import justlmd.lmd_dataset.hub.export as hub
 
     def broken_card(*args, **kwargs):
         raise RuntimeError("disk full (simulated)")

@@ -21,14 +21,14 @@ import yaml
 from test_builder import FPS, make_song
 
 from justlmd.cli import main as cli_main
-from justlmd.lmd_dataset.builder import (
+from justlmd.lmd_dataset.core.lyrics import read_lyrics
+from justlmd.lmd_dataset.hub.builder import (
     build_dataset,
     cache_fingerprint,
     clips_features,
     sliced_features,
     songs_features,
 )
-from justlmd.lmd_dataset.lyrics import read_lyrics
 
 
 def _raw_with_and_without_audio(root: Path) -> Path:
@@ -494,7 +494,7 @@ def test_trains_a_few_steps_on_the_real_sample_without_audio(sample_dir, tmp_pat
 
 def test_evaluation_refuses_songs_without_audio(mixed_raw, tmp_path, monkeypatch):
     """Evaluation generates from the music: a clear error, not a TypeError on audio None."""
-    import justlmd.lmd_dataset.builder as builder
+    import justlmd.lmd_dataset.hub.builder as builder
     from justlmd.pipelines.evaluation import load_songs
 
     real = builder.build_dataset

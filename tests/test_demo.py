@@ -58,7 +58,7 @@ def model_dir_or_stand_in(tmp_dir: Path) -> Path:
     """The bundled model, or a tiny random stand-in pipeline saved under ``tmp_dir``."""
     if (BUNDLED / "model_index.json").is_file():
         return BUNDLED
-    from justlmd.lmd_dataset.music import load_audio, music_features
+    from justlmd.lmd_dataset.core.music import load_audio, music_features
     from justlmd.lmd_dataset.normalizer import MotionNormalizer
     from justlmd.lmd_dataset.synth.generate import synthesize
     from justlmd.models import LMDDenoiser, make_scheduler
@@ -117,7 +117,7 @@ def test_examples_are_small_synthetic_and_labelled(examples):
         assert e["synthetic"] is True and e["label"].startswith("synthetic")
         assert e["audio"].endswith(".flac") and "[00:" in e["lrc"]
         total += Path(e["audio"]).stat().st_size + Path(e["lyrics"]).stat().st_size
-        from justlmd.lmd_dataset.music import load_audio
+        from justlmd.lmd_dataset.core.music import load_audio
 
         y, sr = load_audio(e["audio"])
         assert 20.0 <= len(y) / sr <= 32.0
@@ -157,7 +157,7 @@ def test_generate_example_writes_every_output(runner, examples):
     from PIL import Image
     from pygltflib import GLTF2
 
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
     from justlmd.pipelines.export.bvh import read_bvh
 
     e = examples[0]
@@ -202,7 +202,7 @@ def test_generate_example_writes_every_output(runner, examples):
 
 
 def test_same_seed_same_dance_and_requests_get_their_own_folder(runner, examples):
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
 
     e = examples[1]
     kw = {**FAST, "steps": 2}
@@ -288,7 +288,7 @@ def test_duration_past_the_end_is_shortened(runner, examples):
 def test_timeline_plot_marks_beats_and_lines(tmp_path):
     from PIL import Image
 
-    from justlmd.lmd_dataset.lyrics import LyricLine
+    from justlmd.lmd_dataset.core.lyrics import LyricLine
 
     sr = 8000
     y = np.zeros(sr * 6, dtype=np.float32)
@@ -534,8 +534,8 @@ def test_page_disables_the_button_while_busy_and_states_limits(demo):
 def test_stereo_song_keeps_its_channels_and_lyrics_outside_are_noted(runner, examples, tmp_path):
     import soundfile as sf
 
-    from justlmd.lmd_dataset.motion import read_npz_metadata
-    from justlmd.lmd_dataset.music import load_audio
+    from justlmd.lmd_dataset.core.motion import read_npz_metadata
+    from justlmd.lmd_dataset.core.music import load_audio
 
     y, sr = load_audio(examples[0]["audio"])
     stereo = tmp_path / "stereo.flac"

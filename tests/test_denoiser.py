@@ -655,7 +655,7 @@ def test_scheduler_errors_and_add_noise():
 
 def _clip(t: int = 32, seed: int = 0) -> torch.Tensor:
     """Raw 151-d features of a smooth synthetic motion (swaying joints, drifting pelvis)."""
-    from justlmd.lmd_dataset.motion import encode_motion
+    from justlmd.lmd_dataset.core.motion import encode_motion
 
     g = torch.Generator().manual_seed(seed)
     phase = torch.rand(72, generator=g) * 2 * math.pi

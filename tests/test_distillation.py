@@ -202,7 +202,7 @@ def student_dir(tmp_path_factory, synth_dir, teacher) -> Path:
 def test_demo_offers_the_student_as_its_default_sampler(tmp_path, synth_dir, teacher, student_dir):
     gr = pytest.importorskip("gradio")
     from justlmd.demo import app
-    from justlmd.lmd_dataset.motion import read_npz_metadata
+    from justlmd.lmd_dataset.core.motion import read_npz_metadata
     from justlmd.pipelines import LMDPipeline
 
     demo = app.build_demo(teacher, fast_model=student_dir, output_root=tmp_path / "out", video_size=(96, 72))

@@ -16,11 +16,11 @@ import pytest
 import soundfile
 import torch
 
-from justlmd.lmd_dataset.motion import Motion, features_to_joints
-from justlmd.lmd_dataset.music import music_features
+from justlmd.lmd_dataset.core.motion import Motion, features_to_joints
+from justlmd.lmd_dataset.core.music import music_features
+from justlmd.lmd_dataset.core.rotations import rot6d_to_matrix
+from justlmd.lmd_dataset.core.text_encoder import LyricsEncoder
 from justlmd.lmd_dataset.normalizer import MotionNormalizer
-from justlmd.lmd_dataset.rotations import rot6d_to_matrix
-from justlmd.lmd_dataset.text_encoder import LyricsEncoder
 from justlmd.models import make_scheduler
 from justlmd.models.diffusion import add_noise
 from justlmd.pipelines import LMDPipeline

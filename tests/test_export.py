@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from justlmd.lmd_dataset.lyrics import LyricLine
-from justlmd.lmd_dataset.motion import Motion
-from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from justlmd.lmd_dataset.core.lyrics import LyricLine
+from justlmd.lmd_dataset.core.motion import Motion
+from justlmd.lmd_dataset.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
 from justlmd.pipelines.export.bvh import BVH_ROTATION_ORDER, BvhFormatError, read_bvh, write_bvh
 from justlmd.pipelines.export.gltf import glb_node_count, write_glb
 
@@ -284,8 +284,8 @@ def test_npz_round_trip_aist_keys(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_same_joints(tmp_path: Path) -> None:
-    from justlmd.lmd_dataset.easymocap import canonicalize, load_smplfull, write_smplfull
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.easymocap import canonicalize, load_smplfull, write_smplfull
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
 
     raw = make_dance(60, seed=2)
     poses, trans, _ = canonicalize(raw.poses, raw.trans)
@@ -299,15 +299,15 @@ def test_json_round_trip_same_joints(tmp_path: Path) -> None:
 
 
 def test_json_round_trip_real_sample(tmp_path: Path, sample_motion_songs: list[Path]) -> None:
-    from justlmd.lmd_dataset.easymocap import load_smplfull, write_smplfull
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.easymocap import load_smplfull, write_smplfull
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
 
     song = sample_motion_songs[0]
     src = next(iter(sorted(song.glob("**/smplfull.json"))))
     m = smplfit_to_motion(load_smplfull(src)).slice(0, 90)
     # canonical form is per sequence: re-canonicalising a slice moves it, so compare the full-file
     # route through our writer on a canonical slice
-    from justlmd.lmd_dataset.easymocap import canonicalize
+    from justlmd.lmd_dataset.core.easymocap import canonicalize
 
     poses, trans, _ = canonicalize(m.poses, m.trans)
     m = Motion(poses=poses, trans=trans, betas=m.betas)
@@ -596,7 +596,7 @@ def _audio_onset(path: Path, sr: int) -> float:
 
 
 def test_npz_metadata_round_trip_keeps_aist_keys(tmp_path: Path) -> None:
-    from justlmd.lmd_dataset.motion import NPZ_METADATA_KEY, read_npz_metadata
+    from justlmd.lmd_dataset.core.motion import NPZ_METADATA_KEY, read_npz_metadata
 
     m = make_dance(30)
     meta = {
@@ -665,7 +665,7 @@ def test_cli_mp4_plays_the_excerpt_recorded_in_the_npz(tmp_path: Path, capsys, m
 
     # npz -> npz keeps the metadata; other formats refuse --audio-offset
     assert _cli(str(src), "--to", "npz", "--out", str(tmp_path / "copy.npz")) == 0
-    from justlmd.lmd_dataset.motion import read_npz_metadata
+    from justlmd.lmd_dataset.core.motion import read_npz_metadata
 
     assert read_npz_metadata(tmp_path / "copy.npz") == meta
     assert _cli(str(src), "--to", "bvh", "--audio-offset", "2") == 2

@@ -1,4 +1,4 @@
-"""Foot-contact clean-up (``justlmd.lmd_dataset.foot_lock``) and its use by ``LMDPipeline`` / the CLI.
+"""Foot-contact clean-up (``justlmd.lmd_dataset.core.foot_lock``) and its use by ``LMDPipeline`` / the CLI.
 
 The sliding foot is LMD-Synth's own dance (its feet are planted exactly, ``dance.planted``) with a
 drift added to the pelvis, so every planted foot slides by the drift; the lock must pin it again.
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from justlmd.lmd_dataset.foot_lock import (
+from justlmd.lmd_dataset.core.foot_lock import (
     clean_contacts,
     contact_segments,
     foot_lock,
@@ -23,11 +23,11 @@ from justlmd.lmd_dataset.foot_lock import (
     lock_matrices,
     two_bone_ik,
 )
-from justlmd.lmd_dataset.kinematics import forward_kinematics
-from justlmd.lmd_dataset.metrics import foot_sliding, physical_foot_contact
-from justlmd.lmd_dataset.motion import decode_motion, encode_motion, features_to_joints, smpl_to_joints
-from justlmd.lmd_dataset.rotations import axis_angle_to_matrix
-from justlmd.lmd_dataset.skeleton import REST_OFFSETS
+from justlmd.lmd_dataset.core.kinematics import forward_kinematics
+from justlmd.lmd_dataset.core.metrics import foot_sliding, physical_foot_contact
+from justlmd.lmd_dataset.core.motion import decode_motion, encode_motion, features_to_joints, smpl_to_joints
+from justlmd.lmd_dataset.core.rotations import axis_angle_to_matrix
+from justlmd.lmd_dataset.core.skeleton import REST_OFFSETS
 
 torch.set_num_threads(1)
 
@@ -122,7 +122,7 @@ def test_a_sliding_planted_foot_is_locked(planted_song):
     assert after[:, [7, 8], 1].min() >= min(0.0, before[:, [7, 8], 1].min()) - 1e-9
     g0 = axis_angle_to_matrix(torch.as_tensor(p0))
     g1 = axis_angle_to_matrix(torch.as_tensor(p1))
-    from justlmd.lmd_dataset.kinematics import global_rotations
+    from justlmd.lmd_dataset.core.kinematics import global_rotations
 
     r0, r1 = global_rotations(g0).numpy(), global_rotations(g1).numpy()
     held = info.contact[:, 0]
@@ -237,7 +237,7 @@ def test_unreachable_targets_stay_finite_and_clamped(planted_song):
 
 
 def test_ik_reaches_reachable_targets_and_keeps_the_knee_plane(planted_song):
-    from justlmd.lmd_dataset.kinematics import global_rotations
+    from justlmd.lmd_dataset.core.kinematics import global_rotations
 
     poses, trans, planted = planted_song
     rot = axis_angle_to_matrix(torch.as_tensor(poses).reshape(-1, 24, 3))

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from justlmd.lmd_dataset.easymocap import canonicalize, load_smplfull, motion_to_smplfull
-from justlmd.lmd_dataset.ingest import IngestError, find_mocap, ingest_song, report_path_for
-from justlmd.lmd_dataset.motion import Motion
-from justlmd.lmd_dataset.rotations import axis_angle_to_quaternion
+from justlmd.lmd_dataset.core.easymocap import canonicalize, load_smplfull, motion_to_smplfull
+from justlmd.lmd_dataset.core.motion import Motion
+from justlmd.lmd_dataset.core.rotations import axis_angle_to_quaternion
+from justlmd.lmd_dataset.ingest.song import IngestError, find_mocap, ingest_song, report_path_for
 
 pytestmark = pytest.mark.skipif(
     shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None, reason="needs the ffmpeg/ffprobe CLI"
@@ -177,7 +177,7 @@ def test_ingest_layout_and_trimming(tmp_path, media, source):
 
 
 def test_ingest_loads_through_builder(tmp_path, media, source):
-    builder = pytest.importorskip("justlmd.lmd_dataset.builder")
+    builder = pytest.importorskip("justlmd.lmd_dataset.hub.builder")
     motion, frames = source
     mocap = _write_frames(tmp_path / "smpl", frames, range(len(frames)), style="list")
     root = tmp_path / "raw"

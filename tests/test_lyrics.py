@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from justlmd.lmd_dataset.lyrics import (
+from justlmd.lmd_dataset.core.lyrics import (
     DEFAULT_LAST_LINE_SECONDS,
     LyricLine,
     LyricsFormatError,

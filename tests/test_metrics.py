@@ -1,4 +1,4 @@
-"""Known-answer tests for justlmd.lmd_dataset.metrics (joint positions in, numbers out)."""
+"""Known-answer tests for justlmd.lmd_dataset.core.metrics (joint positions in, numbers out)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from justlmd.lmd_dataset import metrics as M
-from justlmd.lmd_dataset.skeleton import FOOT_JOINTS, rest_joint_positions
+from justlmd.lmd_dataset.core.skeleton import FOOT_JOINTS, rest_joint_positions
 
 REST = rest_joint_positions()  # T-pose, pelvis at the origin, arms horizontal
 NAMES = M.GEOMETRIC_FEATURE_NAMES
@@ -335,7 +335,7 @@ def test_metric_docs_say_what_is_computed():
 
 
 def test_beat_f_measure_and_phase_locking():
-    from justlmd.lmd_dataset.metrics import beat_f_measure, phase_locking
+    from justlmd.lmd_dataset.core.metrics import beat_f_measure, phase_locking
 
     ref = np.arange(0.0, 10.0, 0.5)
     assert beat_f_measure(ref + 0.03, ref) == 1.0

@@ -11,15 +11,15 @@ import pytest
 import torch
 
 from justlmd.lmd_dataset import rotations as R
-from justlmd.lmd_dataset.easymocap import (
+from justlmd.lmd_dataset.core.easymocap import (
     canonicalize,
     load_smplfull,
     motion_to_smplfull,
     parse_smplfull,
     write_smplfull,
 )
-from justlmd.lmd_dataset.kinematics import forward_kinematics
-from justlmd.lmd_dataset.motion import (
+from justlmd.lmd_dataset.core.kinematics import forward_kinematics
+from justlmd.lmd_dataset.core.motion import (
     MOTION_DIM,
     Motion,
     decode_motion,
@@ -29,8 +29,8 @@ from justlmd.lmd_dataset.motion import (
     smpl_to_joints,
     smplfit_to_motion,
 )
+from justlmd.lmd_dataset.core.skeleton import PARENTS, REST_OFFSETS, rest_joint_positions
 from justlmd.lmd_dataset.normalizer import MotionNormalizer
-from justlmd.lmd_dataset.skeleton import PARENTS, REST_OFFSETS, rest_joint_positions
 
 
 def _random_axis_angles(n: int, seed: int = 0) -> torch.Tensor:

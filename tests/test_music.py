@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from justlmd.lmd_dataset.music import (
+from justlmd.lmd_dataset.core.music import (
     BEAT,
     CHROMA,
     FPS,
@@ -251,7 +251,7 @@ def synth_song(tmp_path_factory):
 
 
 def test_excerpt_window_covering_the_whole_track_is_the_whole_track(clicks_120):
-    from justlmd.lmd_dataset.music import music_features_at
+    from justlmd.lmd_dataset.core.music import music_features_at
 
     y = clicks_120[0]
     for recipe in ("edge35", "beat41"):
@@ -278,7 +278,7 @@ def test_excerpt_features_equal_the_whole_song_inside_the_span(synth_song, recip
     song: ONSET_ENV <= 0.009, MFCC <= 0.14, CHROMA 0, 91-100 % of the onset peaks shared, beats,
     phases and tempo identical.
     """
-    from justlmd.lmd_dataset.music import (
+    from justlmd.lmd_dataset.core.music import (
         BAR_PHASE,
         BEAT_PHASE,
         EXCERPT_CONTEXT_S,
@@ -313,7 +313,7 @@ def test_excerpt_beats_through_a_tempo_change(recipe):
     In the second half (an excerpt at 80-100 s with its ±10 s of context) the excerpt's beats are
     the whole song's, frame for frame. In the first half (20-40 s) they follow the 100 BPM clicks
     (within 2 frames: the envelope's onset latency) where the whole song's drift off them."""
-    from justlmd.lmd_dataset.music import EXCERPT_CONTEXT_S, music_features_at
+    from justlmd.lmd_dataset.core.music import EXCERPT_CONTEXT_S, music_features_at
 
     sr = 22050
     y, clicks = click_track_tempo_change(sr)
@@ -331,7 +331,7 @@ def test_excerpt_beats_through_a_tempo_change(recipe):
 
 
 def test_load_audio_span_decodes_only_the_span(tmp_path):
-    from justlmd.lmd_dataset.music import audio_duration, load_audio_span
+    from justlmd.lmd_dataset.core.music import audio_duration, load_audio_span
 
     sr = 22050
     y = (0.3 * np.sin(2 * np.pi * 220 * np.arange(10 * sr) / sr)).astype(np.float32)

@@ -1,4 +1,4 @@
-"""justlmd.lmd_dataset.music_library: beat-grid loading/validation, manifest round trip, track list,
+"""justlmd.lmd_dataset.ingest.music_library: beat-grid loading/validation, manifest round trip, track list,
 and (when scripts/fetch_music.sh has been run) the fetched library in data/music."""
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_music import click_track
 
-from justlmd.lmd_dataset.music import (
+from justlmd.lmd_dataset.core.music import (
     BAR_PHASE,
     BEAT,
     BEAT_PHASE,

@@ -20,10 +20,10 @@ LAYERS = ["lmd_dataset", "models", "pipelines", "demo"]  # each may import only 
 
 
 def test_subpackages_are_the_repository_folders():
-    import justlmd.lmd_dataset.motion as motion
+    import justlmd.lmd_dataset.core.motion as motion
     import justlmd.pipelines.pipeline_lmd as pl
 
-    assert Path(motion.__file__).resolve() == REPO / "lmd_dataset" / "motion.py"
+    assert Path(motion.__file__).resolve() == REPO / "lmd_dataset" / "core" / "motion.py"
     assert Path(pl.__file__).resolve() == REPO / "pipelines" / "pipeline_lmd.py"
     for name in ("lmd_dataset", "models", "pipelines", "demo"):
         assert name not in sys.modules, f"a top-level '{name}' module was imported"
@@ -62,6 +62,32 @@ def test_folders_saved_before_the_namespace_still_load(tmp_path):
     cfg = json.loads((tmp_path / "resaved" / "model_index.json").read_text())
     assert cfg["denoiser"] == ["justlmd.models.denoiser", "LMDDenoiser"]
     assert cfg["_class_name"] == ["lmd_pipeline", "LMDPipeline"]
+    # The normaliser's module path is part of the format: the lmd_dataset subpackages did not move it.
+    assert (
+        cfg["normalizer"] == cfg["music_normalizer"] == ["justlmd.lmd_dataset.normalizer", "MotionNormalizer"]
+    )
+
+
+def test_flat_lmd_dataset_module_paths_still_import_as_the_moved_modules():
+    import importlib
+
+    from justlmd.lmd_dataset import MOVED
+
+    for old, new in MOVED.items():
+        a = importlib.import_module(f"justlmd.lmd_dataset.{old}")
+        b = importlib.import_module(f"justlmd.lmd_dataset.{new}")
+        assert a is b, old  # one module object: patching the old name patches the running code
+    from justlmd.lmd_dataset.ingest import ingest_song
+    from justlmd.lmd_dataset.ingest.song import ingest_song as moved
+
+    assert ingest_song is moved  # 0.1's ingest module is the subpackage now
+    # Importing an old path says where it went.
+    code = (
+        "import warnings; warnings.simplefilter('error'); "
+        "import justlmd.lmd_dataset.core.music; import justlmd.lmd_dataset.music"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert run.returncode != 0 and "moved to justlmd.lmd_dataset.core.music" in run.stderr
 
 
 def test_diffusion_pipeline_from_pretrained_returns_an_lmd_pipeline(tmp_path):

@@ -22,12 +22,12 @@ import pytest
 import soundfile
 import torch
 
-from justlmd.lmd_dataset.foot_lock import lock_features
-from justlmd.lmd_dataset.lyrics import LyricLine, LyricsFormatError
-from justlmd.lmd_dataset.motion import decode_motion, encode_motion, features_to_joints
-from justlmd.lmd_dataset.music import music_features
+from justlmd.lmd_dataset.core.foot_lock import lock_features
+from justlmd.lmd_dataset.core.lyrics import LyricLine, LyricsFormatError
+from justlmd.lmd_dataset.core.motion import decode_motion, encode_motion, features_to_joints
+from justlmd.lmd_dataset.core.music import music_features
+from justlmd.lmd_dataset.core.text_encoder import LyricsEncoder
 from justlmd.lmd_dataset.normalizer import MotionNormalizer
-from justlmd.lmd_dataset.text_encoder import LyricsEncoder
 from justlmd.models import SCHEDULERS, LMDDenoiser, make_scheduler
 from justlmd.models.denoiser import LMDDenoiserOutput
 from justlmd.pipelines import LMDPipeline, LMDPipelineOutput, load_pipeline
@@ -433,7 +433,7 @@ def test_an_audio_path_decodes_only_the_excerpt_and_its_music_context(pipe, tmp_
     """A 4 s excerpt from 20 s of a 40 s file: the pipeline reads [10, 34) s (the excerpt and
     EXCERPT_CONTEXT_S = 10 s each side), and its music features are those of the whole array
     analysed with the same context (and of whole-track features where the window is the track)."""
-    import justlmd.lmd_dataset.music as music_mod
+    import justlmd.lmd_dataset.core.music as music_mod
     import justlmd.pipelines.pipeline_lmd as pl
 
     y = song(40.0, seed=3)
@@ -1004,7 +1004,9 @@ def test_lyrics_outside_the_excerpt_warn_with_where_they_are(pipe, tmp_path):
         in m
         for m in msgs
     ), msgs
-    assert all(w.filename == __file__ for w in rec)  # the caller's line, not torch's no_grad wrapper
+    assert all(w.filename == __file__ for w in rec), [
+        (w.filename, str(w.message)[:80]) for w in rec
+    ]  # the caller's line, not torch's no_grad wrapper
     empty = tmp_path / "empty.lrc"
     empty.write_text("", encoding="utf-8")
     with pytest.warns(LMDWarning, match=r"empty\.lrc holds no lyric lines: the dance follows the music only"):
@@ -1109,7 +1111,7 @@ def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files
 
 
 def test_cli_npz_records_the_excerpt_for_export_and_edits(monkeypatch, tmp_path, files, saved_dir, capsys):
-    from justlmd.lmd_dataset.motion import Motion, read_npz_metadata
+    from justlmd.lmd_dataset.core.motion import Motion, read_npz_metadata
 
     out = tmp_path / "d.npz"
     argv = ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--out", str(out)]

@@ -1,4 +1,4 @@
-"""Pops (``justlmd.lmd_dataset.pops``): one-frame joint jumps no dancer makes, closed over a few
+"""Pops (``justlmd.lmd_dataset.core.pops``): one-frame joint jumps no dancer makes, closed over a few
 frames, in the AIST++ reader, LMD-Synth 3 and the pipeline's output guard."""
 
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from justlmd.lmd_dataset.kinematics import smpl_to_joints
-from justlmd.lmd_dataset.motion import CONTACT_SLICE, encode_motion
-from justlmd.lmd_dataset.pops import POP_LIMIT_M, smooth_pop_features, smooth_pops
+from justlmd.lmd_dataset.core.kinematics import smpl_to_joints
+from justlmd.lmd_dataset.core.motion import CONTACT_SLICE, encode_motion
+from justlmd.lmd_dataset.core.pops import POP_LIMIT_M, smooth_pop_features, smooth_pops
 
 
 def _sway(frames: int = 60) -> tuple[np.ndarray, np.ndarray]:
@@ -54,7 +54,7 @@ def test_feature_guard_changes_only_the_popped_frames_and_keeps_contacts():
     assert torch.equal(out[1, :, CONTACT_SLICE], feats[1, :, CONTACT_SLICE])
     rows = torch.nonzero((out[1] != feats[1]).any(dim=-1)).flatten()
     assert rows.min() >= 18 and rows.max() <= 42
-    from justlmd.lmd_dataset.motion import features_to_joints
+    from justlmd.lmd_dataset.core.motion import features_to_joints
 
     j = features_to_joints(out[1].double())
     assert float(torch.linalg.norm(j[1:] - j[:-1], dim=-1).max()) <= POP_LIMIT_M + 0.01

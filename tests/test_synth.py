@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from justlmd.lmd_dataset.synth import gestures
+from justlmd.lmd_dataset.core import gestures
+from justlmd.lmd_dataset.core.keywords import KEYWORD_FORMS, KEYWORDS, keyword_of
+from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
 from justlmd.lmd_dataset.synth.generate import TEST_DIR, TRAIN_DIR, generate_dataset, plan_dataset, synthesize
-from justlmd.lmd_dataset.synth.lyrics import KEYWORD_FORMS, KEYWORDS, filler_line, keyword_line, keyword_of
+from justlmd.lmd_dataset.synth.lyrics import filler_line, keyword_line
 
 SEED = 7
 HOURS = 60.0 / 3600.0  # two songs of 30 s
@@ -51,8 +53,8 @@ def _smpl_path(song: Path) -> Path:
 @pytest.fixture(scope="module")
 def songs(synth_set: Path) -> list[dict]:
     """Per song: its folder, synth.json, the motion read back from smplfull.json and its joints."""
-    from justlmd.lmd_dataset.easymocap import load_smplfull
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.easymocap import load_smplfull
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
 
     out = []
     for sj in _songs(synth_set):
@@ -68,7 +70,7 @@ def songs(synth_set: Path) -> list[dict]:
 def test_layout_and_keys(synth_set: Path, songs: list[dict]) -> None:
     import soundfile as sf
 
-    from justlmd.lmd_dataset.lyrics import parse_lrc, sliced_groups
+    from justlmd.lmd_dataset.core.lyrics import parse_lrc, sliced_groups
 
     assert (synth_set / "README.md").is_file() and "synthetic" in (
         synth_set / "README.md"
@@ -148,7 +150,7 @@ def test_beats_match_librosa(songs: list[dict]) -> None:
     """
     import soundfile as sf
 
-    from justlmd.lmd_dataset.music import beat_frames
+    from justlmd.lmd_dataset.core.music import beat_frames
 
     for s in songs:
         t = s["truth"]
@@ -173,7 +175,7 @@ def test_gestures_own_output_vs_shuffled(songs: list[dict]) -> None:
     accs, n_lines = [], 0
     for s in songs:
         t = s["truth"]
-        acc = gestures.lyric_gesture_accuracy(s["joints"], t["lines"], t0=t["t0"])
+        acc = lyric_gesture_accuracy(s["joints"], t["lines"], t0=t["t0"])
         assert acc is not None
         n = sum(ln["gesture"] is not None for ln in t["lines"])
         accs.append(acc * n)
@@ -193,17 +195,17 @@ def test_gestures_own_output_vs_shuffled(songs: list[dict]) -> None:
             lines = [dict(ln) for ln in t["lines"]]
             for i, j in zip(kw, perm):
                 lines[i]["gesture"] = t["lines"][kw[j]]["gesture"]
-            shuffled.append(gestures.lyric_gesture_accuracy(s["joints"], lines, t0=t["t0"]))
+            shuffled.append(lyric_gesture_accuracy(s["joints"], lines, t0=t["t0"]))
     a, b = songs
     for x, y in ((a, b), (b, a)):
-        cross = gestures.lyric_gesture_accuracy(x["joints"], y["truth"]["lines"], t0=y["truth"]["t0"])
+        cross = lyric_gesture_accuracy(x["joints"], y["truth"]["lines"], t0=y["truth"]["t0"])
         if cross is not None:
             shuffled.append(cross)
     assert np.mean(shuffled) < 0.35, np.mean(shuffled)
 
 
 def test_feet_planted_do_not_slide(songs: list[dict]) -> None:
-    from justlmd.lmd_dataset.metrics import foot_sliding
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
 
     for s in songs:
         song = synthesize(s["truth"]["seed"], s["truth"]["requested_seconds"])
@@ -244,7 +246,7 @@ def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
     in half time above ``HALF_TIME_BPM``), most accent beats have one, the BAS of the metrics
     module is high, and the beat lock (PLV of the motion beats' phases in the beat grid) is high
     against the song's own beats and low against the other song's."""
-    from justlmd.lmd_dataset.metrics import beat_align_score, beat_lock, motion_beat_frames
+    from justlmd.lmd_dataset.core.metrics import beat_align_score, beat_lock, motion_beat_frames
     from justlmd.lmd_dataset.synth.dance import HALF_TIME_BPM
 
     grids = [(np.asarray(s["truth"]["beats"]) - s["truth"]["t0"]) * 30 for s in songs]
@@ -271,7 +273,8 @@ def test_motion_beats_on_music_beats(songs: list[dict]) -> None:
 
 
 def test_keywords_and_vocabulary() -> None:
-    from justlmd.lmd_dataset.synth.lyrics import GESTURE_DESCRIPTIONS, KEYWORD_TEMPLATES
+    from justlmd.lmd_dataset.core.keywords import GESTURE_DESCRIPTIONS
+    from justlmd.lmd_dataset.synth.lyrics import KEYWORD_TEMPLATES
 
     assert len(KEYWORDS) >= 16 and len(set(KEYWORDS)) == len(KEYWORDS)
     assert KEYWORDS[:8] == ("up", "down", "clap", "wave", "point", "no", "fly", "left")  # class ids kept
@@ -305,12 +308,12 @@ def test_detectors_on_bad_input_and_no_keywords() -> None:
     bad[3, 2, 1] = np.nan
     with pytest.raises(ValueError, match="frame 3"):
         gestures.detect_gesture(bad, 0, 5)
-    from justlmd.lmd_dataset.skeleton import rest_joint_positions
+    from justlmd.lmd_dataset.core.skeleton import rest_joint_positions
 
     still = np.repeat(rest_joint_positions()[None], 60, axis=0)
-    assert gestures.lyric_gesture_accuracy(still, [{"text": "we dance", "start": 0.0, "end": 2.0}]) is None
+    assert lyric_gesture_accuracy(still, [{"text": "we dance", "start": 0.0, "end": 2.0}]) is None
     with pytest.raises(ValueError, match="unknown gesture"):
-        gestures.lyric_gesture_accuracy(still, [], keywords=["moonwalk"])
+        lyric_gesture_accuracy(still, [], keywords=["moonwalk"])
 
 
 def test_cli_rejects_bad_arguments(tmp_path: Path, capsys) -> None:
@@ -324,7 +327,7 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys) -> None:
 def test_loads_through_the_builder(synth_set: Path, songs: list[dict], tmp_path: Path) -> None:
     """A fresh set loads through the JustLMD builder like a release folder, synthetic-flagged,
     with the motion, the motion offset (first LRC stamp) and the lyrics of the ground truth."""
-    builder = pytest.importorskip("justlmd.lmd_dataset.builder")
+    builder = pytest.importorskip("justlmd.lmd_dataset.hub.builder")
     ds = builder.build_dataset(synth_set, config_name="songs", cache_dir=tmp_path / "cache")
     rows = {r["id"]: r for split in ds.values() for r in split}
     assert set(ds) == {"train", "test"}

@@ -13,9 +13,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from justlmd.lmd_dataset.synth import gestures, music
+from justlmd.lmd_dataset.core import gestures
+from justlmd.lmd_dataset.core.keywords import KEYWORDS
+from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy
+from justlmd.lmd_dataset.synth import music
 from justlmd.lmd_dataset.synth.dance import BODY_GESTURES, HALF_TIME_BPM, choreograph, gesture_keys
-from justlmd.lmd_dataset.synth.lyrics import KEYWORDS, SynthLine, filler_line, keyword_line
+from justlmd.lmd_dataset.synth.lyrics import SynthLine, filler_line, keyword_line
 
 FPS = 30
 
@@ -62,7 +65,7 @@ def _lines(plan: music.SongPlan, rng: np.random.Generator) -> list[SynthLine]:
 
 
 def _dance(tempo: float, seed: int = 0, jitter: bool = False) -> dict:
-    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.core.motion import smpl_to_joints
 
     plan = _plan(tempo, seed, jitter)
     rng = np.random.default_rng(seed + 1)
@@ -98,7 +101,7 @@ def test_every_keyword_detected_on_its_lines_only(dances: list[dict]) -> None:
             present = {k for k, v in pres.items() if v >= gestures.PRESENCE}
             want = set() if ln.gesture is None else {ln.gesture}
             assert present == want, (d["plan"].tempo, ln.text, ln.gesture, present)
-        acc = gestures.lyric_gesture_accuracy(j, d["lines"], FPS, t0=res.t0)
+        acc = lyric_gesture_accuracy(j, d["lines"], FPS, t0=res.t0)
         assert acc == 1.0
 
 
@@ -112,7 +115,7 @@ def test_gesture_keys_cover_the_vocabulary() -> None:
 
 
 def test_planted_feet_do_not_slide(dances: list[dict]) -> None:
-    from justlmd.lmd_dataset.metrics import foot_sliding
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
 
     for d in dances:
         planted, j = d["res"].planted, d["joints"]
@@ -160,7 +163,7 @@ def test_whole_body_gestures_move_the_body(dances: list[dict]) -> None:
     more than 20 cm; step: each foot's ankle rises above 20 cm; back: the chest leans back."""
     import torch
 
-    from justlmd.lmd_dataset.rotations import axis_angle_to_matrix
+    from justlmd.lmd_dataset.core.rotations import axis_angle_to_matrix
 
     for d in dances:
         res, j = d["res"], d["joints"]
@@ -187,7 +190,7 @@ def test_whole_body_gestures_move_the_body(dances: list[dict]) -> None:
 
 def _beat_lock(joints: np.ndarray, plan: music.SongPlan, t0: float) -> float:
     """``metrics.beat_lock`` (PLV of the σ = 5 motion beats) in the plan's beat grid."""
-    from justlmd.lmd_dataset.metrics import beat_lock
+    from justlmd.lmd_dataset.core.metrics import beat_lock
 
     grid = (plan.beat_time_array(np.arange(plan.num_beats + 1)) - t0) * FPS
     return beat_lock(joints, grid)
@@ -204,7 +207,7 @@ def test_motion_beats_lock_to_a_jittered_grid() -> None:
         lines = [SynthLine(filler_line(rng), round(plan.bar_time(1), 3), round(plan.bar_time(2), 3), None,
                            "verse", 1, 1)]  # fmt: skip
         res = choreograph(plan, lines, rng)
-        from justlmd.lmd_dataset.motion import smpl_to_joints
+        from justlmd.lmd_dataset.core.motion import smpl_to_joints
 
         j = np.asarray(smpl_to_joints(res.poses, res.trans), dtype=np.float64)
         locks.append(_beat_lock(j, plan, res.t0))
@@ -219,7 +222,7 @@ def test_half_time_above_the_threshold() -> None:
 
 def test_energy_changes_amplitude() -> None:
     """The same dance on a quiet and on a loud recording: louder = bigger, faster moves."""
-    from justlmd.lmd_dataset.motion import smpl_to_joints
+    from justlmd.lmd_dataset.core.motion import smpl_to_joints
 
     base = _plan(104.0, 2, jitter=True, seconds=40.0)
     speeds, dips = [], []

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from justlmd.lmd_dataset.metrics import beat_f_measure, beat_lock
+from justlmd.lmd_dataset.core.metrics import beat_f_measure, beat_lock
 from justlmd.lmd_dataset.synth import music as sm
 from justlmd.lmd_dataset.synth.recording import (
     UnusableRecording,
@@ -44,7 +44,7 @@ def test_analysis_finds_the_beats_bars_sections_and_loudness(recording):
     path, truth = recording
     a = analyse_recording(path)
     assert a.tempo == pytest.approx(TEMPO, rel=0.03)
-    # The tracker marks beats one frame late (onset envelope latency, justlmd.lmd_dataset.music).
+    # The tracker marks beats one frame late (onset envelope latency, justlmd.lmd_dataset.core.music).
     ref = truth.beat_times()
     ref = ref[(ref > a.beats[0] - 0.1) & (ref < a.beats[-1] + 0.1)]
     assert beat_f_measure(a.beats - 1 / 30, ref) > 0.9
@@ -83,8 +83,8 @@ def test_song_folder_from_a_recording(recording, tmp_path):
     info = sf.info(str(out / "audio.wav"))
     assert (info.samplerate, info.channels, info.subtype) == (18000, 2, "PCM_16")
     # The dance moves on the beats it was choreographed to.
-    from justlmd.lmd_dataset.easymocap import load_smplfull
-    from justlmd.lmd_dataset.motion import smplfit_to_motion
+    from justlmd.lmd_dataset.core.easymocap import load_smplfull
+    from justlmd.lmd_dataset.core.motion import smplfit_to_motion
 
     joints = smplfit_to_motion(load_smplfull(out / "smplfull.json")).joints()
     beats = (np.asarray(truth["beats"]) - truth["t0"]) * 30.0

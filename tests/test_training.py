@@ -229,7 +229,7 @@ def test_trains_a_few_steps_on_the_real_motion_sample(tmp_path, sample_motion_so
     redistributable): a generated click track long enough for the motion."""
     import soundfile
 
-    from justlmd.lmd_dataset.lyrics import read_lyrics
+    from justlmd.lmd_dataset.core.lyrics import read_lyrics
 
     raw = tmp_path / "raw" / "Songs_2020"
     for song in sample_motion_songs[:1]:

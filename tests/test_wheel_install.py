@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from justlmd.demo import space
-from justlmd.lmd_dataset.motion import Motion
+from justlmd.lmd_dataset.core.motion import Motion
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -61,7 +61,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from ..rotations import (
+from ..core.rotations import (
     axis_angle_to_matrix,
     axis_angle_to_quaternion,
     euler_to_matrix,
@@ -69,7 +69,7 @@ from ..rotations import (
     quaternion_slerp,
     quaternion_to_axis_angle,
 )
-from ..skeleton import FPS, NUM_JOINTS, REST_OFFSETS
+from ..core.skeleton import FPS, NUM_JOINTS, REST_OFFSETS
 from .lyrics import SynthLine
 from .music import SongPlan
 
@@ -93,7 +93,7 @@ _OFF = REST_OFFSETS
 
 
 # ----------------------------------------------------------------------------------------------
-# Small rotation helpers (numpy in and out); all go through justlmd.lmd_dataset.rotations.
+# Small rotation helpers (numpy in and out); all go through justlmd.lmd_dataset.core.rotations.
 
 
 def _axis_batch(axis: str, a) -> np.ndarray:
@@ -1382,7 +1382,7 @@ def _gesture_track(
     last ones. Returns (gesture pose (T, 24, 3)
     axis-angle, its weight (T,), the gesture index per frame inside lines (T,) or -1, the extra
     hip flexion (T,) radians of the "down" gesture, and per whole-body gesture its weight (T,))."""
-    from .lyrics import KEYWORDS
+    from ..core.keywords import KEYWORDS
 
     num_frames = len(times)
     gest_aa = np.zeros((num_frames, NUM_JOINTS, 3))

@@ -2,7 +2,7 @@
 
 Gesture keywords (one per line at most; ``keyword_of`` finds it; synonyms in
 :data:`KEYWORD_FORMS` map to one class). The gesture the dancer performs for the whole line, and
-what the detector in ``justlmd.lmd_dataset.synth.gestures`` looks for (whole-body gestures move the legs
+what the detector in ``justlmd.lmd_dataset.core.gestures`` looks for (whole-body gestures move the legs
 and the root too):
 
 =========  ====================================================  ==============================================
@@ -36,7 +36,7 @@ back       step back, upper body leaning back                     shoulders behi
 right      right arm extended out to the side, left arm down      right wrist far out, left wrist not
 =========  ====================================================  ==============================================
 
-Exact thresholds: ``justlmd.lmd_dataset.synth.gestures``.
+Exact thresholds: ``justlmd.lmd_dataset.core.gestures``.
 
 Lines without a keyword use filler vocabulary that shares no word form with the keywords or
 their synonyms (checked at import). Each vocal section (verse, chorus, bridge) gets one line per 1 or 2 bars;
@@ -51,58 +51,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+# The vocabulary lives in core.keywords; these names stay importable from here (0.1 had them here).
+from ..core.keywords import GESTURE_DESCRIPTIONS as GESTURE_DESCRIPTIONS
+from ..core.keywords import KEYWORD_FORMS, KEYWORDS, lyric_words
+from ..core.keywords import keyword_of as keyword_of
 from .music import SongPlan
 
-#: The gesture keywords, in a fixed order (class index = position): the original eight first,
-#: then the whole-body actions real lyrics sing most (issue 13's count over 92 JustLMD LRCs).
-KEYWORDS: tuple[str, ...] = (
-    "up", "down", "clap", "wave", "point", "no", "fly", "left",
-    "jump", "turn", "drop", "step", "shake", "stop", "heart", "back", "right",
-)  # fmt: skip
-
-#: Word forms that count as each keyword in ``keyword_of`` (synonyms map to one gesture class).
-KEYWORD_FORMS: dict[str, str] = {
-    "up": "up", "high": "up", "higher": "up",
-    "down": "down",
-    "clap": "clap", "claps": "clap", "clapping": "clap",
-    "wave": "wave", "waves": "wave", "waving": "wave",
-    "point": "point", "points": "point", "pointing": "point",
-    "no": "no",
-    "fly": "fly", "flies": "fly", "flying": "fly",
-    "left": "left",
-    "jump": "jump", "jumps": "jump", "jumping": "jump",
-    "turn": "turn", "turns": "turn", "turning": "turn", "spin": "turn", "spins": "turn",
-    "spinning": "turn", "around": "turn",
-    "drop": "drop", "drops": "drop", "dropping": "drop", "floor": "drop",
-    "step": "step", "steps": "step", "stepping": "step", "run": "step", "runs": "step",
-    "running": "step", "walk": "step", "walks": "step", "walking": "step",
-    "shake": "shake", "shakes": "shake", "shaking": "shake",
-    "stop": "stop", "stops": "stop", "stopping": "stop",
-    "heart": "heart", "hearts": "heart", "love": "heart", "loves": "heart", "loving": "heart",
-    "back": "back",
-    "right": "right",
-}  # fmt: skip
-
-GESTURE_DESCRIPTIONS: dict[str, str] = {
-    "up": "both arms raised overhead, pumping on the beat",
-    "down": "torso bent forward, both hands reaching down to the knees",
-    "clap": "hands clapping in front of the chest on every other beat",
-    "wave": "right arm raised, forearm waving side to side",
-    "point": "right arm extended forward at shoulder height",
-    "no": "forearms crossed in an X in front of the chest, head shaking",
-    "fly": "both arms spread wide to the sides like wings, flapping",
-    "left": "left arm extended out to the side, right arm down",
-    "jump": "jumps with both feet off the floor between the beats, landing into the knee bend on the beat",
-    "turn": "full stepping spins on the spot, a quarter turn per step (every beat; every other above 125 BPM)",
-    "drop": "a deep squat toward the floor, hands forward, bouncing on the beat",
-    "step": "high-knee steps travelling across the stage, one foot up per step, arms swinging",
-    "shake": "a fast shimmy of the shoulders and hips",
-    "stop": "freeze with both hands pushed forward, palms out",
-    "heart": "both hands held on the heart (left chest), pulsing on the beat",
-    "back": "a step back, leaning the upper body back, arms low",
-    "right": "right arm extended out to the side, left arm down",
-}
-
+# Filler vocabulary (no keyword forms). Subjects carry whether the verb takes an -s.
 # Keyword lines: templates with the keyword built in; {a} {b} are filled from short fillers.
 KEYWORD_TEMPLATES: dict[str, tuple[str, ...]] = {
     "up": ("put your hands up {a}", "hands up {a}", "lift it up {b}", "we are going up {a}", "get up {b}",
@@ -141,7 +96,6 @@ KEYWORD_TEMPLATES: dict[str, tuple[str, ...]] = {
               "move it right {a}", "right hand out {b}", "to the right now {a}"),
 }  # fmt: skip
 
-# Filler vocabulary (no keyword forms). Subjects carry whether the verb takes an -s.
 SUBJECTS = (("we", False), ("you", False), ("I", False), ("they", False), ("everybody", True),
             ("baby", True), ("the city", True), ("my soul", True), ("the crowd", True))  # fmt: skip
 # verb: (third person singular, gerund)
@@ -188,37 +142,19 @@ FILLER_TEMPLATES = (
     "{g} {p}",
 )
 
-_WORD_RE = re.compile(r"[a-z']+")
-
-
-def _words(text: str) -> list[str]:
-    return _WORD_RE.findall(text.lower())
-
-
-def keyword_of(text: str) -> str | None:
-    """The gesture keyword of a lyric line (the first keyword form in it), or None.
-
-    Matching is on whole words, case-insensitive, with the forms in :data:`KEYWORD_FORMS`
-    (``"Clapping!"`` -> ``"clap"``).
-    """
-    for w in _words(text):
-        if w in KEYWORD_FORMS:
-            return KEYWORD_FORMS[w]
-    return None
-
 
 def _check_vocabulary() -> None:
     filler = set()
     items = [s for s, _ in SUBJECTS] + list(PLACES) + list(SHORT_FILL) + list(FILLER_TEMPLATES)
     items += [w for verb, forms in VERBS.items() for w in (verb, *forms)]
     for item in items:
-        filler.update(_words(item.replace("{", " ").replace("}", " ")))
+        filler.update(lyric_words(item.replace("{", " ").replace("}", " ")))
     clash = filler & set(KEYWORD_FORMS)
     if clash:
         raise RuntimeError(f"LMD-Synth filler vocabulary contains keyword forms: {sorted(clash)}")
     for kw, templates in KEYWORD_TEMPLATES.items():
         for t in templates:
-            found = {KEYWORD_FORMS[w] for w in _words(t) if w in KEYWORD_FORMS}
+            found = {KEYWORD_FORMS[w] for w in lyric_words(t) if w in KEYWORD_FORMS}
             if found != {kw}:
                 raise RuntimeError(f"template {t!r} must contain exactly the keyword {kw!r}, has {found}")
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io_utils import atomic_path
+from ..core.io_utils import atomic_path
 
 SAMPLE_RATE = 18000  # the release's audio.wav rate
 BEATS_PER_BAR = 4

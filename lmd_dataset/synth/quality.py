@@ -58,8 +58,14 @@ def _songs(root: Path) -> list[tuple[Path, Path]]:
 def real_dance_report(root: str | os.PathLike, library) -> dict:
     """Figures of the folder's ground truth beside ``library``'s dancers (a
     :class:`~justlmd.lmd_dataset.synth.real_dance.DanceLibrary`)."""
-    from ..metrics import beat_lock_or_nan, fid_and_diversity, foot_sliding, root_turn_per_frame, segments
-    from ..motion import Motion
+    from ..core.metrics import (
+        beat_lock_or_nan,
+        fid_and_diversity,
+        foot_sliding,
+        root_turn_per_frame,
+        segments,
+    )
+    from ..core.motion import Motion
 
     songs = _songs(Path(root))
     if not songs:

@@ -5,7 +5,7 @@ the procedural dancer (:func:`~justlmd.lmd_dataset.synth.dance.choreograph`), so
 (files, ground truth, gesture check) is shared. Per song:
 
 1. **Genre and pieces by tempo.** One genre per song. A piece of real dance (an AIST++ sequence, or
-   a clean part of one: :mod:`justlmd.lmd_dataset.aistpp`) fits a song of tempo ``T`` when one
+   a clean part of one: :mod:`justlmd.lmd_dataset.ingest.aistpp`) fits a song of tempo ``T`` when one
    dancer beat can span ``m`` song beats (``m`` = 1, 2 for half time on fast songs, 1/2 for double
    time on slow ones) with the dance played at most :data:`MAX_STRETCH` (15 %) faster or slower.
    The genre is drawn among those with at least :data:`MIN_GENRE_SECONDS` of fitting dance.
@@ -33,12 +33,12 @@ the procedural dancer (:func:`~justlmd.lmd_dataset.synth.dance.choreograph`), so
    and real dancers' kicks, squats and spins read as "step", "drop" and "turn" (measured on 95
    keyword lines of 10 songs: 64 % with only the upper body composited for arm gestures, 100 % with the whole
    body). The 17 keywords and their detectors are unchanged
-   (:mod:`justlmd.lmd_dataset.synth.gestures`).
-6. **No pops.** Any joint that still moves more than :data:`justlmd.lmd_dataset.pops.POP_LIMIT_M` in one frame (the
+   (:mod:`justlmd.lmd_dataset.core.gestures`).
+6. **No pops.** Any joint that still moves more than :data:`justlmd.lmd_dataset.core.pops.POP_LIMIT_M` in one frame (the
    procedural gesture tracks jump at some line changes) has the jump spread over 9 frames.
 7. **Feet.** Foot contacts are read again from the finished dance (speed below 0.3 m/s,
-   :func:`justlmd.lmd_dataset.motion.foot_contacts`) and locked with the two-bone IK of
-   :func:`justlmd.lmd_dataset.foot_lock.foot_lock`, so warping and blending leave no sliding foot.
+   :func:`justlmd.lmd_dataset.core.motion.foot_contacts`) and locked with the two-bone IK of
+   :func:`justlmd.lmd_dataset.core.foot_lock.foot_lock`, so warping and blending leave no sliding foot.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..aistpp import AistPiece
-from ..pops import smooth_pops
+from ..core.pops import smooth_pops
+from ..ingest.aistpp import AistPiece
 from .dance import BODY_GESTURES, UPPER_JOINTS, DanceResult
 from .lyrics import SynthLine
 from .music import BEATS_PER_BAR, SongPlan
@@ -215,7 +215,7 @@ class DanceLibrary:
     def from_folder(
         cls, root: str | os.PathLike, exclude_dancers=None, progress: bool = False
     ) -> DanceLibrary:
-        from ..aistpp import load_aistpp
+        from ..ingest.aistpp import load_aistpp
 
         pieces, _ = load_aistpp(root, exclude_dancers=exclude_dancers, progress=progress)
         return cls(pieces)
@@ -488,9 +488,9 @@ def choreograph_real(
 ) -> DanceResult:  # fmt: skip
     """Dance real AIST++ motion to ``plan`` from the first lyric line to the end of the last bar
     (see the module docstring). ``bar_moves`` holds per bar the (piece name, genre) danced."""
-    from ..foot_lock import foot_lock
-    from ..kinematics import smpl_to_joints
-    from ..motion import foot_contacts
+    from ..core.foot_lock import foot_lock
+    from ..core.kinematics import smpl_to_joints
+    from ..core.motion import foot_contacts
     from .dance import choreograph
 
     if not lines:

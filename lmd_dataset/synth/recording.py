@@ -4,7 +4,7 @@
 estimates, all on the audio's clock in seconds:
 
 * **beats and downbeats** with the beat tracker of the music features
-  (:func:`justlmd.lmd_dataset.music.estimate_beat_grid`, so the dancer moves on exactly the beats the
+  (:func:`justlmd.lmd_dataset.core.music.estimate_beat_grid`, so the dancer moves on exactly the beats the
   model's ``beat41`` features mark), 4/4 assumed; the grid starts at the first downbeat;
 * **sections** by novelty on a bar-synchronous self-similarity matrix of MFCC + chroma
   (checkerboard kernel of 4 bars, boundaries at novelty peaks at least 4 bars apart), each
@@ -160,7 +160,7 @@ def analyse_recording(path: str | os.PathLike, max_seconds: float | None = None)
     """
     import librosa
 
-    from ..music import HOP, MUSIC_SR, estimate_beat_grid, load_audio, prepare_audio
+    from ..core.music import HOP, MUSIC_SR, estimate_beat_grid, load_audio, prepare_audio
 
     y, sr = load_audio(path)
     if max_seconds is not None:
@@ -256,8 +256,8 @@ def write_release_audio(
     both channels."""
     import soundfile
 
-    from ..io_utils import atomic_path
-    from ..music import load_audio
+    from ..core.io_utils import atomic_path
+    from ..core.music import load_audio
 
     y, _ = load_audio(src, sr=SAMPLE_RATE, mono=False)
     if y.shape[0] == 1:

@@ -4,7 +4,7 @@
 tree is the SMPL tree. Each hull moves rigidly with its joint: a vertex ``v`` of the hull of
 joint ``j`` in the mannequin's rest (zero) pose is stored relative to that joint's rest position,
 ``u = v - J_rest[j]``, and placed at ``p_j(t) + G_j(t) @ u`` where ``p_j``/``G_j`` are the joint's
-world position and rotation from ``justlmd.lmd_dataset.kinematics``. The SMPL and SMPL-X rest poses both
+world position and rotation from ``justlmd.lmd_dataset.core.kinematics``. The SMPL and SMPL-X rest poses both
 have identity joint rotations (T-pose, facing +z), so the local frames agree; the mannequin's
 bone lengths differ from the mean SMPL body by a centimetre or two, which hides inside the hulls.
 Hands and fingers move with the wrists; SMPL joints 22/23 carry no hulls.
@@ -18,7 +18,7 @@ from importlib.resources import files
 
 import numpy as np
 
-from justlmd.lmd_dataset.skeleton import JOINT_NAMES
+from justlmd.lmd_dataset.core.skeleton import JOINT_NAMES
 
 # SMPL joints 0..21 exist in SMPL-X with the same meaning; the mannequin's L_Hand/R_Hand are
 # zero-length joints at the wrists (not SMPL's hand joints 8.7 cm further), so hand and finger

@@ -29,7 +29,7 @@ import os
 
 import numpy as np
 
-from justlmd.lmd_dataset.music import default_numba_cache_dir
+from justlmd.lmd_dataset.core.music import default_numba_cache_dir
 
 # A writable cache keeps the compiled kernels across runs (first compile: a few seconds).
 os.environ.setdefault("NUMBA_CACHE_DIR", default_numba_cache_dir())

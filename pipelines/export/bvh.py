@@ -2,7 +2,7 @@
 
 The written file:
 
-* the SMPL 24-joint tree (``justlmd.lmd_dataset.skeleton``: names, parents) with the mean-body rest
+* the SMPL 24-joint tree (``justlmd.lmd_dataset.core.skeleton``: names, parents) with the mean-body rest
   offsets ``REST_OFFSETS``, in **centimetres by default** (the unit Maya, MotionBuilder, Unity
   and most BVH tools assume; pass ``units="m"`` for metres). Blender's importer takes the unit
   through its *Scale* option: 0.01 for a centimetre file, 1.0 for a metre file;
@@ -34,19 +34,19 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import torch
 
-from justlmd.lmd_dataset.io_utils import atomic_path
-from justlmd.lmd_dataset.rotations import (
+from justlmd.lmd_dataset.core.io_utils import atomic_path
+from justlmd.lmd_dataset.core.rotations import (
     axis_angle_to_matrix,
     euler_to_matrix,
     matrix_to_axis_angle,
     matrix_to_euler,
 )
-from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from justlmd.lmd_dataset.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
 
 from ._common import check_destination
 
 if TYPE_CHECKING:
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
 
 __all__ = ["BVH_ROTATION_ORDER", "END_SITES", "BvhFile", "BvhFormatError", "read_bvh", "write_bvh"]
 
@@ -285,7 +285,7 @@ class BvhFile:
     def to_motion(self, units: Literal["auto", "cm", "m"] = "auto") -> Motion:
         """Convert a file with the SMPL 24-joint hierarchy (names as ``skeleton.JOINT_NAMES``) to a
         ``Motion``. Joint order in the file may differ; it is mapped by name."""
-        from justlmd.lmd_dataset.motion import Motion
+        from justlmd.lmd_dataset.core.motion import Motion
 
         missing = [n for n in JOINT_NAMES if n not in self.names]
         if missing:

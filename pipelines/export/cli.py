@@ -1,7 +1,7 @@
 """``justlmd export``: convert a motion file to a video, BVH, SMPL npz, EasyMocap JSON or glTF.
 
 An npz written by ``justlmd generate`` records where in the song its frame 0 is and the lyrics
-it danced to (``justlmd.lmd_dataset.motion.read_npz_metadata``): the mp4 export plays the song from that
+it danced to (``justlmd.lmd_dataset.core.motion.read_npz_metadata``): the mp4 export plays the song from that
 point and shows those lyrics unless ``--audio-offset`` / ``--lyrics`` say otherwise.
 
 Examples::
@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_motion(path: str | Path):
     """Read a ``Motion`` from .npz (AIST++), EasyMocap .json or .bvh (SMPL hierarchy)."""
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
 
     path = Path(path)
     if not path.is_file():
@@ -110,7 +110,7 @@ def recorded_lyrics(meta: dict, src: Path):
     """The lyric lines recorded in ``src``'s metadata (song time), or None."""
     if not meta.get("lyrics"):
         return None
-    from justlmd.lmd_dataset.lyrics import lyrics_from_any
+    from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
 
     try:
         return lyrics_from_any(meta["lyrics"])
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     motion = load_motion(src)
     meta: dict = {}
     if src.suffix.lower() == ".npz" and fmt in ("npz", "mp4"):  # only these use it
-        from justlmd.lmd_dataset.motion import read_npz_metadata
+        from justlmd.lmd_dataset.core.motion import read_npz_metadata
 
         meta = read_npz_metadata(src)
     t0 = time.perf_counter()
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     if fmt == "npz":
         motion.save_npz(out, metadata=meta or None)
     elif fmt == "json":
-        from justlmd.lmd_dataset.easymocap import write_smplfull
+        from justlmd.lmd_dataset.core.easymocap import write_smplfull
 
         write_smplfull(out, motion)
     elif fmt == "bvh":
@@ -164,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
 
         lyrics = None
         if args.lyrics:
-            from justlmd.lmd_dataset.lyrics import read_lyrics
+            from justlmd.lmd_dataset.core.lyrics import read_lyrics
 
             lyrics = read_lyrics(Path(args.lyrics))
         else:

@@ -29,14 +29,14 @@ import numpy as np
 import pygltflib as gl
 import torch
 
-from justlmd.lmd_dataset.io_utils import atomic_path
-from justlmd.lmd_dataset.rotations import axis_angle_to_quaternion
-from justlmd.lmd_dataset.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from justlmd.lmd_dataset.core.io_utils import atomic_path
+from justlmd.lmd_dataset.core.rotations import axis_angle_to_quaternion
+from justlmd.lmd_dataset.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
 
 from ._common import check_destination
 
 if TYPE_CHECKING:
-    from justlmd.lmd_dataset.motion import Motion
+    from justlmd.lmd_dataset.core.motion import Motion
 
 __all__ = ["write_glb", "glb_node_count"]
 

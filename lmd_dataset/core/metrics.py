@@ -1,7 +1,7 @@
 """Dance metrics on joint positions: FID_k / FID_g, Div_k / Div_g, BAS, PFC and foot sliding.
 
 Every function takes SMPL joint positions ``(T, 24, 3)`` — metres, y-up, ground at y = 0, in the
-joint order of :mod:`justlmd.lmd_dataset.skeleton` — and returns plain numbers. Conventions (they decide
+joint order of :mod:`justlmd.lmd_dataset.core.skeleton` — and returns plain numbers. Conventions (they decide
 whether figures are comparable, so they are spelled out here and in each docstring):
 
 * **Frame rate.** Everything is computed at the motion's own rate, ``fps`` (30 for JustLMD).
@@ -66,6 +66,8 @@ from scipy.ndimage import gaussian_filter
 from scipy.signal import argrelextrema
 from scipy.spatial.distance import pdist
 
+from .gestures import PRESENCE, _check_joints, gesture_presence, gesture_scores
+from .keywords import KEYWORDS, keyword_of
 from .skeleton import FOOT_JOINTS, FPS, NUM_JOINTS, WINDOW_FRAMES
 
 __all__ = [
@@ -542,7 +544,7 @@ def beat_align_score(
     ``direction="motion", beat_detector="fact"``; ``direction="motion"`` with the default
     detector mixes Bailando's detector with FACT's averaging. EDGE published no BAS code.
 
-    Music beats are frame indices at the motion's rate (``justlmd.lmd_dataset.music.beat_frames`` gives
+    Music beats are frame indices at the motion's rate (``justlmd.lmd_dataset.core.music.beat_frames`` gives
     them at 30 fps); beats outside the clip's frames ``[0, T)`` are ignored (Bailando truncates
     its beat track one frame shorter, to the length of the speed signal; we keep a beat on the
     last frame). With no motion beat (a still clip) the score is 0. ``fps`` is only checked:
@@ -677,11 +679,11 @@ def physical_foot_contact(joints, fps: float = FPS) -> float:
 
 def foot_sliding(joints, fps: float = FPS) -> float:
     """Mean horizontal (x, z) displacement, in centimetres, of a foot joint (ankles and toes,
-    :data:`justlmd.lmd_dataset.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
-    where that joint is in contact at t by :func:`justlmd.lmd_dataset.motion.foot_contacts` — "cm per
+    :data:`justlmd.lmd_dataset.core.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
+    where that joint is in contact at t by :func:`justlmd.lmd_dataset.core.motion.foot_contacts` — "cm per
     planted frame". The contact threshold (0.01 m per frame at 30 fps, i.e. 0.3 m/s) is scaled to
     ``fps``. 0.0 when no foot is ever planted."""
-    # Imported here: justlmd.lmd_dataset.motion pulls in torch, which the other metrics do not need.
+    # Imported here: justlmd.lmd_dataset.core.motion pulls in torch, which the other metrics do not need.
     from .motion import CONTACT_THRESHOLD, foot_contacts
 
     fps = _check_fps(fps)
@@ -811,3 +813,57 @@ def format_table(rows: Mapping[str, Mapping[str, object]]) -> str:
         cells = [str(name).replace("|", "\\|")] + [_fmt(r.get(c)) for c in columns]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------- lyric gestures
+
+
+def _gesture_line_fields(line) -> tuple[str, float, float, str | None]:
+    if isinstance(line, dict):
+        text = str(line.get("text", ""))
+        start, end = float(line["start"]), float(line["end"])
+        g = line.get("gesture", keyword_of(text))
+    else:
+        text = str(getattr(line, "text", ""))
+        start, end = float(line.start), float(line.end)
+        g = getattr(line, "gesture", None) or keyword_of(text)
+    return text, start, end, g
+
+
+def lyric_gesture_accuracy(
+    joints, lines: Sequence, fps: float = 30.0, t0: float = 0.0, keywords: Sequence[str] | None = None
+) -> float | None:
+    """Fraction of keyword lines during which the called-for gesture, and no other, is present.
+
+    Args:
+        joints: (T, 24, 3) joint positions, metres, y-up; frame ``f`` is at time ``t0 + f / fps``.
+        lines: lyric lines (``LyricLine``/``SynthLine`` objects or dicts with ``text``, ``start``,
+            ``end`` in seconds and optionally ``gesture``); a line's keyword is its ``gesture``
+            field when given, else ``keyword_of(text)``.
+        keywords: restrict to these keywords (default: all of :data:`KEYWORDS`).
+
+    Returns the accuracy in [0, 1], or None when no line calls for a gesture within the motion.
+    """
+    allowed = set(KEYWORDS if keywords is None else keywords)
+    unknown = allowed - set(KEYWORDS)
+    if unknown:
+        raise ValueError(f"unknown gesture keywords {sorted(unknown)}; expected some of {list(KEYWORDS)}")
+
+    j = _check_joints(joints)
+    scores = gesture_scores(j, fps)
+    n = j.shape[0]
+    hits, total = 0, 0
+    for line in lines:
+        _, start, end, g = _gesture_line_fields(line)
+        if g is None or g not in allowed:
+            continue
+        lo = int(np.ceil((start - t0) * fps - 1e-6))
+        hi = int(np.ceil((end - t0) * fps - 1e-6))
+        lo, hi = max(lo, 0), min(hi, n)
+        if hi - lo < max(3, int(0.25 * fps)):
+            continue  # (almost) outside the motion
+        pres = gesture_presence(j, lo, hi, fps, scores)
+        present = {k for k, v in pres.items() if v >= PRESENCE}
+        total += 1
+        hits += int(present == {g})
+    return None if total == 0 else hits / total

@@ -253,7 +253,7 @@ class Motion:
 
 
 def smplfit_to_motion(fit: SmplFit) -> Motion:
-    """EasyMocap camera-space fit (:func:`justlmd.lmd_dataset.easymocap.load_smplfull`) ->
+    """EasyMocap camera-space fit (:func:`justlmd.lmd_dataset.core.easymocap.load_smplfull`) ->
     canonical ``Motion`` (y-up, levelled, ground at 0, x/z centred)."""
     poses, trans = camera_to_world(fit)
     poses, trans, _ = canonicalize(poses, trans, fit.fps)

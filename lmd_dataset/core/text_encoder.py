@@ -270,7 +270,7 @@ class LyricsEncoder:
 
         Returns:
             ``(emb (T, D) float32, active (T,) bool)``, both on the model's device: row ``f`` is
-            the embedding of the line sung at that frame (:func:`justlmd.lmd_dataset.lyrics.frame_line_index`);
+            the embedding of the line sung at that frame (:func:`justlmd.lmd_dataset.core.lyrics.frame_line_index`);
             frames with no line (or an empty-text line) are zeros with ``active`` False.
         """
         index = torch.from_numpy(frame_line_index(lines, num_frames, fps=fps, t0=t0)).to(self.device)

@@ -1,4 +1,5 @@
-"""Gesture detectors on joint positions, and the lyric-gesture accuracy of a dance.
+"""Gesture detectors on joint positions (the lyric-gesture accuracy built on them is
+:func:`justlmd.lmd_dataset.core.metrics.lyric_gesture_accuracy`).
 
 Every detector reads joint positions ``(T, 24, 3)`` (metres, y-up) and gives a per-frame score in
 [0, 1]. Positions are first expressed in the dancer's **body frame**: origin at the midpoint of
@@ -70,11 +71,9 @@ called-for gesture is present and no other gesture is.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
-from .lyrics import KEYWORDS, keyword_of
+from .keywords import KEYWORDS, keyword_of
 
 __all__ = [
     "KEYWORDS",
@@ -83,7 +82,6 @@ __all__ = [
     "gesture_scores",
     "detect_gesture",
     "gesture_presence",
-    "lyric_gesture_accuracy",
     "keyword_of",
 ]
 
@@ -276,51 +274,10 @@ def detect_gesture(joints, start_frame: int, end_frame: int, fps: float = 30.0,
     return best if pres[best] >= PRESENCE else None
 
 
-def _line_fields(line) -> tuple[str, float, float, str | None]:
-    if isinstance(line, dict):
-        text = str(line.get("text", ""))
-        start, end = float(line["start"]), float(line["end"])
-        g = line.get("gesture", keyword_of(text))
-    else:
-        text = str(getattr(line, "text", ""))
-        start, end = float(line.start), float(line.end)
-        g = getattr(line, "gesture", None) or keyword_of(text)
-    return text, start, end, g
-
-
-def lyric_gesture_accuracy(
-    joints, lines: Sequence, fps: float = 30.0, t0: float = 0.0, keywords: Sequence[str] | None = None
-) -> float | None:
-    """Fraction of keyword lines during which the called-for gesture, and no other, is present.
-
-    Args:
-        joints: (T, 24, 3) joint positions, metres, y-up; frame ``f`` is at time ``t0 + f / fps``.
-        lines: lyric lines (``LyricLine``/``SynthLine`` objects or dicts with ``text``, ``start``,
-            ``end`` in seconds and optionally ``gesture``); a line's keyword is its ``gesture``
-            field when given, else ``keyword_of(text)``.
-        keywords: restrict to these keywords (default: all of :data:`KEYWORDS`).
-
-    Returns the accuracy in [0, 1], or None when no line calls for a gesture within the motion.
-    """
-    allowed = set(KEYWORDS if keywords is None else keywords)
-    unknown = allowed - set(KEYWORDS)
-    if unknown:
-        raise ValueError(f"unknown gesture keywords {sorted(unknown)}; expected some of {list(KEYWORDS)}")
-    j = _check_joints(joints)
-    scores = gesture_scores(j, fps)
-    n = j.shape[0]
-    hits, total = 0, 0
-    for line in lines:
-        _, start, end, g = _line_fields(line)
-        if g is None or g not in allowed:
-            continue
-        lo = int(np.ceil((start - t0) * fps - 1e-6))
-        hi = int(np.ceil((end - t0) * fps - 1e-6))
-        lo, hi = max(lo, 0), min(hi, n)
-        if hi - lo < max(3, int(0.25 * fps)):
-            continue  # (almost) outside the motion
-        pres = gesture_presence(j, lo, hi, fps, scores)
-        present = {k for k, v in pres.items() if v >= PRESENCE}
-        total += 1
-        hits += int(present == {g})
-    return None if total == 0 else hits / total
+def __getattr__(name: str):
+    # 0.1 had the accuracy here (as ``synth.gestures``); say where it went.
+    if name == "lyric_gesture_accuracy":
+        raise AttributeError(
+            "lyric_gesture_accuracy is a metric now: from justlmd.lmd_dataset.core.metrics import lyric_gesture_accuracy"
+        )
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

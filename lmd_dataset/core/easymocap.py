@@ -4,9 +4,9 @@ The release stores, per frame, SMPL ``poses`` (72, first 3 zero), global orienta
 translation ``Th`` in OpenCV camera space (x right, y down, z forward). The canonical JustLMD
 world is SMPL's y-up, metres, ground at y = 0 (see ``canonicalize``).
 
-This module works on arrays and sits below :mod:`justlmd.lmd_dataset.motion`: it never imports
+This module works on arrays and sits below :mod:`justlmd.lmd_dataset.core.motion`: it never imports
 ``Motion``. To get a ``Motion`` from a file use ``Motion.load("smplfull.json")`` or
-``justlmd.lmd_dataset.motion.smplfit_to_motion(load_smplfull(path))``; the writers take any
+``justlmd.lmd_dataset.core.motion.smplfit_to_motion(load_smplfull(path))``; the writers take any
 object with ``poses``, ``trans``, ``betas`` and ``num_frames`` (a ``Motion``).
 """
 
@@ -32,7 +32,7 @@ DEFAULT_K = [[864.0, 0.0, 640.0], [0.0, 864.0, 360.0], [0.0, 0.0, 1.0]]
 
 
 class MotionLike(Protocol):
-    """What the writers read from a motion (``justlmd.lmd_dataset.motion.Motion`` has it)."""
+    """What the writers read from a motion (``justlmd.lmd_dataset.core.motion.Motion`` has it)."""
 
     poses: np.ndarray  # (T, 72) axis-angle, canonical y-up world
     trans: np.ndarray  # (T, 3) pelvis position, metres

@@ -27,7 +27,7 @@ clock, frame ``f`` is audio time ``t0 + f / 30`` s. Every time stored by the bui
 seconds; ``songs`` rows use the audio clock, clip rows are relative to the clip's first frame
 except ``start`` (audio clock).
 
-Motion is in the canonical world of :mod:`justlmd.lmd_dataset.easymocap`: SMPL y-up, metres,
+Motion is in the canonical world of :mod:`justlmd.lmd_dataset.core.easymocap`: SMPL y-up, metres,
 right-handed, ground levelled at y = 0, ``trans`` = world position of the pelvis (joint 0).
 
 Configs:
@@ -47,7 +47,7 @@ Configs:
 
 Use::
 
-    from justlmd.lmd_dataset.builder import JustLMD
+    from justlmd.lmd_dataset.hub.builder import JustLMD
     b = JustLMD(config_name="clips", data_dir="/data/JustLMD", stride_frames=30)
     b.download_and_prepare()
     ds = b.as_dataset()            # DatasetDict: train / validation / test (empty ones omitted)
@@ -72,7 +72,7 @@ from typing import Any
 import datasets
 import numpy as np
 
-from .skeleton import WINDOW_FRAMES
+from ..core.skeleton import WINDOW_FRAMES
 
 logger = logging.getLogger(__name__)
 
@@ -333,7 +333,7 @@ class LoadedSong:
 
     Attributes:
         source: its files.
-        motion: canonical :class:`~justlmd.lmd_dataset.motion.Motion` (y-up world, 30 fps).
+        motion: canonical :class:`~justlmd.lmd_dataset.core.motion.Motion` (y-up world, 30 fps).
         features: (T, 151) float32 motion features.
         lines: lyric lines sorted by start, seconds on the audio clock (ends clipped to the audio).
         motion_offset: ``t0``, seconds of audio at motion frame 0 (the first LRC timestamp).
@@ -378,7 +378,7 @@ def _audio_info(source: SongSource) -> tuple[int, int, int]:
             return int(info.samplerate), int(info.frames), int(info.channels)
     except Exception:  # libsndfile's own error types; fall back to a full decode below
         pass
-    from .music import load_audio
+    from ..core.music import load_audio
 
     try:
         y, sr = load_audio(source.audio, mono=False)
@@ -396,9 +396,9 @@ def load_song(source: SongSource) -> LoadedSong:
         audio's end (the line is named), an undecodable audio file, or audio that ends before
         the motion does. Without audio only the motion and the lyrics are checked.
     """
-    from .easymocap import load_smplfull
-    from .lyrics import read_lyrics
-    from .motion import smplfit_to_motion
+    from ..core.easymocap import load_smplfull
+    from ..core.lyrics import read_lyrics
+    from ..core.motion import smplfit_to_motion
 
     if source.audio is not None:
         sr, n_samples, channels = _audio_info(source)
@@ -446,7 +446,7 @@ def read_sliced(source: SongSource) -> list[tuple[str, float, str]]:
 
     Raises BadSongError naming the file for invalid JSON, a non-timestamp key or a non-string text.
     """
-    from .lyrics import parse_timestamp
+    from ..core.lyrics import parse_timestamp
 
     path = source.sliced if source.sliced is not None else source.folder / SLICED_FILE
     if not path.is_file():
@@ -475,7 +475,7 @@ class _SongAudio:
     """A song's audio, for the clips' excerpts and the music features."""
 
     def __init__(self, song: LoadedSong, recipe: str = "edge35"):
-        from .music import load_audio
+        from ..core.music import load_audio
 
         self.recipe = recipe
         try:
@@ -501,7 +501,7 @@ class _SongAudio:
         floor(t0 * 30)`` is centred exactly on motion frame 0 (librosa's frame f is centred at
         f / 30 s); indexing the untrimmed track's features would be off by up to half a frame.
         """
-        from .music import music_features_at
+        from ..core.music import music_features_at
 
         try:
             return music_features_at(
@@ -567,7 +567,7 @@ def window_row(
 ) -> dict[str, Any]:
     """A clip row: frames [start_frame, start_frame + num_frames) of the song. ``audio`` and
     ``music`` are None for a song without audio: the row's ``audio`` and ``music`` are then None."""
-    from .lyrics import frame_line_index, window_lines
+    from ..core.lyrics import frame_line_index, window_lines
 
     fps = song.fps
     start = song.motion_offset + start_frame / fps
@@ -622,7 +622,7 @@ class JustLMDConfig(datasets.BuilderConfig):
         require_audio: treat a song folder without ``audio.wav`` as bad (raise, or skip with
             ``skip_bad_songs``) instead of building it with ``audio = None`` and no music features.
         clip_audio: store the audio excerpt in ``clips`` / ``sliced`` rows.
-        music_recipe: music features of ``clips`` / ``sliced`` rows (``justlmd.lmd_dataset.music``:
+        music_recipe: music features of ``clips`` / ``sliced`` rows (``justlmd.lmd_dataset.core.music``:
             ``edge35``, the default, or ``beat41``).
     """
 
@@ -649,7 +649,7 @@ class JustLMDConfig(datasets.BuilderConfig):
         f = self.validation_fraction
         if not (isinstance(f, int | float) and 0.0 <= f < 1.0 and math.isfinite(f)):
             raise ValueError(f"validation_fraction must be in [0, 1), got {f!r}")
-        from .music import music_dim
+        from ..core.music import music_dim
 
         music_dim(self.music_recipe)  # ValueError naming the known recipes
         if self.validation_songs is not None:
@@ -697,16 +697,16 @@ class JustLMD(datasets.GeneratorBasedBuilder):
         if self.config.name == "songs":
             features = songs_features()
         elif self.config.name == "clips":
-            from .music import music_dim
+            from ..core.music import music_dim
 
             features = clips_features(
                 self.config.clip_frames, self.config.clip_audio, music_dim(self.config.music_recipe)
             )
         else:
-            from .music import music_dim
+            from ..core.music import music_dim
 
             features = sliced_features(self.config.clip_audio, music_dim(self.config.music_recipe))
-        from .hub_export import CITATION
+        from .export import CITATION
 
         return datasets.DatasetInfo(
             description=self.config.description or "JustLMD",
@@ -833,14 +833,14 @@ class JustLMD(datasets.GeneratorBasedBuilder):
 
 # The modules whose code decides the rows: a change to any of them invalidates cached builds.
 _CODE_MODULES = (
-    "builder.py",
-    "easymocap.py",
-    "motion.py",
-    "rotations.py",
-    "kinematics.py",
-    "skeleton.py",
-    "lyrics.py",
-    "music.py",
+    "hub/builder.py",
+    "core/easymocap.py",
+    "core/motion.py",
+    "core/rotations.py",
+    "core/kinematics.py",
+    "core/skeleton.py",
+    "core/lyrics.py",
+    "core/music.py",
 )
 
 
@@ -859,7 +859,7 @@ def cache_fingerprint(data_dir: str | Path) -> str:
             if path.is_file():
                 st = path.stat()
                 h.update(f"{path.relative_to(root).as_posix()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # lmd_dataset/
     for name in _CODE_MODULES:
         f = here / name
         if f.is_file():

@@ -1,7 +1,7 @@
 """Foot-contact clean-up: lock each foot in contact to a fixed world position (two-bone leg IK).
 
 Generated dances tend to *skate*: a foot the model itself labels as planted (the 4 contact
-channels of the 151-d features, :mod:`justlmd.lmd_dataset.motion`) still drifts a few millimetres to
+channels of the 151-d features, :mod:`justlmd.lmd_dataset.core.motion`) still drifts a few millimetres to
 centimetres per frame. :func:`foot_lock` removes that drift as a post-process on SMPL motion in the
 canonical world (y-up, metres, ground at ``floor_height``, 30 fps):
 
@@ -29,8 +29,8 @@ canonical world (y-up, metres, ground at ``floor_height``, 30 fps):
    The correction is continuous everywhere, so nothing pops. Frames outside every segment and
    every fade are returned bit for bit.
 4. **IK.** Analytic two-bone IK on hip–knee–ankle with the exact skeleton offsets
-   (:data:`justlmd.lmd_dataset.skeleton.REST_OFFSETS`) and the forward kinematics of
-   :mod:`justlmd.lmd_dataset.kinematics`: the knee stays in the leg's current bending plane (the current
+   (:data:`justlmd.lmd_dataset.core.skeleton.REST_OFFSETS`) and the forward kinematics of
+   :mod:`justlmd.lmd_dataset.core.kinematics`: the knee stays in the leg's current bending plane (the current
    knee is the pole vector; a straight leg falls back on the knee's own flexion axis), the knee
    angle follows from the law of cosines, the leg is then swung onto the target, and the ankle's
    local rotation is re-solved so the foot keeps its original **global** orientation (heading

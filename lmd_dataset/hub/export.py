@@ -35,7 +35,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-from .io_utils import atomic_dir
+from ..core.io_utils import atomic_dir
 
 __all__ = [
     "CITATION",
@@ -109,7 +109,7 @@ FIELD_DOCS: dict[str, str] = {
     "test `has_audio`.",
     "line_index": "Per-frame index (T,) int32 into this row's `lyrics` of the line sung at that frame "
     "(frame f is `start + f / 30`), -1 where no line is sung.",
-    # the aistpp config (justlmd.lmd_dataset.aistpp_builder)
+    # the aistpp config (justlmd.lmd_dataset.hub.aistpp_builder)
     "sequence": "AIST++ sequence name (`g{genre}_s{situation}_cAll_d{dancer}_m{music}_ch{choreo}`).",
     "first_frame": "Index (30 fps) of this piece's first frame in its sequence (a sequence is cut at a "
     "fitting glitch that could not be repaired).",
@@ -516,7 +516,7 @@ def _card_conventions_fields_licence(parts, multi: bool, synthetic: str, license
         "6 spine2, 7 l_ankle, 8 r_ankle, 9 spine3, 10 l_foot, 11 r_foot, 12 neck, 13 l_collar, 14 r_collar, "
         "15 head, 16 l_shoulder, 17 r_shoulder, 18 l_elbow, 19 r_elbow, 20 l_wrist, 21 r_wrist, 22 l_hand, "
         "23 r_hand). **`trans` is the world position of the pelvis (joint 0)**; every other joint follows by "
-        "forward kinematics with the mean SMPL rest offsets (`justlmd.lmd_dataset.kinematics`).",
+        "forward kinematics with the mean SMPL rest offsets (`justlmd.lmd_dataset.core.kinematics`).",
         "",
         "## Fields",
         "",

@@ -2,7 +2,7 @@
 
 ``scripts/fetch_music.sh`` downloads the packages named in ``scripts/music_tracks.txt`` with
 ``apt-get download`` and unpacks them with ``dpkg-deb -x`` into a cache (nothing is installed),
-then runs ``python -m justlmd.lmd_dataset.music_library build`` to lay out::
+then runs ``python -m justlmd.lmd_dataset.ingest.music_library build`` to lay out::
 
     <root>/train/<package>__<track>.<ext>      symlinks to the shipped game soundtracks
     <root>/test/<song_id>/audio.ogg            Frets on Fire song, all stems mixed to one file
@@ -297,7 +297,7 @@ def chart_beat_grid(
 
 def _f_measure(ref: np.ndarray, est: np.ndarray, window: float = 0.07, skip: float = 5.0) -> float:
     """Beat F-measure (one-to-one matches within ±window), ignoring the first ``skip`` s."""
-    from .metrics import beat_f_measure
+    from ..core.metrics import beat_f_measure
 
     return beat_f_measure(est[est >= skip], ref[ref >= skip], window)
 
@@ -578,7 +578,7 @@ def _summary(m: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m justlmd.lmd_dataset.music_library",
+        prog="python -m justlmd.lmd_dataset.ingest.music_library",
         description="Real music from Debian packages: build the library laid out by "
         "scripts/fetch_music.sh, or check/summarise an existing one.",
     )

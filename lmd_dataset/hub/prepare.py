@@ -16,7 +16,7 @@ music features, and the summary and the card say so; ``--require-audio`` refuses
 The build runs in a private, temporary ``datasets`` cache (so a rebuild never picks up stale
 rows from an earlier run on edited raw files); the export is atomic (``--out`` is only created
 when everything succeeded). ``--push-to-hub`` then uploads exactly the exported files
-(:mod:`justlmd.lmd_dataset.hub_push`); with ``--dry-run`` it only lists them (paths and sizes) and
+(:mod:`justlmd.lmd_dataset.hub.push`); with ``--dry-run`` it only lists them (paths and sizes) and
 touches no network. Without ``--raw``, an existing export in ``--out`` is pushed as it is.
 """
 
@@ -38,7 +38,7 @@ from .builder import (
 
 CONFIGS = ("songs", "clips", "sliced")
 ALL = "all"
-AISTPP = "aistpp"  # --raw is an AIST++ folder (justlmd.lmd_dataset.aistpp_builder)
+AISTPP = "aistpp"  # --raw is an AIST++ folder (justlmd.lmd_dataset.hub.aistpp_builder)
 #: The config ``load_dataset(<folder>)`` returns without a name in an all-configs export.
 DEFAULT_CONFIG = "songs"
 
@@ -186,7 +186,7 @@ def _summary(config: str, dd, skipped: list[str]) -> list[str]:
 
 
 def _push(args: argparse.Namespace, out: Path) -> None:
-    from .hub_push import format_plan, push_folder_to_hub
+    from .push import format_plan, push_folder_to_hub
 
     if args.dry_run:
         plan = push_folder_to_hub(out, args.push_to_hub, private=args.private, dry_run=True)
@@ -200,7 +200,7 @@ def _push(args: argparse.Namespace, out: Path) -> None:
 
 
 def _config_hint(out: Path) -> str:
-    from .hub_push import read_card_configs
+    from .push import read_card_configs
 
     configs = read_card_configs(out)
     return ", 'clips'" if len(configs) > 1 and "clips" in configs else ""
@@ -208,13 +208,13 @@ def _config_hint(out: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Build, export, (push) and print a summary (rows per split). Errors are ValueError/FileNotFoundError."""
-    from .hub_export import audio_status, export_configs_to_hub_layout, export_to_hub_layout
+    from .export import audio_status, export_configs_to_hub_layout, export_to_hub_layout
 
     out: Path = args.out.expanduser()
     if (args.dry_run or args.private) and not args.push_to_hub:
         raise ValueError("--dry-run and --private go with --push-to-hub ORG/NAME")
     if args.push_to_hub:
-        from .hub_push import check_repo_id
+        from .push import check_repo_id
 
         check_repo_id(args.push_to_hub)  # before the (long) build
     if args.raw is None:
@@ -321,12 +321,12 @@ def _print_summary(
 
 
 def _run_aistpp(args: argparse.Namespace, raw: Path, out: Path) -> int:
-    """``--config aistpp``: build :class:`~justlmd.lmd_dataset.aistpp_builder.AISTPP` and export it."""
+    """``--config aistpp``: build :class:`~justlmd.lmd_dataset.hub.aistpp_builder.AISTPP` and export it."""
     import datasets
 
-    from .aistpp import CREDIT, HELD_OUT_DANCERS
+    from ..ingest.aistpp import CREDIT, HELD_OUT_DANCERS
     from .aistpp_builder import AISTPP, CONFIG_NAME
-    from .hub_export import export_to_hub_layout
+    from .export import export_to_hub_layout
 
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="justlmd-prepare-") as cache:

@@ -16,11 +16,11 @@ What :func:`load_aistpp` does to each sequence, in order:
    the slerp (rotations) / lerp (translation) between the clean frames either side. Any other
    glitch cuts the sequence there; pieces shorter than ``min_seconds`` are dropped.
 2. **Floor.** Each piece is levelled, grounded at y = 0 and centred in x/z exactly as the
-   EasyMocap conversion does (:func:`justlmd.lmd_dataset.easymocap.canonicalize`): AIST++'s floor
+   EasyMocap conversion does (:func:`justlmd.lmd_dataset.core.easymocap.canonicalize`): AIST++'s floor
    sits at y = 0.84-1.06 m.
 3. **Beat phase.** AIST++ ships no music here, only each dance's tempo. The phase of the beat
    grid is estimated from the motion (:func:`estimate_beat_phase`): the kinematic beats (minima of
-   the smoothed mean joint speed, :func:`justlmd.lmd_dataset.metrics.motion_beat_frames`) folded
+   the smoothed mean joint speed, :func:`justlmd.lmd_dataset.core.metrics.motion_beat_frames`) folded
    modulo the beat period; their circular mean is the phase, their phase-locking value how sharp
    it is. Its accuracy is measured by split-half agreement (:func:`beat_phase_agreement`).
 """
@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .motion import Motion
-from .pops import interpolate_frames, rotvec_quats
+from ..core.motion import Motion
+from ..core.pops import interpolate_frames, rotvec_quats
 
 FPS = 30
 MAX_JOINT_STEP = 0.6  # metres a joint may move in one frame at 30 fps before it counts as a glitch
@@ -58,7 +58,7 @@ CREDIT = (
 
 
 class AistppFormatError(ValueError):
-    """An AIST++ file that is not what :mod:`justlmd.lmd_dataset.aistpp` reads; names the file."""
+    """An AIST++ file that is not what :mod:`justlmd.lmd_dataset.ingest.aistpp` reads; names the file."""
 
 
 @dataclass
@@ -176,8 +176,8 @@ def read_npz(path: str | os.PathLike) -> dict:
 def frame_steps(poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame transition ``t -> t+1`` (T-1,): the largest joint displacement (metres) and the
     root's turn (degrees)."""
-    from .kinematics import smpl_to_joints
-    from .metrics import root_turn_per_frame
+    from ..core.kinematics import smpl_to_joints
+    from ..core.metrics import root_turn_per_frame
 
     j = smpl_to_joints(poses, trans)
     step = np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) if len(j) > 1 else np.zeros(0)
@@ -202,7 +202,7 @@ def repair_glitches(
     info = {"events": int(len(bad)), "repaired_events": 0, "repaired_frames": 0}
     if len(bad) == 0:
         return poses, trans, [], info
-    from .kinematics import smpl_to_joints
+    from ..core.kinematics import smpl_to_joints
 
     joints = smpl_to_joints(poses, trans)
     cuts: list[int] = []
@@ -240,10 +240,10 @@ def repair_glitches(
 def estimate_beat_phase(joints: np.ndarray, bpm: float, fps: float = FPS) -> tuple[float, float]:
     """Beat phase of a dance at a known tempo: ``(phase seconds in [0, 60/bpm), PLV)``.
 
-    The kinematic beats (:func:`justlmd.lmd_dataset.metrics.motion_beat_frames`) are folded modulo
+    The kinematic beats (:func:`justlmd.lmd_dataset.core.metrics.motion_beat_frames`) are folded modulo
     the beat period; the phase is their circular mean, the PLV the length of that mean (NaN phase
     -> 0.0 and PLV 0 with fewer than 4 kinematic beats)."""
-    from .metrics import motion_beat_frames
+    from ..core.metrics import motion_beat_frames
 
     period = 60.0 / float(bpm)
     mb = motion_beat_frames(joints).astype(np.float64) / fps
@@ -290,7 +290,7 @@ def load_sequence(
     path: str | os.PathLike, min_seconds: float = 2.0, report: GlitchReport | None = None
 ) -> list[AistPiece]:
     """One AIST++ file -> its clean canonical pieces (see the module docstring)."""
-    from .easymocap import canonicalize
+    from ..core.easymocap import canonicalize
 
     raw = read_npz(path)
     poses, trans = raw["poses"], raw["trans"]

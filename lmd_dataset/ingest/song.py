@@ -11,9 +11,9 @@ What is written (DESIGN.md §2, the release's layout):
   ``T`` (zeros) and ``annots`` = [the chosen person's ``id``, ``shapes``, ``poses``, ``Rh``,
   ``Th``], **in camera space, exactly as EasyMocap wrote it** (the builder converts to the world).
   Frame 0 is the first lyric time: motion frame ``f`` ↔ audio time ``t_first + f / 30``.
-- ``lyrics.lrc``: the lyrics normalised by :func:`justlmd.lmd_dataset.lyrics.write_lrc` (sorted
+- ``lyrics.lrc``: the lyrics normalised by :func:`justlmd.lmd_dataset.core.lyrics.write_lrc` (sorted
   ``[mm:ss.xxx] text`` rows, offsets applied, metadata dropped), on the audio's clock.
-- ``sliced.json``: the release's 6 s lyric groups (:func:`justlmd.lmd_dataset.lyrics.sliced_groups`:
+- ``sliced.json``: the release's 6 s lyric groups (:func:`justlmd.lmd_dataset.core.lyrics.sliced_groups`:
   a group opens at a line and takes the lines starting less than 6 s after it), ``indent=4``
   like the release. The release's known defect of leaving out the last group is *not*
   reproduced: a new song keeps all its groups (a short song would otherwise get none).
@@ -64,8 +64,8 @@ from typing import Any
 
 import numpy as np
 
-from .io_utils import atomic_dir, atomic_path
-from .skeleton import FPS
+from ..core.io_utils import atomic_dir, atomic_path
+from ..core.skeleton import FPS
 
 __all__ = [
     "AMBIGUOUS_VISIBILITY",
@@ -447,7 +447,7 @@ def _slerp_rows(arrays: dict[str, np.ndarray], i0: np.ndarray, i1: np.ndarray, t
     """Row-wise: result[k] = interp(arrays[i0[k]], arrays[i1[k]], t[k])."""
     import torch
 
-    from .rotations import axis_angle_to_quaternion, quaternion_slerp, quaternion_to_axis_angle
+    from ..core.rotations import axis_angle_to_quaternion, quaternion_slerp, quaternion_to_axis_angle
 
     def rot(a: np.ndarray) -> np.ndarray:
         q0 = axis_angle_to_quaternion(torch.as_tensor(a[i0], dtype=torch.float64))
@@ -632,8 +632,8 @@ def ingest_song(
         IngestError (a ValueError) on every refusal listed in the module docstring;
         FileNotFoundError for a missing input; FileExistsError for an existing ``out_dir``.
     """
-    from .lyrics import format_lrc, parse_lrc, read_lyrics, sliced_groups, write_lrc
-    from .music import load_audio
+    from ..core.lyrics import format_lrc, parse_lrc, read_lyrics, sliced_groups, write_lrc
+    from ..core.music import load_audio
 
     out_dir = Path(out_dir)
     warnings: list[str] = []
@@ -826,7 +826,7 @@ def _check_mocap(
 
 def _lyrics_on_the_audio(lyrics_path: Path, media_path: Path, audio_duration: float) -> list:
     """Step 3, lyrics on the audio's clock: every start must lie inside the audio."""
-    from .lyrics import read_lyrics
+    from ..core.lyrics import read_lyrics
 
     try:
         lines = read_lyrics(lyrics_path, duration=audio_duration)
@@ -967,7 +967,7 @@ def _release_smplfull(
     mocap, vinfo, arrays: dict, ids: list, n_out: int, out_dir: Path, warnings: list[str]
 ) -> dict:
     """Step 7, the release's ``smplfull.json`` (camera space, as fitted), checked by the reader."""
-    from .easymocap import parse_smplfull
+    from ..core.easymocap import parse_smplfull
 
     K = _k_matrix(mocap, vinfo, warnings)
     smplfull: dict[str, Any] = {}

@@ -1,17 +1,17 @@
 """AIST++ real dance as a ``datasets`` builder: :class:`AISTPP`, config ``aistpp``.
 
-One row per clean piece of an AIST++ sequence (:func:`justlmd.lmd_dataset.aistpp.load_aistpp`:
+One row per clean piece of an AIST++ sequence (:func:`justlmd.lmd_dataset.ingest.aistpp.load_aistpp`:
 glitches repaired or cut, floor at y = 0, beat phase estimated), with the columns of the JustLMD
 ``songs`` config (``poses``, ``trans``, the 151-d ``motion``, ``has_audio`` False, ``audio`` None,
 no lyrics) so that code written for JustLMD reads it unchanged, plus AIST++'s own (``dancer``,
 ``genre``, ``situation``, ``music``, ``bpm``, ``beat_phase``, ``beat_plv``, ``sequence``,
 ``first_frame``, ``repaired_frames``). Splits: ``test`` = the held-out dancers
-(:data:`~justlmd.lmd_dataset.aistpp.HELD_OUT_DANCERS`), ``train`` = the others.
+(:data:`~justlmd.lmd_dataset.ingest.aistpp.HELD_OUT_DANCERS`), ``train`` = the others.
 
     b = AISTPP(data_dir="../shared/aistpp"); b.download_and_prepare(); ds = b.as_dataset()
     justlmd prepare --raw ../shared/aistpp --config aistpp --out aistpp   # Parquet + card; load_dataset("aistpp")
 
-AIST++ is CC BY 4.0: credit :data:`~justlmd.lmd_dataset.aistpp.CREDIT` in anything made from it.
+AIST++ is CC BY 4.0: credit :data:`~justlmd.lmd_dataset.ingest.aistpp.CREDIT` in anything made from it.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 import datasets
 import numpy as np
 
-from .aistpp import CREDIT, HELD_OUT_DANCERS
+from ..ingest.aistpp import CREDIT, HELD_OUT_DANCERS
 
 CONFIG_NAME = "aistpp"
 
@@ -80,7 +80,7 @@ class AISTPP(datasets.GeneratorBasedBuilder):
         )
 
     def _split_generators(self, dl_manager) -> list[datasets.SplitGenerator]:
-        from .aistpp import sequence_files
+        from ..ingest.aistpp import sequence_files
 
         if not self.config.data_dir:
             raise ValueError("AISTPP needs data_dir: the AIST++ folder (motions/*.npz)")
@@ -100,7 +100,7 @@ class AISTPP(datasets.GeneratorBasedBuilder):
         ]
 
     def _generate_examples(self, files: list[Path]) -> Iterator[tuple[str, dict[str, Any]]]:
-        from .aistpp import load_sequence
+        from ..ingest.aistpp import load_sequence
 
         for f in files:
             for pc in load_sequence(f, min_seconds=self.config.min_seconds):
