@@ -351,7 +351,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         patch_size: motion frames per decoder token (1 = one token per frame, EDGE). With ``p > 1``
             the decoder runs on ``ceil(T / p)`` tokens: about ``p`` times less work per step.
         music_recipe: the music-feature recipe the model was trained on
-            (``justlmd.lmd_dataset.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
+            (``justlmd.lmd_dataset.core.music.MUSIC_RECIPES``); the pipeline computes exactly this recipe.
             Configs saved before recipes existed load as ``"edge35"``.
         distillation: None for a diffusion model (the teacher). For a few-step student distilled
             from one (``justlmd.pipelines.distillation``): ``{"method", "guidance_scale",
@@ -381,7 +381,7 @@ class LMDDenoiser(ModelMixin, ConfigMixin):
         distillation: dict | None = None,
     ):
         super().__init__()
-        from justlmd.lmd_dataset.music import music_dim as recipe_dim
+        from justlmd.lmd_dataset.core.music import music_dim as recipe_dim
 
         if recipe_dim(music_recipe) != music_dim:
             raise ValueError(

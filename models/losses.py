@@ -8,7 +8,7 @@ weights 0.636 / 2.964 / 0.646 / 10.942 by default:
   non-contact dimensions (root position + rotations), as in EDGE's code: contact labels are
   binary, so their "velocity" is a spike train and not a smoothness target.
 * ``fk``: MSE between joint positions (metres) from forward kinematics of the *denormalised*
-  predicted and true features (``justlmd.lmd_dataset.motion.features_to_joints``). (EDGE's released code
+  predicted and true features (``justlmd.lmd_dataset.core.motion.features_to_joints``). (EDGE's released code
   runs FK on normalised features, its ``unnormalize`` calls being commented out; here the FK sees
   real rotations and metres.)
 * ``foot_skate``: mean squared velocity (m/frame) of the predicted foot joints (l/r ankle,
@@ -103,8 +103,8 @@ def diffusion_losses(
         dict of scalar float32 tensors: ``simple``, ``velocity``, ``fk``, ``foot_skate`` (unweighted)
         and ``total`` (weighted sum, the one to back-propagate).
     """
-    from justlmd.lmd_dataset.motion import CONTACT_SLICE, MOTION_DIM, features_to_joints
-    from justlmd.lmd_dataset.skeleton import FOOT_JOINTS
+    from justlmd.lmd_dataset.core.motion import CONTACT_SLICE, MOTION_DIM, features_to_joints
+    from justlmd.lmd_dataset.core.skeleton import FOOT_JOINTS
 
     w = _weights(weights)
     if x0_pred.shape != x0_true.shape:
