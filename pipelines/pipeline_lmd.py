@@ -16,8 +16,8 @@ import numbers
 import os
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -100,6 +100,37 @@ def _window_weights(length: int, ramp: int, first: bool, last: bool) -> torch.Te
         if not last:
             w[-ramp:] = torch.minimum(w[-ramp:], r.flip(0))
     return w
+
+
+@dataclass(frozen=True)
+class CallSettings:
+    """A call's checked and resolved sampler settings (step 1 of :meth:`LMDPipeline.__call__`)."""
+
+    num_inference_steps: int
+    eta: float
+    guidance_scale: float  # 1.0 for a distilled student (its guidance is in its weights)
+    lyrics_guidance_scale: float  # 0.0 for a student
+    num_dances_per_prompt: int
+    window_batch_size: int
+    start: float  # seconds, audio clock
+    duration: float | None  # seconds; None = to the end of the audio
+    generator: torch.Generator | list[torch.Generator] | None
+    tensor_inputs: list[str]  # what callback_on_step_end receives
+
+
+@dataclass(frozen=True)
+class Excerpt:
+    """The decoded span of a song a call dances to (step 3 of :meth:`LMDPipeline.__call__`)."""
+
+    y: np.ndarray  # (samples,) or (channels, samples) from ``audio_start``
+    sr: int  # Hz
+    name: str  # how errors and warnings name the audio
+    audio_start: float  # seconds: the song time of ``y``'s first sample
+    audio_seconds: float  # the whole song's length
+    start: float  # seconds: the first generated frame
+    end: float  # seconds: just after the last generated frame
+    num_frames: int  # at 30 fps
+    lines: list[LyricLine]  # every lyric line given (audio clock)
 
 
 class LMDPipeline(DiffusionPipeline):
@@ -456,6 +487,7 @@ class LMDPipeline(DiffusionPipeline):
         motion_mask=None,
         continue_from=None,
         context_seconds: float = 2.0,
+        latents: torch.Tensor | None = None,
     ) -> LMDPipelineOutput | tuple:
         """Generate dances for ``audio`` (and optional timed ``lyrics``).
 
@@ -517,6 +549,10 @@ class LMDPipeline(DiffusionPipeline):
                 an npz written by ``justlmd generate``); otherwise pass it.
             context_seconds: how much of ``continue_from`` the new piece sees (default 2 s, at
                 most the earlier dance's length).
+            latents: the initial noise ``(num_dances_per_prompt, T, 151)`` (T = the excerpt's
+                frames at 30 fps), unscaled as from ``torch.randn``, to start from your own noise
+                (e.g. the same noise across settings; ``generator`` then draws only the sampler's
+                step noise); default: drawn from ``generator`` (:meth:`prepare_latents`).
 
         Examples:
             >>> from justlmd.pipelines import LMDPipeline
@@ -561,14 +597,17 @@ class LMDPipeline(DiffusionPipeline):
         cond = self.encode_conditions(
             req.y, req.sr, req.lines, req.start, req.num_frames, audio_start=req.audio_start
         )
-        # 6. The denoising loop (long songs as jointly denoised windows).
+        # 6. The timesteps, and the initial latents (an edit's kept entries noised to the first step).
+        self.scheduler.set_timesteps(chk.num_inference_steps, device=self._execution_device)
+        self._num_timesteps = len(self.scheduler.timesteps)
+        self._guidance_scale = chk.guidance_scale
+        latents = self.prepare_latents(
+            chk.num_dances_per_prompt, req.num_frames, chk.generator, latents, edit
+        )
+        # 7. The denoising loop (long songs as jointly denoised windows).
         with intra_op_threads(self.intra_op_threads()):
-            x = self._denoise(
-                cond, req.num_frames, chk.num_dances_per_prompt, chk.num_inference_steps, chk.guidance_scale,
-                chk.lyrics_guidance_scale, chk.generator, chk.eta, chk.window_batch_size, callback_on_step_end,
-                chk.tensor_inputs, edit,
-            )  # fmt: skip
-        # 7. Post-process: kept entries, foot lock, pop guard, decoding.
+            x = self._denoise(cond, latents, chk, callback_on_step_end, edit)
+        # 8. Post-process: kept entries, foot lock, pop guard, decoding.
         out = self.postprocess(x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames)
         self.maybe_free_model_hooks()
         if not return_dict:
@@ -578,7 +617,7 @@ class LMDPipeline(DiffusionPipeline):
     def check_inputs(
         self, output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
         window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
-    ) -> SimpleNamespace:  # fmt: skip
+    ) -> CallSettings:  # fmt: skip
         """Step 1 of :meth:`__call__`: every number and option checked (a NaN guidance would
         otherwise run the whole sampling and return NaN motion); returns them resolved (this
         model's defaults, a student's unguided forward pass, the callback's tensors)."""
@@ -622,7 +661,7 @@ class LMDPipeline(DiffusionPipeline):
         for name in tensor_inputs:
             if name not in self._callback_tensor_inputs:
                 raise ValueError(f"callback tensor {name!r} not in {self._callback_tensor_inputs}")
-        return SimpleNamespace(
+        return CallSettings(
             num_inference_steps=settings["num_inference_steps"], eta=settings["eta"], guidance_scale=guidance_scale,
             lyrics_guidance_scale=lyrics_guidance_scale, num_dances_per_prompt=num_dances_per_prompt,
             window_batch_size=window_batch_size, start=start, duration=duration, generator=generator,
@@ -675,10 +714,10 @@ class LMDPipeline(DiffusionPipeline):
                 duration = duration + ctx_frames / FPS
         return known, context, ctx_frames, start, duration
 
-    def prepare_excerpt(self, audio, sampling_rate, lyrics, start: float, duration) -> SimpleNamespace:
+    def prepare_excerpt(self, audio, sampling_rate, lyrics, start: float, duration) -> Excerpt:
         """Step 3 of :meth:`__call__`: the decoded span of the audio around the excerpt, the frames
         to generate and the lyric lines, with a warning for a silent excerpt or lyrics outside it.
-        Returns ``y, sr, name, audio_start, audio_seconds, start, end, num_frames, lines``."""
+        Returns an :class:`Excerpt`."""
         y, sr, name, audio_start, audio_seconds = self._audio_around(audio, sampling_rate, start, duration)
         if not (0.0 <= start < audio_seconds):
             raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
@@ -712,12 +751,12 @@ class LMDPipeline(DiffusionPipeline):
             else:
                 what = ": the dance will follow the lyrics only"
             _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
-        return SimpleNamespace(
+        return Excerpt(
             y=y, sr=sr, name=name, audio_start=audio_start, audio_seconds=audio_seconds, start=start, end=end,
             num_frames=num_frames, lines=lines,
         )  # fmt: skip
 
-    def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: SimpleNamespace):
+    def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: Excerpt):
         """Step 4 of :meth:`__call__`: ``(edit, known_raw, keep_t)``: the kept entries as the loop
         takes them (``(normalised known (1, T, 151), mask (1, T, 151))``), and in raw features;
         all None when nothing is kept."""
@@ -749,10 +788,10 @@ class LMDPipeline(DiffusionPipeline):
         return (self.normalizer.normalize(known_raw), keep_t), known_raw, keep_t
 
     def postprocess(
-        self, x: torch.Tensor, req: SimpleNamespace, output_type: str, foot_lock: bool, pop_guard: bool, edit,
+        self, x: torch.Tensor, req: Excerpt, output_type: str, foot_lock: bool, pop_guard: bool, edit,
         known_raw, keep_t, ctx_frames: int,
     ) -> LMDPipelineOutput:  # fmt: skip
-        """Step 7 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
+        """Step 8 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
         entries exactly, lock the feet and guard against pops (motion outputs only), drop a
         continuation's context, and decode to ``output_type``."""
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
@@ -838,22 +877,49 @@ class LMDPipeline(DiffusionPipeline):
             "eta": eta,
         }
 
-    def _denoise(
+    def prepare_latents(
         self,
-        cond,
-        num_frames,
-        n,
-        steps,
-        g,
-        g_l,
-        generator,
-        eta,
-        window_batch_size,
-        callback,
-        tensor_inputs,
-        edit=None,
+        batch_size: int,
+        num_frames: int,
+        generator: torch.Generator | list[torch.Generator] | None = None,
+        latents: torch.Tensor | None = None,
+        edit: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
-        """The full-length latent after the last step.
+        """Step 6 of :meth:`__call__`: the initial latent ``(batch_size, num_frames, 151)`` float32
+        on the execution device, scaled by the scheduler's ``init_noise_sigma`` (call
+        ``scheduler.set_timesteps`` first).
+
+        ``latents`` (unscaled, as from ``torch.randn``) replaces the noise drawn from
+        ``generator``. With ``edit`` = ``(known, keep)`` (normalised features and their mask,
+        ``(1, T, 151)``) a VP scheduler's kept entries start as the known motion noised to the
+        first timestep.
+        """
+        device = self._execution_device
+        shape = (batch_size, num_frames, MOTION_DIM)
+        if latents is None:
+            latents = randn_tensor(shape, generator=generator, device=device, dtype=torch.float32)
+        else:
+            if not isinstance(latents, torch.Tensor):
+                raise TypeError(f"latents must be a torch.Tensor, got {type(latents).__name__}")
+            if tuple(latents.shape) != shape:
+                raise ValueError(
+                    f"latents must have shape (num_dances_per_prompt, frames, {MOTION_DIM}) = {shape} for this "
+                    f"excerpt ({num_frames} frames = {num_frames / FPS:.2f} s at {FPS} fps), got {tuple(latents.shape)}"
+                )
+            if not torch.isfinite(latents).all():
+                raise ValueError("latents hold NaN or infinite values")
+            latents = latents.to(device=device, dtype=torch.float32)
+        latents = latents * self.scheduler.init_noise_sigma
+        if edit is not None and float(self.scheduler.init_noise_sigma) == 1.0:
+            known, keep = (e.to(device) for e in edit)
+            t0 = self.scheduler.timesteps[:1].expand(batch_size)
+            latents = torch.where(
+                keep, add_noise(self.scheduler, known.expand(batch_size, -1, -1), latents, t0), latents
+            )
+        return latents
+
+    def _denoise(self, cond, latents: torch.Tensor, chk: CallSettings, callback, edit=None) -> torch.Tensor:
+        """The full-length latent after the last step, from the initial ``latents (n, T, 151)``.
 
         ``edit`` = ``(known (1, T, 151) normalised, keep (1, T, 151) bool)`` or None. Inpainting by
         x0 replacement: after the windows' x0 predictions are blended, ``x0[keep] = known[keep]``
@@ -871,26 +937,20 @@ class LMDPipeline(DiffusionPipeline):
         """
         device = self._execution_device
         dtype = self.denoiser.dtype
+        n, num_frames = latents.shape[:2]
+        g, g_l, generator, callback_inputs = (
+            chk.guidance_scale,
+            chk.lyrics_guidance_scale,
+            chk.generator,
+            chk.tensor_inputs,
+        )
         starts, wlen, weights, total_w = self._windows(num_frames, device)
         cond = cond.repeat(n).to(device, dtype)
-
-        self.scheduler.set_timesteps(steps, device=device)
-        self._num_timesteps = len(self.scheduler.timesteps)
-        self._guidance_scale = g
         self._interrupt = False
-        latents = randn_tensor(
-            (n, num_frames, MOTION_DIM), generator=generator, device=device, dtype=torch.float32
-        )
-        latents = latents * self.scheduler.init_noise_sigma
         if edit is not None:
             known, keep = (e.to(device) for e in edit)
-            if float(self.scheduler.init_noise_sigma) == 1.0:  # VP latent: noise the known part to t0
-                t0 = self.scheduler.timesteps[:1].expand(n)
-                latents = torch.where(
-                    keep, add_noise(self.scheduler, known.expand(n, -1, -1), latents, t0), latents
-                )
         timesteps = self.scheduler.timesteps
-        chunk = max(1, window_batch_size // n)
+        chunk = max(1, chk.window_batch_size // n)
         groups = [starts[c : c + chunk] for c in range(0, len(starts), chunk)]
         # The conditions of each chunk of windows are encoded once, not at every step.
         # Cross-attention K/V are cached too unless that would hold many rows (memory bound).
@@ -925,7 +985,7 @@ class LMDPipeline(DiffusionPipeline):
             def after_step(i, t, x, x0):
                 if callback is not None:
                     local = {"latents": x, "x0": x0}
-                    result = callback(self, i, t, {k: local[k] for k in tensor_inputs}) or {}
+                    result = callback(self, i, t, {k: local[k] for k in callback_inputs}) or {}
                     x = result.get("latents", x)
                 bar.update()
                 return x
@@ -936,7 +996,7 @@ class LMDPipeline(DiffusionPipeline):
                 return self.interrupt
 
             latents, last_x0 = denoising_loop(
-                self.scheduler, latents, predict, step_kwargs(self.scheduler, generator, eta),
+                self.scheduler, latents, predict, step_kwargs(self.scheduler, generator, chk.eta),
                 step_hook=inpaint if edit is not None else None, after_step=after_step, skip=skip,
             )  # fmt: skip
         if self.interrupt and last_x0 is not None:

@@ -317,6 +317,43 @@ def test_seed_reproducibility(pipe, audio4):
     assert np.abs(a.features - c.features).max() > 1e-3
 
 
+def test_latents_start_the_dance_from_the_callers_noise(pipe, audio4):
+    # diffusers' latents=: the noise the generator would draw first gives the same dance (the
+    # generator then draws only the sampler's step noise); other noise another dance; a wrong
+    # shape is an error that says the shape this excerpt needs.
+    frames = 4 * 30
+    g = gen(3)
+    noise = torch.randn((2, frames, 151), generator=g)
+    a = run(pipe, audio4, seed=3, num_dances_per_prompt=2)
+    b = pipe(
+        audio4,
+        LRC,
+        sampling_rate=SR,
+        num_inference_steps=STEPS,
+        num_dances_per_prompt=2,
+        latents=noise,
+        generator=g,
+    )
+    np.testing.assert_array_equal(a.features, b.features)
+    c = pipe(
+        audio4, LRC, sampling_rate=SR, num_inference_steps=STEPS, num_dances_per_prompt=2, latents=-noise
+    )
+    assert np.abs(a.features - c.features).max() > 1e-3
+    with pytest.raises(
+        ValueError,
+        match=r"latents must have shape .* = \(1, 120, 151\) .*120 frames = 4.00 s.*got \(1, 60, 151\)",
+    ):
+        pipe(audio4, None, sampling_rate=SR, num_inference_steps=STEPS, latents=torch.zeros(1, 60, 151))
+    with pytest.raises(ValueError, match="latents hold NaN"):
+        pipe(
+            audio4,
+            None,
+            sampling_rate=SR,
+            num_inference_steps=STEPS,
+            latents=torch.full((1, frames, 151), float("nan")),
+        )
+
+
 def test_conditions_change_the_dance(pipe, audio4):
     base = run(pipe, audio4, seed=0)
     no_lyrics = run(pipe, audio4, lyrics=None, seed=0)
