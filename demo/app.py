@@ -131,7 +131,7 @@ def resolve_model_path(model: str | os.PathLike | None = None) -> Path:
     elif os.environ.get("JUSTLMD_MODEL"):
         path, where = Path(os.environ["JUSTLMD_MODEL"]), "$JUSTLMD_MODEL"
     else:
-        from justlmd.pipelines.generate_cli import default_model_path
+        from justlmd.pipelines.bundled import default_model_path
 
         path, where = default_model_path(), "the bundled model"
     if not (path / "model_index.json").is_file():
@@ -149,7 +149,7 @@ def _fast_pipeline(
     warm_up: bool = True,
 ) -> LMDPipeline | None:
     """The distilled student the demo offers (see :func:`build_demo`'s ``fast_model``)."""
-    from justlmd.pipelines.generate_cli import DEFAULT_MODEL, fast_model_path
+    from justlmd.pipelines.bundled import DEFAULT_MODEL, fast_model_path
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
     if fast_model is False:
@@ -840,7 +840,7 @@ class DanceDemo:
         """Step 4: the GLB, BVH and SMPL npz (with what made it in its metadata)."""
         from justlmd.pipelines.export.bvh import write_bvh
         from justlmd.pipelines.export.gltf import write_glb
-        from justlmd.pipelines.generate_cli import npz_metadata
+        from justlmd.pipelines.outputs import npz_metadata
 
         report(0.92, "Writing the 3D view and the downloads (GLB, BVH, NPZ)")
         t = time.perf_counter()
@@ -1167,7 +1167,7 @@ def _trained_on_lmd_synth(model: str | os.PathLike | None) -> bool:
     """Whether a pipeline folder is (or says it is) trained on LMD-Synth: the bundled model, or a
     folder whose README.md names LMD-Synth (``justlmd train`` writes one). Unknown: True, since
     the project's models are."""
-    from justlmd.pipelines.generate_cli import DEFAULT_MODEL
+    from justlmd.pipelines.bundled import DEFAULT_MODEL
 
     if not model or not Path(model).is_dir():
         return True

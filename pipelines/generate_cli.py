@@ -25,38 +25,9 @@ import json
 import time
 from pathlib import Path
 
-DEFAULT_MODEL = Path(__file__).resolve().parent / "pretrained" / "lmd-synth-tiny"
-#: The bundled few-step student of DEFAULT_MODEL (``justlmd train`` mode distill; see its README).
-FAST_MODEL = Path(__file__).resolve().parent / "pretrained" / "lmd-synth-tiny-fast"
-
-
-def default_model_path() -> Path:
-    """The bundled pipeline folder (trained on LMD-Synth; see its README.md)."""
-    if not (DEFAULT_MODEL / "model_index.json").is_file():
-        raise FileNotFoundError(
-            f"the bundled model is missing at {DEFAULT_MODEL}; pass --model DIR (a folder written by "
-            "LMDPipeline.save_pretrained or justlmd train)"
-        )
-    return DEFAULT_MODEL
-
-
-def fast_model_path() -> Path | None:
-    """The bundled distilled student of the default model, or None when it is not installed."""
-    return FAST_MODEL if (FAST_MODEL / "model_index.json").is_file() else None
-
-
-def npz_metadata(result, index: int = 0, **settings) -> dict:
-    """What the exporters and a later edit need from a generation, for ``Motion.save_npz``:
-    ``audio_start`` (song time of frame 0, seconds), ``duration`` (seconds), ``fps`` and the
-    ``lyrics`` used (song time), plus ``settings`` (model, seed, steps, ...)."""
-    frames = int(result.poses[index].shape[0]) if result.poses is not None else 0
-    return {
-        "audio_start": float(result.start),
-        "duration": frames / float(result.fps),
-        "fps": float(result.fps),
-        "lyrics": [ln.to_dict() for ln in result.lyrics],
-        **settings,
-    }
+# The bundled models and the npz metadata live where both front ends (this CLI, the demo) import
+# them; the names stay importable from here.
+from .bundled import DEFAULT_MODEL, FAST_MODEL, default_model_path, fast_model_path  # noqa: F401
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -313,6 +284,8 @@ def _write_dances(
             edit_info["context_seconds"] = float(args.context)
     for i, path in enumerate(outs):
         motion = result.motion(i)
+        from .outputs import npz_metadata
+
         meta = npz_metadata(
             result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe), **edit_info
         )

@@ -49,3 +49,17 @@ class LMDPipelineOutput(BaseOutput):
         if isinstance(p, torch.Tensor):
             p, t = p.cpu().numpy(), t.cpu().numpy()
         return Motion(poses=p, trans=t, fps=self.fps)
+
+
+def npz_metadata(result, index: int = 0, **settings) -> dict:
+    """What the exporters and a later edit need from a generation, for ``Motion.save_npz``:
+    ``audio_start`` (song time of frame 0, seconds), ``duration`` (seconds), ``fps`` and the
+    ``lyrics`` used (song time), plus ``settings`` (model, seed, steps, ...)."""
+    frames = int(result.poses[index].shape[0]) if result.poses is not None else 0
+    return {
+        "audio_start": float(result.start),
+        "duration": frames / float(result.fps),
+        "fps": float(result.fps),
+        "lyrics": [ln.to_dict() for ln in result.lyrics],
+        **settings,
+    }

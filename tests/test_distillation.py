@@ -230,7 +230,7 @@ def test_demo_offers_the_student_as_its_default_sampler(tmp_path, synth_dir, tea
 def test_the_bundled_fast_student_runs_one_row_per_window_and_step():
     from diffusers import DDIMScheduler
 
-    from justlmd.pipelines.generate_cli import DEFAULT_MODEL, fast_model_path
+    from justlmd.pipelines.bundled import DEFAULT_MODEL, fast_model_path
     from justlmd.pipelines.pipeline_lmd import load_pipeline
 
     path = fast_model_path()

@@ -254,7 +254,7 @@ def test_no_private_name_or_module_is_imported_from_another_package():
 def test_the_demo_uses_only_the_pipeline_layers_public_modules():
     # The demo may use what a user would: justlmd.pipelines and its documented public modules.
     public = {"pipelines", "pipelines/pipeline_lmd", "pipelines/editing", "pipelines/outputs", "pipelines/export",
-              "pipelines/export/video", "pipelines/export/bvh", "pipelines/export/gltf", "pipelines/generate_cli",
+              "pipelines/export/video", "pipelines/export/bvh", "pipelines/export/gltf", "pipelines/bundled",
               "pipelines/threads", "pipelines/defaults"}  # fmt: skip
     used = {
         (where, str(target))
@@ -288,7 +288,7 @@ def test_the_wheel_installs_only_the_justlmd_namespace(tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = (
-        "import sys, justlmd, justlmd.pipelines.generate_cli as g; "
+        "import sys, justlmd, justlmd.pipelines.bundled as g; "
         "assert 'lmd_dataset' not in sys.modules; "
         "print(justlmd.__path__[0]); print(g.default_model_path())"
     )
