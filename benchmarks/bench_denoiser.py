@@ -51,7 +51,7 @@ if str(REPO) not in sys.path:
 from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
-BUNDLED_CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
+BUNDLED_CONFIG = REPO / "pipelines" / "configs" / "lmd_synth_tiny.yaml"
 GUIDANCE, LYRICS_GUIDANCE = 2.0, 1.0
 TARGET_RATIO = 0.6
 TIMESTEP = 500

@@ -52,7 +52,7 @@ if str(REPO) not in sys.path:
 from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
 BUNDLED = REPO / "pipelines" / "pretrained" / "lmd-synth-tiny"
-BUNDLED_CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
+BUNDLED_CONFIG = REPO / "pipelines" / "configs" / "lmd_synth_tiny.yaml"
 DEFAULT_SAMPLERS = "ddpm:1000,ddim:50,ddim:20,dpmsolver:20,dpmsolver:10,unipc:10"
 QUICK_SAMPLERS = "ddpm:40,ddim:8,dpmsolver:4,unipc:4"
 SAMPLER_NAMES = {

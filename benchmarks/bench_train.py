@@ -42,7 +42,7 @@ if str(REPO) not in sys.path:
 
 from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
 
-CONFIG = REPO / "configs" / "lmd_synth_tiny.yaml"
+CONFIG = REPO / "pipelines" / "configs" / "lmd_synth_tiny.yaml"
 VARIANTS = {
     "1 proc x 1 thread": {"procs": 1, "threads": 1},
     "1 proc x 2 threads": {"procs": 1, "threads": 2},

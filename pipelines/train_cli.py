@@ -1,4 +1,4 @@
-"""``justlmd train --config configs/lmd_synth_tiny.yaml [key=value ...]``, and the launch entry for
+"""``justlmd train --config lmd_synth_tiny [key=value ...]``, and the launch entry for
 many processes: ``torchrun ... -m justlmd.pipelines.train_cli`` / ``accelerate launch -m
 justlmd.pipelines.train_cli`` (what ``-m justlmd.pipelines.training`` was).
 
@@ -14,11 +14,17 @@ import json
 from pathlib import Path
 
 from .distillation import DistillTrainer
-from .training import DEFAULT_CONFIG, Trainer, load_config
+from .training import DEFAULT_CONFIG, Trainer, bundled_configs, load_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="YAML training config (default: %(default)s)")
+    p.add_argument(
+        "--config",
+        default=DEFAULT_CONFIG,
+        help="a YAML training config, or the name of a packaged one: "
+        + ", ".join(bundled_configs())
+        + " (default: %(default)s)",
+    )
     p.add_argument("overrides", nargs="*", help="config overrides, e.g. max_steps=200 data.data_dir=DIR")
     p.add_argument("--no-export", action="store_true", help="do not write the pipeline folder at the end")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")

@@ -1,6 +1,6 @@
 """Training of the denoiser with accelerate; export of the EMA weights as an ``LMDPipeline``.
 
-``justlmd train --config configs/lmd_synth_tiny.yaml [key=value ...]``. The same code trains on
+``justlmd train --config lmd_synth_tiny [key=value ...]``. The same code trains on
 real JustLMD (``data.data_dir`` = the raw download) and on LMD-Synth, on a CPU or on one or many
 GPUs through ``accelerate launch`` / ``torchrun`` (data is sharded by rank).
 
@@ -32,7 +32,30 @@ from justlmd.lmd_dataset.core.skeleton import WINDOW_FRAMES
 
 from . import defaults
 
-DEFAULT_CONFIG = "configs/lmd_synth_tiny.yaml"
+#: The training configs that ship with the package (``justlmd train --config NAME``).
+CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
+DEFAULT_CONFIG = "lmd_synth_tiny"
+
+
+def bundled_configs() -> list[str]:
+    """Names of the packaged training configs (``pipelines/configs/*.yaml``)."""
+    return sorted(p.stem for p in CONFIGS_DIR.glob("*.yaml"))
+
+
+def resolve_config(path: str | Path) -> Path:
+    """A config file: ``path`` when it is a file, else the packaged config of that name
+    (``lmd_synth2_tiny``, ``lmd_synth2_tiny.yaml`` or the repository's old ``configs/lmd_synth2_tiny.yaml``)."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    name = p.name if p.parent in (Path("."), Path("configs")) else None
+    if name is not None:
+        packaged = CONFIGS_DIR / (name if name.endswith((".yaml", ".yml")) else f"{name}.yaml")
+        if packaged.is_file():
+            return packaged
+    raise FileNotFoundError(
+        f"config file not found: {path} (neither a file nor a packaged config; packaged: {', '.join(bundled_configs())})"
+    )
 
 
 # ------------------------------------------------------------------------------------------ config
@@ -160,9 +183,7 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
     """YAML file + ``key.sub=value`` overrides -> TrainConfig (unknown keys are errors)."""
     data = {}
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"config file not found: {path}")
+        path = resolve_config(path)
         data = yaml.safe_load(path.read_text()) or {}
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping at the top level")

@@ -281,6 +281,7 @@ def test_the_wheel_installs_only_the_justlmd_namespace(tmp_path):
         "justlmd/pipelines/pretrained/lmd-synth-tiny/model_index.json",
         "justlmd/pipelines/pretrained/lmd-synth-tiny/denoiser/diffusion_pytorch_model.safetensors",
         "justlmd/demo/examples/examples.json",
+        "justlmd/pipelines/configs/lmd_synth2_tiny.yaml",
     ):
         assert must in names, must
     # Installed (unpacked without the repository on the path), the library imports and finds its

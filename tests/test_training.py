@@ -67,7 +67,24 @@ def test_config_overrides_and_errors(tmp_path):
     bad.write_text("max_stepz: 3\n")
     with pytest.raises(ValueError, match="max_stepz"):
         load_config(bad)
-    assert load_config("configs/lmd_synth3_tiny_minsnr.yaml").timestep_weighting == "min_snr"
+    assert load_config("lmd_synth3_tiny_minsnr").timestep_weighting == "min_snr"
+
+
+def test_configs_ship_with_the_package_and_resolve_by_name(tmp_path, monkeypatch):
+    from justlmd.pipelines.training import CONFIGS_DIR, bundled_configs, resolve_config
+
+    assert {"lmd_synth_tiny", "lmd_synth2_tiny", "distill_guidance_tiny"} <= set(bundled_configs())
+    want = CONFIGS_DIR / "lmd_synth2_tiny.yaml"
+    monkeypatch.chdir(tmp_path)  # not the repository: names resolve without a configs/ folder here
+    for spelling in ("lmd_synth2_tiny", "lmd_synth2_tiny.yaml", "configs/lmd_synth2_tiny.yaml"):
+        assert resolve_config(spelling) == want, spelling
+    own = tmp_path / "lmd_synth2_tiny"  # a file of the user's wins over the packaged name
+    own.write_text("max_steps: 3\n")
+    assert resolve_config("lmd_synth2_tiny").resolve() == own and load_config("lmd_synth2_tiny").max_steps == 3
+    with pytest.raises(
+        FileNotFoundError, match=r"config file not found: no_such \(neither a file nor a packaged config; packaged: .*lmd_synth2_tiny"
+    ):
+        load_config("no_such")
 
 
 def test_resume_reaches_the_same_loss_as_an_uninterrupted_run(tmp_path, synth_dir):
@@ -212,7 +229,7 @@ def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     ]  # fmt: skip
     env = {**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.train_cli", "--config", "configs/lmd_synth_tiny.yaml",
+           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.train_cli", "--config", "lmd_synth_tiny",
            "--no-progress", *overrides]  # fmt: skip
     proc = subprocess.run(
         cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1]

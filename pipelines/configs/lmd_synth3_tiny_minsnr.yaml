@@ -1,6 +1,6 @@
 # Second stage on LMD-Synth 3 (min-SNR-5 timestep weighting):
 # 82 more minutes from the 38-minute fine-tune of configs/lmd_synth3_tiny.yaml, learning rate restarted.
-# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth3_tiny_minsnr.yaml   (resume: add resume=latest)
+# OMP_NUM_THREADS=1 justlmd train --config lmd_synth3_tiny_minsnr   (resume: add resume=latest)
 output_dir: runs/lmd-synth3-tiny-minsnr
 seed: 0
 max_steps: 6000

@@ -1,6 +1,6 @@
 # The bundled default model: the tiny denoiser trained on LMD-Synth (synthetic) on 2 CPU cores.
 # justlmd synth --out data/lmd-synth --hours 1 --seed 0
-# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth_tiny.yaml   (about 55 min on one core of a 2-core machine)
+# OMP_NUM_THREADS=1 justlmd train --config lmd_synth_tiny   (about 55 min on one core of a 2-core machine)
 output_dir: runs/lmd-synth-tiny
 seed: 0
 max_steps: 3600

@@ -2,7 +2,7 @@
 # lyrics; MIDI-rendered songs plus real recordings) with the beat-aware music features.
 # bash scripts/fetch_music.sh                      # the real recordings (Debian packages)
 # justlmd synth --out data/lmd-synth2 --hours 1 --music data/music/train --seed 2
-# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth2_tiny.yaml   (resume: add resume=latest)
+# OMP_NUM_THREADS=1 justlmd train --config lmd_synth2_tiny   (resume: add resume=latest)
 output_dir: runs/lmd-synth2-tiny
 seed: 0
 max_steps: 12000

@@ -4,7 +4,7 @@
 # bash scripts/fetch_music.sh                      # the real recordings (Debian packages)
 # justlmd synth --out data/lmd-synth3 --hours 1 --music data/music/train --aistpp ../shared/aistpp \
 #   --seed 3 --keyword-rate 0.3                   # AIST++: CC BY 4.0, credit required
-# OMP_NUM_THREADS=1 justlmd train --config configs/lmd_synth3_tiny.yaml   (resume: add resume=latest)
+# OMP_NUM_THREADS=1 justlmd train --config lmd_synth3_tiny   (resume: add resume=latest)
 output_dir: runs/lmd-synth3-tiny
 seed: 0
 max_steps: 8000

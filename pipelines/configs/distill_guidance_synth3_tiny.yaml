@@ -3,7 +3,7 @@
 # Same data as the teacher:
 # justlmd synth --out data/lmd-synth3 --hours 1 --music data/music/train --aistpp ../shared/aistpp \
 #   --seed 3 --keyword-rate 0.3
-# OMP_NUM_THREADS=1 justlmd train --config configs/distill_guidance_synth3_tiny.yaml   (resume: add resume=latest)
+# OMP_NUM_THREADS=1 justlmd train --config distill_guidance_synth3_tiny   (resume: add resume=latest)
 mode: distill
 output_dir: runs/distill-guidance-synth3-tiny
 seed: 0
