@@ -410,3 +410,34 @@ def test_cli_no_foot_lock_flag(monkeypatch, tmp_path, bundled, synth_audio):
         ref = bundled(str(path), None, foot_lock=lock, **{**kw, "generator": _gen(3)})
         with np.load(out, allow_pickle=False) as data:
             np.testing.assert_array_equal(data["smpl_poses"], ref.poses[0])
+
+
+def test_one_frozen_config_drives_every_entry_point():
+    import dataclasses
+
+    from justlmd.lmd_dataset.core.foot_lock import FootLockConfig, foot_lock, lock_features
+
+    rng = np.random.default_rng(0)
+    feats = rng.normal(0, 0.3, (60, 151)).astype(np.float32)
+    feats[:, :4] = (np.arange(60) % 20 < 12)[:, None]  # both feet planted for 12 of every 20 frames
+    cfg = FootLockConfig(blend_frames=8, lock_heading=False)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.blend_frames = 3  # type: ignore[misc]
+    # A config and the same settings as keywords give the same motion; keywords override it.
+    np.testing.assert_array_equal(
+        lock_features(feats, cfg), lock_features(feats, blend_frames=8, lock_heading=False)
+    )
+    np.testing.assert_array_equal(
+        lock_features(feats, FootLockConfig(), blend_frames=8, lock_heading=False), lock_features(feats, cfg)
+    )
+    assert not np.array_equal(lock_features(feats, cfg), lock_features(feats))
+    # Bad settings are refused once, up front, naming what was expected.
+    with pytest.raises(
+        TypeError, match=r"unknown foot-lock option\(s\) \['blend'\]; expected some of .*blend_frames"
+    ):
+        lock_features(feats, blend=3)
+    with pytest.raises(ValueError, match="max_blend_speed must be positive"):
+        FootLockConfig(max_blend_speed=0.0)
+    poses, trans = np.zeros((60, 72)), np.zeros((60, 3))
+    with pytest.raises(ValueError, match="min_contact_frames >= 1"):
+        foot_lock(poses, trans, feats[:, :4], min_contact_frames=0)

@@ -46,12 +46,12 @@ milliseconds (``benchmarks/bench_foot_lock.py``).
 
 API: :func:`foot_lock` (SMPL axis-angle in and out), :func:`lock_features` (151-d features in and
 out; what :class:`justlmd.pipelines.pipeline_lmd.LMDPipeline` applies), :func:`lock_matrices` (the core on
-local rotation matrices), :func:`clean_contacts` and :func:`contact_segments`.
+local rotation matrices), all configured by one frozen :class:`FootLockConfig`, :func:`clean_contacts` and :func:`contact_segments`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
@@ -72,6 +72,45 @@ DEFAULT_BLEND_FRAMES = 5
 DEFAULT_MAX_BLEND_SPEED = 0.02  # metres per frame (0.6 m/s at 30 fps) a fade may add to a foot
 DEFAULT_SOFT_REACH = 0.95
 _ALPHA_KERNEL = np.array([1.0, 2.0, 3.0, 2.0, 1.0]) / 9.0  # smoothing of the ankle/toe mix
+
+
+@dataclass(frozen=True)
+class FootLockConfig:
+    """The foot lock's settings, checked once (see :func:`foot_lock` for what each one does).
+
+    ``FootLockConfig(blend_frames=8)``, or ``foot_lock(..., blend_frames=8)`` (keyword options
+    override a ``config``'s fields).
+    """
+
+    threshold: float = DEFAULT_THRESHOLD
+    hysteresis: float = DEFAULT_HYSTERESIS
+    min_contact_frames: int = DEFAULT_MIN_CONTACT_FRAMES  # frames at 30 fps
+    max_gap_frames: int = DEFAULT_MAX_GAP_FRAMES
+    blend_frames: int = DEFAULT_BLEND_FRAMES
+    max_blend_speed: float = DEFAULT_MAX_BLEND_SPEED  # metres per frame
+    floor_height: float | None = 0.0  # metres (y); None: no floor
+    soft_reach: float = DEFAULT_SOFT_REACH  # fraction of the leg's length
+    lock_heading: bool = True
+
+    def __post_init__(self):
+        if self.blend_frames < 0 or self.min_contact_frames < 1 or self.max_gap_frames < 0:
+            raise ValueError("blend_frames and max_gap_frames must be >= 0 and min_contact_frames >= 1")
+        if not self.max_blend_speed > 0:
+            raise ValueError(
+                f"max_blend_speed must be positive (metres per frame), got {self.max_blend_speed}"
+            )
+
+    @classmethod
+    def resolve(cls, config: FootLockConfig | None = None, **options) -> FootLockConfig:
+        """``config`` (default: the defaults) with ``options`` (field names) replacing its fields."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - names)
+        if unknown:
+            raise TypeError(f"unknown foot-lock option(s) {unknown}; expected some of {sorted(names)}")
+        base = cls() if config is None else config
+        if not isinstance(base, cls):
+            raise TypeError(f"config must be a FootLockConfig, got {type(base).__name__}")
+        return replace(base, **options) if options else base
 
 
 @dataclass
@@ -507,26 +546,15 @@ def _per_foot_channels(contacts: np.ndarray) -> list[np.ndarray]:
 
 
 def lock_matrices(
-    rotations: torch.Tensor,
-    trans: torch.Tensor,
-    contacts,
-    *,
-    threshold: float = DEFAULT_THRESHOLD,
-    hysteresis: float = DEFAULT_HYSTERESIS,
-    min_contact_frames: int = DEFAULT_MIN_CONTACT_FRAMES,
-    max_gap_frames: int = DEFAULT_MAX_GAP_FRAMES,
-    blend_frames: int = DEFAULT_BLEND_FRAMES,
-    max_blend_speed: float = DEFAULT_MAX_BLEND_SPEED,
-    floor_height: float | None = 0.0,
-    soft_reach: float = DEFAULT_SOFT_REACH,
-    lock_heading: bool = True,
+    rotations: torch.Tensor, trans: torch.Tensor, contacts, config: FootLockConfig | None = None, **options
 ) -> tuple[torch.Tensor, FootLockInfo]:
-    """The lock on local rotation matrices of one motion (see :func:`foot_lock` for the arguments).
+    """The lock on local rotation matrices of one motion (see :func:`foot_lock` for the settings).
 
     Args:
         rotations: (T, 24, 3, 3) local joint rotations (joint 0 = global orientation).
         trans: (T, 3) pelvis world positions, metres.
         contacts: (T, 4) or (T, 2) contact probabilities / labels.
+        config, options: a :class:`FootLockConfig` and / or its fields as keywords.
 
     Returns:
         ``(new_rotations, info)``: (T, 24, 3, 3) in the input's dtype, only joints 1, 2, 4, 5, 7,
@@ -542,12 +570,12 @@ def lock_matrices(
     c = np.asarray(c, dtype=np.float64)
     if c.ndim != 2 or c.shape[0] != num_frames:
         raise ValueError(f"contacts must be ({num_frames}, 4) or ({num_frames}, 2), got shape {c.shape}")
-    if blend_frames < 0 or min_contact_frames < 1 or max_gap_frames < 0:
-        raise ValueError("blend_frames and max_gap_frames must be >= 0 and min_contact_frames >= 1")
-    if not max_blend_speed > 0:
-        raise ValueError(f"max_blend_speed must be positive (metres per frame), got {max_blend_speed}")
+    cfg = FootLockConfig.resolve(config, **options)
     per_foot = _per_foot_channels(c)
-    clean = [clean_contacts(p, threshold, hysteresis, min_contact_frames, max_gap_frames) for p in per_foot]
+    clean = [
+        clean_contacts(p, cfg.threshold, cfg.hysteresis, cfg.min_contact_frames, cfg.max_gap_frames)
+        for p in per_foot
+    ]
 
     info = FootLockInfo(
         contact=np.stack([cl.any(axis=1) for cl in clean], 1),
@@ -574,10 +602,10 @@ def lock_matrices(
             REST_OFFSETS[toe],
             per_foot[side],
             clean[side],
-            blend_frames,
-            max_blend_speed,
-            floor_height,
-            lock_heading,
+            cfg.blend_frames,
+            cfg.max_blend_speed,
+            cfg.floor_height,
+            cfg.lock_heading,
         )
         info.weight[:, side] = weight
         info.changed[:, side] = changed
@@ -594,7 +622,7 @@ def lock_matrices(
             glob[idx, knee][:, :, 0],
             float(np.linalg.norm(REST_OFFSETS[knee])),
             float(np.linalg.norm(REST_OFFSETS[ankle])),
-            soft_reach,
+            cfg.soft_reach,
         )
         g_hip = r_thigh @ glob[idx, hip]
         g_knee = r_shin @ glob[idx, knee]
@@ -619,20 +647,7 @@ def _leading_batches(shape: torch.Size, tail: int) -> list[tuple[int, ...]]:
 
 
 def foot_lock(
-    poses,
-    trans,
-    contacts,
-    *,
-    threshold: float = DEFAULT_THRESHOLD,
-    hysteresis: float = DEFAULT_HYSTERESIS,
-    min_contact_frames: int = DEFAULT_MIN_CONTACT_FRAMES,
-    max_gap_frames: int = DEFAULT_MAX_GAP_FRAMES,
-    blend_frames: int = DEFAULT_BLEND_FRAMES,
-    max_blend_speed: float = DEFAULT_MAX_BLEND_SPEED,
-    floor_height: float | None = 0.0,
-    soft_reach: float = DEFAULT_SOFT_REACH,
-    lock_heading: bool = True,
-    return_info: bool = False,
+    poses, trans, contacts, config: FootLockConfig | None = None, *, return_info: bool = False, **options
 ):
     """Lock each foot in contact to a fixed world position (see the module docstring).
 
@@ -641,6 +656,8 @@ def foot_lock(
         trans: (..., T, 3) pelvis world positions, metres (unchanged by the lock).
         contacts: (..., T, 4) contact probabilities or 0/1 labels for l_ankle, r_ankle, l_foot,
             r_foot (the first 4 feature channels, de-normalised), or (..., T, 2) for left, right.
+        config: a :class:`FootLockConfig` (default: the defaults); its fields may also be given
+            as keywords (``blend_frames=8``), which override the config's:
         threshold, hysteresis: contact on above ``threshold + hysteresis``, off below
             ``threshold - hysteresis``.
         min_contact_frames: shorter contact segments are ignored (frames at 30 fps).
@@ -672,17 +689,7 @@ def foot_lock(
         raise ValueError(f"poses must be (..., T, 72), got {tuple(p.shape)}")
     if t.shape != p.shape[:-1] + (3,):
         raise ValueError(f"trans must be {tuple(p.shape[:-1]) + (3,)}, got {tuple(t.shape)}")
-    kw = dict(
-        threshold=threshold,
-        hysteresis=hysteresis,
-        min_contact_frames=min_contact_frames,
-        max_gap_frames=max_gap_frames,
-        blend_frames=blend_frames,
-        max_blend_speed=max_blend_speed,
-        floor_height=floor_height,
-        soft_reach=soft_reach,
-        lock_heading=lock_heading,
-    )
+    cfg = FootLockConfig.resolve(config, **options)  # checked once, before any work
     c = contacts.detach().cpu().numpy() if isinstance(contacts, torch.Tensor) else np.asarray(contacts)
     if c.shape[:-1] != tuple(p.shape[:-1]):
         raise ValueError(f"contacts must be {tuple(p.shape[:-1])} + (4,) or (2,), got {c.shape}")
@@ -691,7 +698,7 @@ def foot_lock(
     for b in _leading_batches(p.shape, 2):
         pb = p[b]
         mats = axis_angle_to_matrix(pb.to(torch.float64).reshape(-1, NUM_JOINTS, 3))
-        new, info = lock_matrices(mats, t[b].to(torch.float64), c[b], **kw)
+        new, info = lock_matrices(mats, t[b].to(torch.float64), c[b], cfg)
         infos.append(info)
         view = out[b]
         for side, leg in enumerate(LEGS):  # only the re-solved legs of the re-solved frames
@@ -704,25 +711,26 @@ def foot_lock(
     return result
 
 
-def lock_features(features, *, return_info: bool = False, **kwargs):
+def lock_features(features, config: FootLockConfig | None = None, *, return_info: bool = False, **options):
     """:func:`foot_lock` on 151-d motion features (..., T, 151), using their own contact channels.
 
     The root (4:7) and the contact channels (0:4) are kept; the 6-D rotations of hips, knees and
     ankles are replaced on the frames the lock changes (the first two columns of the new local
-    rotation matrices), every other value is returned bit for bit. ``kwargs`` are
-    :func:`foot_lock`'s options. Returns the same kind (numpy / torch), shape and dtype.
+    rotation matrices), every other value is returned bit for bit. ``config`` / ``options``: the
+    :class:`FootLockConfig`, as in :func:`foot_lock`. Returns the same kind (numpy / torch), shape and dtype.
     """
     from .motion import CONTACT_SLICE, MOTION_DIM, ROOT_SLICE, ROT_SLICE
 
     f, was_np = _to_torch(features)
     if f.shape[-1] != MOTION_DIM:
         raise ValueError(f"features must be (..., T, {MOTION_DIM}), got {tuple(f.shape)}")
+    cfg = FootLockConfig.resolve(config, **options)
     out = f.clone()
     infos = []
     for b in _leading_batches(f.shape, 2):
         fb = f[b].detach()
         mats = rot6d_to_matrix(fb[:, ROT_SLICE].to(torch.float64).reshape(-1, NUM_JOINTS, 6))
-        new, info = lock_matrices(mats, fb[:, ROOT_SLICE].to(torch.float64), fb[:, CONTACT_SLICE], **kwargs)
+        new, info = lock_matrices(mats, fb[:, ROOT_SLICE].to(torch.float64), fb[:, CONTACT_SLICE], cfg)
         infos.append(info)
         view = out[b]
         for side, leg in enumerate(LEGS):  # only the re-solved legs of the re-solved frames
