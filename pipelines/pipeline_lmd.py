@@ -120,7 +120,10 @@ class CallSettings:
 
 @dataclass(frozen=True)
 class Excerpt:
-    """The decoded span of a song a call dances to (step 3 of :meth:`LMDPipeline.__call__`)."""
+    """The decoded span of a song a call dances to, and its lyric lines: step 3 of
+    :meth:`LMDPipeline.__call__`, or :func:`prepare_excerpt` ahead of the call. Given as the
+    ``audio`` of a call, nothing is decoded or parsed again (a front end that also needs the
+    sound, for a video, decodes it once: ``channels``)."""
 
     y: np.ndarray  # (samples,) or (channels, samples) from ``audio_start``
     sr: int  # Hz
@@ -131,6 +134,7 @@ class Excerpt:
     end: float  # seconds: just after the last generated frame
     num_frames: int  # at 30 fps
     lines: list[LyricLine]  # every lyric line given (audio clock)
+    channels: np.ndarray | None = None  # (C, N): a path's decoded span with the file's channels
 
 
 class LMDPipeline(DiffusionPipeline):
@@ -389,33 +393,6 @@ class LMDPipeline(DiffusionPipeline):
             )
         return y, sr, name
 
-    def _audio_around(
-        self, audio, sampling_rate: int | None, start: float, duration: float | None
-    ) -> tuple[np.ndarray, int, str, float, float]:
-        """The audio the call needs: ``(mono samples, sr, description, song time of the first
-        sample (s), whole length (s))``.
-
-        A path decodes only ``[start - c, start + duration + c]`` (``c`` =
-        :data:`justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`, what the music features analyse) where the
-        container seeks exactly (wav, flac, ogg; :func:`justlmd.lmd_dataset.core.music.load_audio_span`),
-        else the whole file; arrays are used whole (:meth:`prepare_audio`).
-        """
-        if not isinstance(audio, str | os.PathLike):
-            y, sr, name = self.prepare_audio(audio, sampling_rate)
-            return y, sr, name, 0.0, y.shape[-1] / sr
-        total = audio_duration(audio)  # names the file when it is missing or undecodable
-        name = str(audio)
-        if total < MIN_AUDIO_SECONDS:
-            raise ValueError(
-                f"{name} is {total:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed"
-            )
-        lo = max(0.0, min(start, total) - EXCERPT_CONTEXT_S)  # a start past the end is reported later
-        hi = total if duration is None else min(total, start + duration + EXCERPT_CONTEXT_S)
-        if hi <= lo:
-            lo, hi = 0.0, total
-        y, sr, offset, total = load_audio_span(audio, lo, hi)
-        return y, sr, name, offset, total
-
     @property
     def music_recipe(self) -> str:
         """The music-feature recipe of the denoiser (``justlmd.lmd_dataset.core.music.MUSIC_RECIPES``)."""
@@ -492,8 +469,11 @@ class LMDPipeline(DiffusionPipeline):
         """Generate dances for ``audio`` (and optional timed ``lyrics``).
 
         Args:
-            audio: path (wav/mp3/ogg/flac), array/tensor with ``sampling_rate``, or a
-                ``{"array", "sampling_rate"}`` dict.
+            audio: path (wav/mp3/ogg/flac), array/tensor with ``sampling_rate``, a
+                ``{"array", "sampling_rate"}`` dict, or an :class:`Excerpt` from
+                :func:`prepare_excerpt` (decoded and parsed once, for a front end that needs
+                the audio too; then leave ``lyrics``, ``sampling_rate``, ``start`` and
+                ``duration`` out).
             lyrics: LRC/SRT/JSON text or path, a list of ``(text, start, end)`` or dicts, plain
                 lines (spread over the duration, with a warning) or None (music only). Times are
                 seconds on the audio's clock.
@@ -585,11 +565,13 @@ class LMDPipeline(DiffusionPipeline):
             output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
             window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
         )  # fmt: skip
+        start, duration = _span_of(audio, lyrics, sampling_rate, continue_from, chk.start, chk.duration)
         # 2. The edit or continuation: what is kept, read and checked before the (slower) audio.
         known, context, ctx_frames, start, duration = self.prepare_edit(
-            motion, motion_mask, continue_from, context_seconds, chk.start, chk.duration
+            motion, motion_mask, continue_from, context_seconds, start, duration
         )
-        # 3. The audio span, the frames to generate, the lyric lines (with their warnings).
+        # 3. The audio span, the frames to generate, the lyric lines (with their warnings), unless
+        #    the audio is an Excerpt prepared for this call.
         req = self.prepare_excerpt(audio, sampling_rate, lyrics, start, duration)
         # 4. The kept entries in model space (an edit's known motion, or the continued context).
         edit, known_raw, keep_t = self._kept_entries(known, context, ctx_frames, motion_mask, req)
@@ -715,46 +697,12 @@ class LMDPipeline(DiffusionPipeline):
         return known, context, ctx_frames, start, duration
 
     def prepare_excerpt(self, audio, sampling_rate, lyrics, start: float, duration) -> Excerpt:
-        """Step 3 of :meth:`__call__`: the decoded span of the audio around the excerpt, the frames
-        to generate and the lyric lines, with a warning for a silent excerpt or lyrics outside it.
-        Returns an :class:`Excerpt`."""
-        y, sr, name, audio_start, audio_seconds = self._audio_around(audio, sampling_rate, start, duration)
-        if not (0.0 <= start < audio_seconds):
-            raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
-        if duration is None:
-            duration = audio_seconds - start
-        if not duration > 0:  # also rejects NaN
-            raise ValueError(f"duration must be positive, got {duration}")
-        if start + duration > audio_seconds + 1e-6:
-            _warn(
-                f"start + duration = {start + duration:.2f} s runs past the end of {name} ({audio_seconds:.2f} s); "
-                "generating to the end of the audio"
-            )
-            duration = audio_seconds - start
-        num_frames = int(math.floor(duration * FPS + 1e-6))
-        if num_frames < FPS * MIN_AUDIO_SECONDS:
-            raise ValueError(f"the excerpt is {duration:.2f} s; at least {MIN_AUDIO_SECONDS:.0f} s is needed")
-        lines = lyrics_from_any(lyrics, duration=audio_seconds) if lyrics is not None else []
-        check_lyric_times(lines, audio_seconds)
-        end = start + num_frames / FPS
-        note = (
-            lyrics_coverage_warning(lines, start, end, lyrics_source(lyrics)) if lyrics is not None else None
-        )
-        if note:
-            _warn(note)
-        excerpt = y[..., int((start - audio_start) * sr) : int(math.ceil((end - audio_start) * sr))]
-        if float(np.abs(excerpt).max(initial=0.0)) < 1e-4:
-            if lyrics is None:
-                what = " and no lyrics were given: the dance follows neither music nor words"
-            elif note:
-                what = " and no lyric line is sung there: the dance follows neither music nor words"
-            else:
-                what = ": the dance will follow the lyrics only"
-            _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
-        return Excerpt(
-            y=y, sr=sr, name=name, audio_start=audio_start, audio_seconds=audio_seconds, start=start, end=end,
-            num_frames=num_frames, lines=lines,
-        )  # fmt: skip
+        """Step 3 of :meth:`__call__`: :func:`prepare_excerpt` (the decoded span of the audio
+        around the excerpt, the frames to generate and the lyric lines, with a warning for a
+        silent excerpt or lyrics outside it); an :class:`Excerpt` given as the audio is used as it is."""
+        if isinstance(audio, Excerpt):
+            return audio
+        return prepare_excerpt(audio, lyrics, sampling_rate=sampling_rate, start=start, duration=duration)
 
     def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: Excerpt):
         """Step 4 of :meth:`__call__`: ``(edit, known_raw, keep_t)``: the kept entries as the loop
@@ -1065,6 +1013,112 @@ def _cat_conditions(conds: list[Conditioning]) -> Conditioning:
         return None if xs[0] is None else torch.cat(xs, 0)
 
     return Conditioning(cat("music"), cat("lyrics"), cat("lyrics_active"), cat("padding_mask"))
+
+
+def prepare_excerpt(
+    audio, lyrics=None, *, sampling_rate: int | None = None, start: float = 0.0, duration: float | None = None
+) -> Excerpt:
+    """The audio and lyrics of one call, decoded, parsed and checked once, without a model.
+
+    ``LMDPipeline.__call__`` does this itself (its step 3); a front end that needs the audio or the
+    lines too (the demo's video and timeline) calls it first and passes the :class:`Excerpt` as
+    the call's ``audio`` (with no ``lyrics``, ``sampling_rate``, ``start`` or ``duration``).
+    Arguments as for the call (seconds on the audio's clock). Decodes only
+    ``[start - c, start + duration + c]`` of a path where the container seeks (``c`` =
+    :data:`~justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`). Warns (:class:`LMDWarning`) for a
+    silent excerpt or lyrics outside it; raises ``ValueError`` for a span outside the audio.
+    """
+    y, sr, name, audio_start, audio_seconds, channels = _decode_around(audio, sampling_rate, start, duration)
+    if not (0.0 <= start < audio_seconds):
+        raise ValueError(f"start={start} s is outside the audio ({audio_seconds:.2f} s)")
+    if duration is None:
+        duration = audio_seconds - start
+    if not duration > 0:  # also rejects NaN
+        raise ValueError(f"duration must be positive, got {duration}")
+    if start + duration > audio_seconds + 1e-6:
+        _warn(
+            f"start + duration = {start + duration:.2f} s runs past the end of {name} ({audio_seconds:.2f} s); "
+            "generating to the end of the audio"
+        )
+        duration = audio_seconds - start
+    num_frames = int(math.floor(duration * FPS + 1e-6))
+    if num_frames < FPS * MIN_AUDIO_SECONDS:
+        raise ValueError(f"the excerpt is {duration:.2f} s; at least {MIN_AUDIO_SECONDS:.0f} s is needed")
+    lines = lyrics_from_any(lyrics, duration=audio_seconds) if lyrics is not None else []
+    check_lyric_times(lines, audio_seconds)
+    end = start + num_frames / FPS
+    note = lyrics_coverage_warning(lines, start, end, lyrics_source(lyrics)) if lyrics is not None else None
+    if note:
+        _warn(note)
+    excerpt = y[..., int((start - audio_start) * sr) : int(math.ceil((end - audio_start) * sr))]
+    if float(np.abs(excerpt).max(initial=0.0)) < 1e-4:
+        if lyrics is None:
+            what = " and no lyrics were given: the dance follows neither music nor words"
+        elif note:
+            what = " and no lyric line is sung there: the dance follows neither music nor words"
+        else:
+            what = ": the dance will follow the lyrics only"
+        _warn(f"{name} is silent from {start:.2f} to {end:.2f} s{what}")
+    return Excerpt(
+        y=y, sr=sr, name=name, audio_start=audio_start, audio_seconds=audio_seconds, start=start, end=end,
+        num_frames=num_frames, lines=lines, channels=channels,
+    )  # fmt: skip
+
+
+def _span_of(audio, lyrics, sampling_rate, continue_from, start: float, duration: float | None):
+    """``(start, duration)`` of the call: an :class:`Excerpt` given as the audio fixes them (and
+    holds its own lyrics and rate); otherwise the arguments as given."""
+    if not isinstance(audio, Excerpt):
+        return start, duration
+    given = [
+        n
+        for n, v in (("lyrics", lyrics), ("sampling_rate", sampling_rate), ("continue_from", continue_from))
+        if v is not None
+    ]
+    if given:
+        raise ValueError(
+            f"audio is a prepared Excerpt, which already holds its lyrics, rate and span: leave {', '.join(given)} "
+            "out (pass them to prepare_excerpt; a continuation needs the song itself as audio)"
+        )
+    span = audio.num_frames / FPS
+    if (start != 0.0 and abs(start - audio.start) > 1e-6) or (
+        duration is not None and abs(duration - span) > 1e-6
+    ):
+        raise ValueError(
+            f"audio is a prepared Excerpt of {audio.start:g}-{audio.end:g} s: leave start= and duration= out "
+            f"(got start={start:g}, duration={duration})"
+        )
+    return audio.start, span
+
+
+def _decode_around(audio, sampling_rate: int | None, start: float, duration: float | None):
+    """The audio a call needs: ``(mono samples, sr, description, song time of the first sample
+    (s), whole length (s), channels)``.
+
+    A path decodes only ``[start - c, start + duration + c]`` (``c`` =
+    :data:`justlmd.lmd_dataset.core.music.EXCERPT_CONTEXT_S`, what the music features analyse)
+    where the container seeks exactly (wav, flac, ogg;
+    :func:`justlmd.lmd_dataset.core.music.load_audio_span`), else the whole file, and keeps that
+    span with the file's channels ``(C, N)``; arrays are used whole
+    (:meth:`LMDPipeline.prepare_audio`; channels None).
+    """
+    if not isinstance(audio, str | os.PathLike):
+        y, sr, name = LMDPipeline.prepare_audio(audio, sampling_rate)
+        return y, sr, name, 0.0, y.shape[-1] / sr, None
+    total = audio_duration(audio)  # names the file when it is missing or undecodable
+    name = str(audio)
+    if total < MIN_AUDIO_SECONDS:
+        raise ValueError(
+            f"{name} is {total:.2f} s long; at least {MIN_AUDIO_SECONDS:.0f} s of music is needed"
+        )
+    lo = max(0.0, min(start, total) - EXCERPT_CONTEXT_S)  # a start past the end is reported later
+    hi = total if duration is None else min(total, start + duration + EXCERPT_CONTEXT_S)
+    if hi <= lo:
+        lo, hi = 0.0, total
+    channels, sr, offset, total = load_audio_span(audio, lo, hi, mono=False)
+    channels = np.atleast_2d(channels)
+    y = np.ascontiguousarray(channels.mean(axis=0), dtype=np.float32)  # load_audio_span's mono mix
+    return y, sr, name, offset, total, channels
 
 
 def load_pipeline(path: str | Path, device: str | torch.device | None = None) -> LMDPipeline:

@@ -503,6 +503,28 @@ def test_an_audio_path_decodes_only_the_excerpt_and_its_music_context(pipe, tmp_
         run(pipe, str(short), None)
 
 
+def test_a_prepared_excerpt_dances_the_same_without_decoding_again(pipe, files, monkeypatch):
+    import justlmd.pipelines.pipeline_lmd as pl
+
+    song_path = files["song4"]
+    direct = run(pipe, str(song_path), lyrics=str(files["lrc"]), start=0.5, duration=2.5)
+    ex = pl.prepare_excerpt(str(song_path), str(files["lrc"]), start=0.5, duration=2.5)
+    assert ex.num_frames == 75 and ex.start == 0.5 and len(ex.lines) == len(LRC_LINES)
+    assert ex.channels is not None and ex.channels.shape[-1] == ex.y.shape[-1]  # the span, for a video
+    # Given the Excerpt, the call decodes and parses nothing more, and dances the same.
+    monkeypatch.setattr(pl, "load_audio_span", lambda *a, **k: pytest.fail("decoded again"))
+    monkeypatch.setattr(pl, "lyrics_from_any", lambda *a, **k: pytest.fail("parsed again"))
+    again = pipe(ex, num_inference_steps=STEPS, generator=gen(0))
+    np.testing.assert_array_equal(direct.features, again.features)
+    assert again.start == 0.5 and [ln.text for ln in again.lyrics] == [ln.text for ln in direct.lyrics]
+    with pytest.raises(
+        ValueError, match="prepared Excerpt, which already holds its lyrics.*leave lyrics out"
+    ):
+        pipe(ex, LRC, num_inference_steps=STEPS)
+    with pytest.raises(ValueError, match=r"prepared Excerpt of 0.5-3 s: leave start= and duration= out"):
+        pipe(ex, start=1.0, num_inference_steps=STEPS)
+
+
 # ----------------------------------------------------------------------------- lyrics inputs
 
 
