@@ -407,6 +407,7 @@ class _Request:
     song_path: Path
     start: float
     duration: float
+    excerpt: Any  # the pipeline's Excerpt: the song's span decoded once, its lyric lines
     y: np.ndarray  # mono span of the song, from song time ``offset``
     channels: np.ndarray  # (C, N) the same span with the song's channels (the video's sound)
     sr: int
@@ -544,24 +545,26 @@ class DanceDemo:
             title="Unreadable audio",
         )
 
-    def _read_span(
-        self, path: Path, start: float, duration: float
-    ) -> tuple[np.ndarray, np.ndarray, int, float]:
-        """``(mono, channels (C, N), sr, offset)`` of the excerpt plus the music features' context
-        on each side, ``offset`` = song time (s) of its first sample. Only that span is decoded
-        where the container seeks (wav, flac, ogg), so a long upload costs what the excerpt does."""
-        from justlmd.lmd_dataset.core.music import EXCERPT_CONTEXT_S, load_audio_span
+    def _read_excerpt(self, path: Path, lines: list, start: float, duration: float, notes: list[str]):
+        """The pipeline's :class:`~justlmd.pipelines.pipeline_lmd.Excerpt` of the request: the
+        excerpt plus the music features' context decoded once (only that span where the container
+        seeks: wav, flac, ogg), with the song's channels for the video; the pipeline's warnings
+        about it (silence, lyrics outside it) go to ``notes``."""
+        from justlmd.pipelines import LMDWarning
+        from justlmd.pipelines.pipeline_lmd import prepare_excerpt
 
         try:
-            channels, sr, offset, _ = load_audio_span(
-                path, max(0.0, start - EXCERPT_CONTEXT_S), start + duration + EXCERPT_CONTEXT_S, mono=False
-            )
-        except Exception as exc:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                ex = prepare_excerpt(str(path), lines or None, start=start, duration=duration)
+        except ValueError as exc:
+            if "at least" in str(exc) or "outside" in str(exc):
+                raise _user_error(_clean(str(exc), str(path)), title="Cannot generate") from exc
             raise self._unreadable(path, exc) from exc
-        channels = np.atleast_2d(channels)
-        # The same mix as load_audio(mono=True); the video keeps the song's channels (stereo).
-        y = np.ascontiguousarray(channels.mean(axis=0), dtype=np.float32)
-        return y, channels, sr, float(offset)
+        except Exception as exc:  # any decoder failure is the same thing to a user
+            raise self._unreadable(path, exc) from exc
+        notes += [_clean(str(w.message), str(path)) for w in caught if issubclass(w.category, LMDWarning)]
+        return ex
 
     def _read_lyrics(
         self, text: str | None, file: str | None, audio_seconds: float, start: float, duration: float,
@@ -732,8 +735,8 @@ class DanceDemo:
         if edit is not None:
             start, duration, edit_kw = self._edit_request(edit, audio_seconds, notes)
         start, duration = self._excerpt(audio_seconds, start, duration, notes)
-        y, channels, sr, offset = self._read_span(song_path, start, duration)
         lines = self._read_lyrics(lyrics, lyrics_file, audio_seconds, start, duration, notes)
+        ex = self._read_excerpt(song_path, lines, start, duration, notes)
         steps = _whole(steps, "Steps", 1, MAX_STEPS)
         seed = 0 if seed is None else _whole(seed, "Seed", -(2**63), 2**63 - 1)
         for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
@@ -756,8 +759,8 @@ class DanceDemo:
             pipe.sampler_settings() if fast else pipe.sampler_settings(steps, guidance, lyrics_guidance)
         )
         return _Request(
-            song=song, song_path=song_path, start=start, duration=duration, y=y, channels=channels, sr=sr,
-            offset=offset, lines=lines, seed=seed, scheduler=scheduler, body_style=body_style, fast=fast,
+            song=song, song_path=song_path, start=start, duration=duration, excerpt=ex, y=ex.y,
+            channels=ex.channels, sr=ex.sr, offset=ex.audio_start, lines=lines, seed=seed, scheduler=scheduler, body_style=body_style, fast=fast,
             pipe=pipe, sample_kw=sample_kw, edit_kw=edit_kw, timings={"read": time.perf_counter() - t},
         )  # fmt: skip
 
@@ -784,10 +787,7 @@ class DanceDemo:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     out = pipe(
-                        str(req.song_path),  # the pipeline decodes just the span it needs too
-                        req.lines or None,
-                        start=req.start,
-                        duration=req.duration,
+                        req.excerpt,  # decoded and parsed once, in step 1
                         **req.sample_kw,
                         generator=torch.Generator().manual_seed(req.seed),
                         callback_on_step_end=on_step,
