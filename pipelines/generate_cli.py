@@ -139,7 +139,11 @@ def run(args: argparse.Namespace) -> int:
         duration = edit["known"].num_frames / FPS if duration is None else duration
     device = resolve_device(args.device, "--device") if args.device else None
     model = _choose_model(args)
-    num_lines = _check_song_and_lyrics(args, start, duration)
+    if edit and edit["kind"] == "continue":  # the span widens by the context: the pipeline reads the song
+        excerpt, num_lines = None, _check_song_and_lyrics(args, start, duration)
+    else:  # decoded, parsed and checked once, before the model loads; the pipeline dances it as it is
+        excerpt = _read_excerpt(args, start, duration)
+        num_lines = sum(1 for ln in excerpt.lines if ln.text.strip())
     if edit and edit["kind"] == "edit":
         edit["mask"] = _edit_mask(args, edit["known"], start, duration)
 
@@ -152,11 +156,11 @@ def run(args: argparse.Namespace) -> int:
     # guidance for a student warns here, once), recorded in the npz as such.
     settings = pipe.sampler_settings(steps, guidance, lyrics_guidance)
     t0 = time.time()
+    span = {"audio": excerpt} if excerpt is not None else {
+        "audio": args.song, "lyrics": args.lyrics, "start": start, "duration": duration
+    }  # fmt: skip
     result = pipe(
-        args.song,
-        args.lyrics,
-        start=start,
-        duration=duration,
+        **span,
         **settings,
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
@@ -233,9 +237,20 @@ def _choose_model(args: argparse.Namespace) -> Path:
     return model
 
 
-def _check_song_and_lyrics(args: argparse.Namespace, start: float, duration: float | None) -> int:
-    """The excerpt must lie in the song and the lyric times in the audio; returns the number of
-    non-empty lyric lines."""
+def _read_excerpt(args: argparse.Namespace, start: float, duration: float | None):
+    """The song's span and the lyrics, decoded, parsed and checked once (the header first, so a
+    start past the end is named as the option it is)."""
+    from .pipeline_lmd import prepare_excerpt
+
+    _check_song_and_lyrics(args, start, duration, lyrics=False)
+    return prepare_excerpt(args.song, args.lyrics or None, start=start, duration=duration)
+
+
+def _check_song_and_lyrics(
+    args: argparse.Namespace, start: float, duration: float | None, lyrics: bool = True
+) -> int:
+    """The excerpt must lie in the song (from the file's header) and, with ``lyrics``, the lyric
+    times in the audio; returns the number of non-empty lyric lines."""
     import warnings
 
     from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
@@ -256,7 +271,7 @@ def _check_song_and_lyrics(args: argparse.Namespace, start: float, duration: flo
             f"--start {start:g} s and --duration leave {available:.2f} s of {args.song} "
             f"({audio_seconds:.2f} s long); at least {MIN_AUDIO_SECONDS:g} s is needed"
         )
-    if not args.lyrics:
+    if not (lyrics and args.lyrics):
         return 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the pipeline reads them again and says it once

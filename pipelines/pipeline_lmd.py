@@ -1045,7 +1045,8 @@ def prepare_excerpt(
     if num_frames < FPS * MIN_AUDIO_SECONDS:
         raise ValueError(f"the excerpt is {duration:.2f} s; at least {MIN_AUDIO_SECONDS:.0f} s is needed")
     lines = lyrics_from_any(lyrics, duration=audio_seconds) if lyrics is not None else []
-    check_lyric_times(lines, audio_seconds)
+    source = lyrics_source(lyrics)
+    check_lyric_times(lines, audio_seconds, source if source != "the lyrics" else "")
     end = start + num_frames / FPS
     note = lyrics_coverage_warning(lines, start, end, lyrics_source(lyrics)) if lyrics is not None else None
     if note:
