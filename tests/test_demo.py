@@ -478,7 +478,7 @@ def test_cli_device_this_machine_lacks(monkeypatch, model_dir, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
-# ------------------------------------------------------------------------------ issue 17: the demo's state
+# ------------------------------------------------------------------------------ the demo's state
 
 
 def test_status_line_streams_stage_progress_and_keeps_the_last_error(runner, examples):

@@ -583,7 +583,7 @@ def test_cli_errors_are_clean(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
 
 
 # ------------------------------------------------------------------------------------------------
-# what `justlmd generate` records in the npz (issue 17, item 1) and per-frame progress (item 5)
+# what `justlmd generate` records in the npz, and per-frame progress
 
 
 def _audio_onset(path: Path, sr: int) -> float:

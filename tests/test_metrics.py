@@ -268,7 +268,7 @@ def test_bad_input_names_the_clip_and_frame():
         M.geometric_features(still(), fps=0)
 
 
-# ---------------------------------------------------------------------------- FACT's beat detector (issue 17)
+# ---------------------------------------------------------------------------- FACT's beat detector
 
 
 def _fact_reference(joints: np.ndarray, music_beats: np.ndarray, sigma: float = 3.0) -> float:
