@@ -20,13 +20,11 @@ import argparse
 import json
 import os
 import platform
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-import urllib.request
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -37,18 +35,13 @@ if str(REPO) not in sys.path:
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 
 import psutil  # noqa: E402
+from _served_demo import demo_command, free_port, stop_server, wait_until_up  # noqa: E402
 
 from justlmd.lmd_dataset.core.io_utils import atomic_path  # noqa: E402
 
 MB = 2**20
 _COLUMNS = (("ok", "d"), ("queue_full", "d"), ("first_ok_s", ".1f"), ("last_ok_s", ".1f"),
             ("peak_rss_mb", ".0f"), ("peak_ffmpeg_rss_mb", ".0f"), ("rss_mb", ".0f"))  # fmt: skip
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class MemorySampler:
@@ -99,20 +92,6 @@ class MemorySampler:
         self._thread.join()
 
 
-def _wait_until_up(url: str, server: subprocess.Popen, timeout: float) -> float:
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < timeout:
-        if server.poll() is not None:
-            raise RuntimeError(f"the demo server exited with code {server.returncode} before it came up")
-        try:
-            with urllib.request.urlopen(url, timeout=2) as r:
-                if r.status == 200:
-                    return time.perf_counter() - t0
-        except OSError:
-            time.sleep(0.5)
-    raise TimeoutError(f"the demo server did not answer at {url} within {timeout:.0f} s")
-
-
 def _burst(client, args: tuple, n: int) -> list[dict]:
     """Submit ``n`` requests at once; each one's outcome and seconds from the burst's start to its end."""
     from gradio_client.utils import QueueError
@@ -158,21 +137,20 @@ def main(argv: list[str] | None = None) -> int:
 
     model = resolve_model_path(args.model)
     example = load_examples()[0]
-    port = _free_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}/"
     env = {
         **os.environ,
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
         "GRADIO_ANALYTICS_ENABLED": "False",
     }
-    cmd = [sys.executable, "-m", "justlmd.cli", "demo", "--host", "127.0.0.1", "--port", str(port),
-           "--queue-size", str(args.queue_size), "--model", str(model)]  # fmt: skip
+    cmd = demo_command(port, "--queue-size", str(args.queue_size), "--model", str(model))
     print("server:", " ".join(cmd[1:]), flush=True)
     log = tempfile.NamedTemporaryFile("w+", prefix="justlmd-demo-server-", suffix=".log", delete=False)
     server = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     rows: list[dict] = []
     try:
-        startup = _wait_until_up(url, server, timeout=300)
+        startup = wait_until_up(url, server, timeout=300)
         client = Client(url, verbose=False)
         req = (handle_file(example["audio"]), example["lrc"], None, 0.0, args.seconds, args.steps,
                2.0, 1.0, 0, "model default", "mannequin")  # fmt: skip
@@ -213,12 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         print("server log (tail):\n" + Path(log.name).read_text(errors="replace")[-3000:], file=sys.stderr)
         raise
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        stop_server(server)
         log.close()
         os.unlink(log.name)
 

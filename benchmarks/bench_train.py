@@ -27,7 +27,6 @@ import argparse
 import csv
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -41,6 +40,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from _machine import MachineProbe  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
+from _served_demo import free_port  # noqa: E402
 
 CONFIG = REPO / "pipelines" / "configs" / "lmd_synth_tiny.yaml"
 VARIANTS = {
@@ -86,12 +86,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.skip >= args.steps - 1:
         p.error("--skip must leave at least two timed steps")
     return args
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_data(root: Path, hours: float, seed: int, tiny: bool) -> dict:
@@ -147,7 +141,7 @@ def run_variant(name: str, args, data: Path, cache: Path, work: Path, batch: int
         env["ACCELERATE_USE_CPU"] = "true"
         cmd = [
             sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", str(v["procs"]),
-            "--master_addr", "127.0.0.1", "--master_port", str(_free_port()), *train,
+            "--master_addr", "127.0.0.1", "--master_port", str(free_port()), *train,
         ]  # fmt: skip
     cmd += overrides(args, data, cache, out, batch)
     t = time.perf_counter()

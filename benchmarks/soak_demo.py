@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from _machine import MachineProbe  # noqa: E402
+from _served_demo import demo_command, free_port, stop_server  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -73,12 +73,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _tree_rss(pid: int) -> int:
     import psutil
 
@@ -110,12 +104,12 @@ def main(argv: list[str] | None = None) -> int:
         first = examples[0] if isinstance(examples, list) else examples["examples"][0]
         song = REPO / "demo" / "examples" / first["audio"]
     deadline = time.monotonic() + args.max_minutes * 60
-    port = _free_port()
+    port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="justlmd-soak-"))
     env = dict(os.environ, TMPDIR=str(tmp), GRADIO_TEMP_DIR=str(tmp / "gradio"), HF_HUB_OFFLINE="1")
     if args.keep_seconds is not None:  # the demo's output schedule, shortened so the soak sees it work
         env["JUSTLMD_DEMO_KEEP_SECONDS"] = str(args.keep_seconds)
-    cmd = [sys.executable, "-m", "justlmd.cli", "demo", "--host", "127.0.0.1", "--port", str(port)]
+    cmd = demo_command(port)
     if args.model:
         cmd += ["--model", args.model]
     log_path = tmp.with_suffix(".log")
@@ -207,11 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     finally:
         stop.set()
-        server.terminate()
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_server(server, timeout=20)
         log.close()
     server_log = log_path.read_text(errors="replace")
     result["server_tracebacks"] = len(re.findall(r"^Traceback", server_log, flags=re.M))

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 gr = pytest.importorskip("gradio")
@@ -38,12 +39,6 @@ FAST = dict(
     steps=3, guidance=2.0, lyrics_guidance=1.0, seed=0, scheduler="model default", body="stick figure"
 )
 BAD_LRC = "[00:01.00] wave your hand now\nclap along without a stamp\n[00:04.00] point at the stars\n"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _ffprobe_streams(path: Path) -> dict[str, dict]:
@@ -347,7 +342,7 @@ def network_guard():
 
 @pytest.fixture(scope="module")
 def served(demo, network_guard):
-    port = _free_port()
+    port = free_port()
     demo.launch(
         server_name="127.0.0.1", server_port=port, prevent_thread_lock=True, quiet=True, **app.LAUNCH_KWARGS
     )

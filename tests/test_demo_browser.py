@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import tempfile
 import time
 from pathlib import Path
 from urllib.parse import urlparse
 
 import pytest
+from conftest import free_port
 
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
 os.environ["SE_OFFLINE"] = "true"  # selenium-manager must not try to download a driver
@@ -47,17 +47,11 @@ from test_demo import SMALL_VIDEO, model_dir_or_stand_in  # noqa: E402
 from justlmd.demo import app  # noqa: E402
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def url(tmp_path_factory):
     model = model_dir_or_stand_in(tmp_path_factory.mktemp("browser_model"))
     demo = app.build_demo(model, output_root=tmp_path_factory.mktemp("browser_out"), video_size=SMALL_VIDEO)
-    port = _free_port()
+    port = free_port()
     demo.launch(
         server_name="127.0.0.1", server_port=port, prevent_thread_lock=True, quiet=True, **app.LAUNCH_KWARGS
     )

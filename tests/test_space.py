@@ -7,7 +7,6 @@ import importlib.metadata
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
 import sysconfig
@@ -17,6 +16,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 
 from justlmd.demo import space
 
@@ -90,12 +90,6 @@ def test_the_entry_points_a_space_uses(tmp_path, capsys):
     assert (
         res.returncode == 1 and "takes no options" in res.stderr and "justlmd.demo.cli --help" in res.stderr
     )
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _fresh_venv(where: Path) -> Path:
@@ -188,7 +182,7 @@ def test_the_space_folder_starts_the_demo_from_a_fresh_venv(tmp_path):
     )
     assert res.returncode != 0 and "No module named 'justlmd'" in res.stderr
 
-    port = _free_port()
+    port = free_port()
     log = tmp_path / "app.log"
     with open(log, "wb") as fh:
         proc = subprocess.Popen(

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from justlmd.pipelines.training import Trainer, load_config
 
@@ -80,9 +80,12 @@ def test_configs_ship_with_the_package_and_resolve_by_name(tmp_path, monkeypatch
         assert resolve_config(spelling) == want, spelling
     own = tmp_path / "lmd_synth2_tiny"  # a file of the user's wins over the packaged name
     own.write_text("max_steps: 3\n")
-    assert resolve_config("lmd_synth2_tiny").resolve() == own and load_config("lmd_synth2_tiny").max_steps == 3
+    assert (
+        resolve_config("lmd_synth2_tiny").resolve() == own and load_config("lmd_synth2_tiny").max_steps == 3
+    )
     with pytest.raises(
-        FileNotFoundError, match=r"config file not found: no_such \(neither a file nor a packaged config; packaged: .*lmd_synth2_tiny"
+        FileNotFoundError,
+        match=r"config file not found: no_such \(neither a file nor a packaged config; packaged: .*lmd_synth2_tiny",
     ):
         load_config("no_such")
 
@@ -212,12 +215,6 @@ def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
     assert gt["gesture_accuracy"] is None or gt["gesture_accuracy"] >= 0.95
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     out = tmp_path / "ddp"
@@ -229,7 +226,7 @@ def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     ]  # fmt: skip
     env = {**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-           "--master_port", str(_free_port()), "-m", "justlmd.pipelines.train_cli", "--config", "lmd_synth_tiny",
+           "--master_port", str(free_port()), "-m", "justlmd.pipelines.train_cli", "--config", "lmd_synth_tiny",
            "--no-progress", *overrides]  # fmt: skip
     proc = subprocess.run(
         cmd, env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parents[1]
