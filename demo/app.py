@@ -714,7 +714,7 @@ class DanceDemo:
         glb, bvh, npz = self._write_downloads(req, out, motion, folder, stem, report)
         report(0.97, "Drawing the timeline")
         t = time.perf_counter()
-        plot = self._timeline(req, motion, out.lyrics, folder / "timeline.png")
+        plot = self._timeline(req, motion, out, folder / "timeline.png")
         req.timings["plot"] = time.perf_counter() - t
         req.timings["total"] = time.perf_counter() - t_all
         self.record_pace("fast" if req.fast else "diffusion", req.timings["total"], motion.duration)
@@ -860,16 +860,12 @@ class DanceDemo:
         req.timings["exports"] = time.perf_counter() - t
         return glb, bvh, npz
 
-    def _timeline(self, req: _Request, motion, lyrics, path: Path) -> Path:
+    def _timeline(self, req: _Request, motion, out, path: Path) -> Path:
         """Step 5: the timeline of the excerpt, from the decoded span (song time = span time +
-        offset): the plot shows the excerpt only."""
-        from justlmd.lmd_dataset.core.music import beat_frames
-        from justlmd.lmd_dataset.core.skeleton import FPS
-
-        beats = beat_frames(req.y, req.sr).astype(np.float64) / FPS + req.offset
+        offset) and the beats the model heard (``out.beats``): the plot shows the excerpt only."""
         return timeline_plot(
-            path, req.y, req.sr, req.start, motion.num_frames / FPS, beats, lyrics, motion.joints(),
-            audio_offset=req.offset,
+            path, req.y, req.sr, req.start, motion.duration, np.asarray(out.beats, np.float64), out.lyrics,
+            motion.joints(), audio_offset=req.offset,
         )  # fmt: skip
 
     @staticmethod

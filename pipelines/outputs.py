@@ -31,6 +31,8 @@ class LMDPipelineOutput(BaseOutput):
         fps: frames per second (30).
         lyrics: the lyric lines used, times in seconds on the audio's clock.
         start: audio time (s) of frame 0.
+        beats: the music beats the model heard in the excerpt (the beat column of its music
+            features), seconds on the audio's clock, ``(B,)`` float64.
     """
 
     poses: np.ndarray | torch.Tensor | None
@@ -40,6 +42,7 @@ class LMDPipelineOutput(BaseOutput):
     fps: float
     lyrics: list[LyricLine]
     start: float = 0.0
+    beats: np.ndarray | None = None
 
     def motion(self, index: int = 0) -> Motion:
         """Dance ``index`` as a :class:`justlmd.lmd_dataset.core.motion.Motion` (for the exporters)."""

@@ -33,6 +33,7 @@ from justlmd.lmd_dataset.core.foot_lock import lock_features
 from justlmd.lmd_dataset.core.lyrics import LyricLine, lyrics_from_any
 from justlmd.lmd_dataset.core.motion import MOTION_DIM, decode_motion, features_to_joints
 from justlmd.lmd_dataset.core.music import (
+    BEAT,
     EXCERPT_CONTEXT_S,
     MUSIC_DIM,
     audio_duration,
@@ -424,6 +425,9 @@ class LMDPipeline(DiffusionPipeline):
         music = music_features_at(
             audio, sr, start - audio_start, num_frames, context=context, recipe=self.music_recipe
         )
+        # The beats the model hears (the features' beat column), for the output: a front end
+        # draws these instead of tracking the beats again.
+        self._music_beats = start + np.flatnonzero(music[:, BEAT][:, 0] > 0.5) / FPS
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
         music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
@@ -763,7 +767,9 @@ class LMDPipeline(DiffusionPipeline):
             feats = feats[:, ctx_frames:]
             start = start + ctx_frames / FPS
         used = [ln for ln in req.lines if ln.end > start and ln.start < req.end]
-        return self._format(feats, output_type, used, start)
+        heard = getattr(self, "_music_beats", None)
+        beats = None if heard is None else heard[(heard >= start - 1e-9) & (heard < req.end)]
+        return self._format(feats, output_type, used, start, beats)
 
     @property
     def distillation(self) -> dict | None:
@@ -970,16 +976,18 @@ class LMDPipeline(DiffusionPipeline):
             total_w[s : s + wlen] += w
         return starts, wlen, weights, total_w
 
-    def _format(self, feats: torch.Tensor, output_type: str, lines, start: float) -> LMDPipelineOutput:
+    def _format(
+        self, feats: torch.Tensor, output_type: str, lines, start: float, beats=None
+    ) -> LMDPipelineOutput:
         if output_type == "features":
-            return LMDPipelineOutput(None, None, None, feats.cpu().numpy(), FPS, lines, start)
+            return LMDPipelineOutput(None, None, None, feats.cpu().numpy(), FPS, lines, start, beats)
         joints = features_to_joints(feats.double()).float()
         if output_type == "joints":
-            return LMDPipelineOutput(None, None, joints.cpu().numpy(), None, FPS, lines, start)
+            return LMDPipelineOutput(None, None, joints.cpu().numpy(), None, FPS, lines, start, beats)
         poses, trans = decode_motion(feats.double())
         poses, trans = poses.float(), trans.float()
         if output_type == "pt":
-            return LMDPipelineOutput(poses, trans, joints, feats, FPS, lines, start)
+            return LMDPipelineOutput(poses, trans, joints, feats, FPS, lines, start, beats)
         return LMDPipelineOutput(
             poses.cpu().numpy(),
             trans.cpu().numpy(),
@@ -988,6 +996,7 @@ class LMDPipeline(DiffusionPipeline):
             FPS,
             lines,
             start,
+            beats,
         )
 
 

@@ -503,6 +503,17 @@ def test_an_audio_path_decodes_only_the_excerpt_and_its_music_context(pipe, tmp_
         run(pipe, str(short), None)
 
 
+def test_the_output_carries_the_beats_the_model_heard(pipe, audio4):
+    from justlmd.lmd_dataset.core.music import BEAT, EXCERPT_CONTEXT_S, music_features_at
+
+    out = run(pipe, audio4, start=0.5, duration=3.0)
+    feats = music_features_at(audio4, SR, 0.5, 90, context=EXCERPT_CONTEXT_S, recipe=pipe.music_recipe)
+    want = 0.5 + np.flatnonzero(feats[:, BEAT][:, 0] > 0.5) / 30.0
+    np.testing.assert_allclose(out.beats, want)
+    assert out.beats.size >= 4 and np.all((out.beats >= 0.5) & (out.beats < 3.5))  # clicks every 0.5 s
+    assert abs(float(np.median(np.diff(out.beats))) - 0.5) < 0.05  # the click track's beat
+
+
 def test_a_prepared_excerpt_dances_the_same_without_decoding_again(pipe, files, monkeypatch):
     import justlmd.pipelines.pipeline_lmd as pl
 
