@@ -1,5 +1,6 @@
 # Third stage on LMD-Synth 3 (min-SNR-5): 95 more minutes from the bundled two-stage model
 # (pipelines/pretrained/lmd-synth3-tiny), learning rate restarted at 3e-4.
+# Measured (benchmarks/results/human_stage3.json): it over-fitted (FID_k 80.2, beat lock lost); not bundled.
 # OMP_NUM_THREADS=1 justlmd train --config lmd_synth3_tiny_stage3   (resume: add resume=latest)
 output_dir: runs/lmd-synth3-tiny-stage3
 seed: 0
