@@ -408,11 +408,6 @@ class _Request:
     start: float
     duration: float
     excerpt: Any  # the pipeline's Excerpt: the song's span decoded once, its lyric lines
-    y: np.ndarray  # mono span of the song, from song time ``offset``
-    channels: np.ndarray  # (C, N) the same span with the song's channels (the video's sound)
-    sr: int
-    offset: float
-    lines: list
     seed: int
     scheduler: str | None
     body_style: str
@@ -421,6 +416,26 @@ class _Request:
     sample_kw: dict
     edit_kw: dict
     timings: dict[str, float]
+
+    # The excerpt's span, as the video and the timeline take it.
+    @property
+    def y(self) -> np.ndarray:
+        """(N,) mono span of the song, from song time :attr:`offset`."""
+        return self.excerpt.y
+
+    @property
+    def channels(self) -> np.ndarray:
+        """(C, N) the same span with the song's channels (the video's sound)."""
+        return self.excerpt.channels
+
+    @property
+    def sr(self) -> int:
+        return self.excerpt.sr
+
+    @property
+    def offset(self) -> float:
+        """Song time (s) of the span's first sample."""
+        return self.excerpt.audio_start
 
 
 class DanceDemo:
@@ -557,11 +572,9 @@ class DanceDemo:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 ex = prepare_excerpt(str(path), lines or None, start=start, duration=duration)
-        except ValueError as exc:
-            if "at least" in str(exc) or "outside" in str(exc):
-                raise _user_error(_clean(str(exc), str(path)), title="Cannot generate") from exc
-            raise self._unreadable(path, exc) from exc
-        except Exception as exc:  # any decoder failure is the same thing to a user
+        except ValueError as exc:  # the file's header was read (_song_length): a clear message
+            raise _user_error(_clean(str(exc), str(path)), title="Cannot generate") from exc
+        except Exception as exc:  # any other decoder failure is the same thing to a user
             raise self._unreadable(path, exc) from exc
         notes += [_clean(str(w.message), str(path)) for w in caught if issubclass(w.category, LMDWarning)]
         return ex
@@ -759,9 +772,8 @@ class DanceDemo:
             pipe.sampler_settings() if fast else pipe.sampler_settings(steps, guidance, lyrics_guidance)
         )
         return _Request(
-            song=song, song_path=song_path, start=start, duration=duration, excerpt=ex, y=ex.y,
-            channels=ex.channels, sr=ex.sr, offset=ex.audio_start, lines=lines, seed=seed, scheduler=scheduler, body_style=body_style, fast=fast,
-            pipe=pipe, sample_kw=sample_kw, edit_kw=edit_kw, timings={"read": time.perf_counter() - t},
+            song=song, song_path=song_path, start=start, duration=duration, excerpt=ex, seed=seed,
+            scheduler=scheduler, body_style=body_style, fast=fast, pipe=pipe, sample_kw=sample_kw, edit_kw=edit_kw, timings={"read": time.perf_counter() - t},
         )  # fmt: skip
 
     def _dance(self, req: _Request, report, notes: list[str]):

@@ -25,8 +25,8 @@ import json
 import time
 from pathlib import Path
 
-# The bundled models and the npz metadata live where both front ends (this CLI, the demo) import
-# them; the names stay importable from here.
+# The bundled models live where both front ends (this CLI, the demo) import them; the names stay
+# importable from here.
 from .bundled import DEFAULT_MODEL, FAST_MODEL, default_model_path, fast_model_path  # noqa: F401
 
 
@@ -139,10 +139,13 @@ def run(args: argparse.Namespace) -> int:
         duration = edit["known"].num_frames / FPS if duration is None else duration
     device = resolve_device(args.device, "--device") if args.device else None
     model = _choose_model(args)
+    audio_seconds = _check_song(args, start, duration)
     if edit and edit["kind"] == "continue":  # the span widens by the context: the pipeline reads the song
-        excerpt, num_lines = None, _check_song_and_lyrics(args, start, duration)
+        excerpt, num_lines = None, _count_lyric_lines(args, audio_seconds)
     else:  # decoded, parsed and checked once, before the model loads; the pipeline dances it as it is
-        excerpt = _read_excerpt(args, start, duration)
+        from .pipeline_lmd import prepare_excerpt
+
+        excerpt = prepare_excerpt(args.song, args.lyrics or None, start=start, duration=duration)
         num_lines = sum(1 for ln in excerpt.lines if ln.text.strip())
     if edit and edit["kind"] == "edit":
         edit["mask"] = _edit_mask(args, edit["known"], start, duration)
@@ -237,31 +240,14 @@ def _choose_model(args: argparse.Namespace) -> Path:
     return model
 
 
-def _read_excerpt(args: argparse.Namespace, start: float, duration: float | None):
-    """The song's span and the lyrics, decoded, parsed and checked once (the header first, so a
-    start past the end is named as the option it is)."""
-    from .pipeline_lmd import prepare_excerpt
-
-    _check_song_and_lyrics(args, start, duration, lyrics=False)
-    return prepare_excerpt(args.song, args.lyrics or None, start=start, duration=duration)
-
-
-def _check_song_and_lyrics(
-    args: argparse.Namespace, start: float, duration: float | None, lyrics: bool = True
-) -> int:
-    """The excerpt must lie in the song (from the file's header) and, with ``lyrics``, the lyric
-    times in the audio; returns the number of non-empty lyric lines."""
-    import warnings
-
-    from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
+def _check_song(args: argparse.Namespace, start: float, duration: float | None) -> float:
+    """The excerpt must lie in the song (from the file's header, which also names a missing or
+    undecodable file); returns the song's length in seconds."""
     from justlmd.lmd_dataset.core.music import audio_duration
     from justlmd.lmd_dataset.core.skeleton import FPS
 
-    from ._inputs import check_lyric_times
     from .pipeline_lmd import MIN_AUDIO_SECONDS
 
-    # The header's length (names the file when it is missing or undecodable); the pipeline then
-    # decodes only the excerpt and the music context around it where the container allows it.
     audio_seconds = audio_duration(args.song)
     if start >= audio_seconds:
         raise ValueError(f"--start {start:g} s is at or after the end of {args.song} ({audio_seconds:.2f} s)")
@@ -271,7 +257,19 @@ def _check_song_and_lyrics(
             f"--start {start:g} s and --duration leave {available:.2f} s of {args.song} "
             f"({audio_seconds:.2f} s long); at least {MIN_AUDIO_SECONDS:g} s is needed"
         )
-    if not (lyrics and args.lyrics):
+    return audio_seconds
+
+
+def _count_lyric_lines(args: argparse.Namespace, audio_seconds: float) -> int:
+    """The lyric times must lie in the audio; returns the number of non-empty lines (for a
+    continuation, whose song the pipeline reads itself)."""
+    import warnings
+
+    from justlmd.lmd_dataset.core.lyrics import lyrics_from_any
+
+    from ._inputs import check_lyric_times
+
+    if not args.lyrics:
         return 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the pipeline reads them again and says it once
@@ -297,10 +295,10 @@ def _write_dances(
             edit_info["kept"] = str(edit["mask"])
         else:
             edit_info["context_seconds"] = float(args.context)
+    from .outputs import npz_metadata
+
     for i, path in enumerate(outs):
         motion = result.motion(i)
-        from .outputs import npz_metadata
-
         meta = npz_metadata(
             result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe), **edit_info
         )

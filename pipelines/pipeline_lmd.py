@@ -126,7 +126,7 @@ class Excerpt:
     ``audio`` of a call, nothing is decoded or parsed again (a front end that also needs the
     sound, for a video, decodes it once: ``channels``)."""
 
-    y: np.ndarray  # (samples,) or (channels, samples) from ``audio_start``
+    y: np.ndarray  # (N,) mono samples from song time ``audio_start``
     sr: int  # Hz
     name: str  # how errors and warnings name the audio
     audio_start: float  # seconds: the song time of ``y``'s first sample
@@ -425,8 +425,8 @@ class LMDPipeline(DiffusionPipeline):
         music = music_features_at(
             audio, sr, start - audio_start, num_frames, context=context, recipe=self.music_recipe
         )
-        # The beats the model hears (the features' beat column), for the output: a front end
-        # draws these instead of tracking the beats again.
+        # The beats the model hears (the features' beat column), read by __call__ for its output:
+        # a front end draws these instead of tracking the beats again.
         self._music_beats = start + np.flatnonzero(music[:, BEAT][:, 0] > 0.5) / FPS
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
@@ -579,10 +579,13 @@ class LMDPipeline(DiffusionPipeline):
         req = self.prepare_excerpt(audio, sampling_rate, lyrics, start, duration)
         # 4. The kept entries in model space (an edit's known motion, or the continued context).
         edit, known_raw, keep_t = self._kept_entries(known, context, ctx_frames, motion_mask, req)
-        # 5. The conditions: music features and lyric embeddings per frame.
+        # 5. The conditions: music features and lyric embeddings per frame (and the beats the
+        #    model hears in the features, which the output reports).
+        self._music_beats = None
         cond = self.encode_conditions(
             req.y, req.sr, req.lines, req.start, req.num_frames, audio_start=req.audio_start
         )
+        beats = self._music_beats
         # 6. The timesteps, and the initial latents (an edit's kept entries noised to the first step).
         self.scheduler.set_timesteps(chk.num_inference_steps, device=self._execution_device)
         self._num_timesteps = len(self.scheduler.timesteps)
@@ -594,7 +597,9 @@ class LMDPipeline(DiffusionPipeline):
         with intra_op_threads(self.intra_op_threads()):
             x = self._denoise(cond, latents, chk, callback_on_step_end, edit)
         # 8. Post-process: kept entries, foot lock, pop guard, decoding.
-        out = self.postprocess(x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames)
+        out = self.postprocess(
+            x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames, beats
+        )
         self.maybe_free_model_hooks()
         if not return_dict:
             return out.to_tuple()
@@ -741,11 +746,12 @@ class LMDPipeline(DiffusionPipeline):
 
     def postprocess(
         self, x: torch.Tensor, req: Excerpt, output_type: str, foot_lock: bool, pop_guard: bool, edit,
-        known_raw, keep_t, ctx_frames: int,
+        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None,
     ) -> LMDPipelineOutput:  # fmt: skip
         """Step 8 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
         entries exactly, lock the feet and guard against pops (motion outputs only), drop a
-        continuation's context, and decode to ``output_type``."""
+        continuation's context, and decode to ``output_type``; ``beats`` (song seconds, from step
+        5) are reported for the frames returned."""
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
         if edit is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).
@@ -767,8 +773,8 @@ class LMDPipeline(DiffusionPipeline):
             feats = feats[:, ctx_frames:]
             start = start + ctx_frames / FPS
         used = [ln for ln in req.lines if ln.end > start and ln.start < req.end]
-        heard = getattr(self, "_music_beats", None)
-        beats = None if heard is None else heard[(heard >= start - 1e-9) & (heard < req.end)]
+        if beats is not None:
+            beats = beats[(beats >= start - 1e-9) & (beats < req.end)]
         return self._format(feats, output_type, used, start, beats)
 
     @property

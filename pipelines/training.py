@@ -93,7 +93,7 @@ class DistillConfig:
     method: str = "consistency"
     guidance_scale: float = defaults.GUIDANCE_SCALE  # the teacher's guidance folded into the student
     lyrics_guidance_scale: float = defaults.LYRICS_GUIDANCE_SCALE
-    num_inference_steps: int = 4  # the student's default step count
+    num_inference_steps: int = defaults.STUDENT_STEPS  # the student's default step count
     eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
     original_steps: int = defaults.NUM_INFERENCE_STEPS  # teacher DDIM grid (trailing: 999, 979, ..., 19)
     target_ema_decay: float = 0.95  # consistency target network

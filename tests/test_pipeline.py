@@ -524,6 +524,7 @@ def test_a_prepared_excerpt_dances_the_same_without_decoding_again(pipe, files, 
     assert ex.channels is not None and ex.channels.shape[-1] == ex.y.shape[-1]  # the span, for a video
     # Given the Excerpt, the call decodes and parses nothing more, and dances the same.
     monkeypatch.setattr(pl, "load_audio_span", lambda *a, **k: pytest.fail("decoded again"))
+    monkeypatch.setattr(pl, "audio_duration", lambda *a, **k: pytest.fail("read the header again"))
     monkeypatch.setattr(pl, "lyrics_from_any", lambda *a, **k: pytest.fail("parsed again"))
     again = pipe(ex, num_inference_steps=STEPS, generator=gen(0))
     np.testing.assert_array_equal(direct.features, again.features)
