@@ -48,7 +48,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from justlmd.lmd_dataset.core.metrics import (  # noqa: E402
     beat_lock_or_nan,
+    fact_motion_beat_frames,
     fid_and_diversity,
+    phase_locking,
     root_turn_per_frame,
     segments,
 )
@@ -92,6 +94,7 @@ def real_dancers(root: str, floor_segments: int, seed: int) -> dict:
             "hand_p999": float(np.percentile(hand_all, 99.9)),
             "turn_p99": float(np.percentile(turn_all, 99)),
             "turn_p999": float(np.percentile(turn_all, 99.9)),
+            "stutter_3": float(np.mean([stutter(seg) for seg in ref])),
         },
         "dancers": list(HELD_OUT_DANCERS),
     }
@@ -165,10 +168,10 @@ def midi_sweep(tmp: Path, seconds: float, seed: int) -> list[dict]:
 
 
 def dance_songs(
-    pipe, songs: list[dict], seconds: float, seed: int, steps: int | None, lyrics: bool = False, **guidance
+    pipe, songs: list[dict], seconds: float, seed: int, steps: int | None, lyrics: bool = False, **options
 ):
     """Joints (and poses) of one dance per song; ``lyrics`` uses each song's lyric lines;
-    ``guidance``: ``guidance_scale`` / ``lyrics_guidance_scale`` (default: the pipeline's)."""
+    ``options``: ``guidance_scale`` / ``lyrics_guidance_scale`` / ``beat_snap`` (default: the pipeline's)."""
     import torch
 
     from justlmd.lmd_dataset.core.music import load_audio
@@ -180,19 +183,33 @@ def dance_songs(
         res = pipe(
             y, s["lines"] if lyrics else None, sampling_rate=sr, start=s.get("start", s.get("t0")),
             duration=dur, num_inference_steps=steps, output_type="smpl",
-            generator=torch.Generator().manual_seed(seed + i), **guidance,
+            generator=torch.Generator().manual_seed(seed + i), **options,
         )  # fmt: skip
         out.append((np.asarray(res.joints[0], np.float64), np.asarray(res.poses[0], np.float64)))
     return out
 
 
+def _fact_lock(joints: np.ndarray, grid: np.ndarray, margin: float = 30.0) -> float:
+    """PLV of FACT's kinematic beats (a different detector from the one beat snapping aims at)."""
+    g = grid[(grid >= -margin) & (grid < joints.shape[0] + margin)]
+    return (
+        phase_locking(fact_motion_beat_frames(joints).astype(np.float64), g) if g.size >= 2 else float("nan")
+    )
+
+
 def beat_part(dances: list[np.ndarray], songs: list[dict]) -> dict:
+    """Per song: beat lock to its own grid and the mean to the other songs' grids; ``*_fact``
+    the same with FACT's beat detector, a check that does not share the pipeline's beat snapping's
+    detector (``lmd_dataset.core.beat_snap`` moves the Bailando detector's beats)."""
     grids = [(s["beats"] - s["start"]) * 30.0 for s in songs]
     per = {}
     for i, (j, s) in enumerate(zip(dances, songs)):
         own = beat_lock_or_nan(j, grids[i])
         other = np.nanmean([beat_lock_or_nan(j, g) for k, g in enumerate(grids) if k != i])
-        per[s["id"]] = {"tempo": s["tempo"], "own": own, "other": float(other), "exact": s["exact"]}
+        own_f = _fact_lock(j, grids[i])
+        other_f = np.nanmean([_fact_lock(j, g) for k, g in enumerate(grids) if k != i])
+        per[s["id"]] = {"tempo": s["tempo"], "own": own, "other": float(other), "exact": s["exact"],
+                        "own_fact": own_f, "other_fact": float(other_f)}  # fmt: skip
     return per
 
 
@@ -206,6 +223,17 @@ def _band_summary(per: dict) -> dict:
     return bands
 
 
+def stutter(joints: np.ndarray, period: int = 3) -> float:
+    """The largest of the ``period`` phase means of the mean joint speed over its overall mean:
+    1.0 for smooth motion (real dancers: 1.01-1.03); a model that moves in steps of ``period``
+    frames (its temporal patches) moves fastest on one phase (the bundled 3-frame-patch models:
+    about 1.6-1.8, i.e. a 10 Hz judder)."""
+    speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).mean(axis=1)
+    n = len(speed) // period * period
+    phases = speed[:n].reshape(-1, period).mean(axis=0)
+    return float(phases.max() / max(phases.mean(), 1e-12))
+
+
 def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None = None) -> dict:
     """Hand and root-turn step percentiles; near lyric line boundaries when ``songs`` are given."""
     from justlmd.lmd_dataset.core.metrics import foot_sliding
@@ -213,6 +241,7 @@ def pops(dances: list[tuple[np.ndarray, np.ndarray]], songs: list[dict] | None =
     hand = np.concatenate([hand_steps(j) for j, _ in dances])
     turn = np.concatenate([root_turn_per_frame(p) for _, p in dances])
     out = {
+        "stutter_3": float(np.mean([stutter(j) for j, _ in dances])),
         "hand_p999": float(np.percentile(hand, 99.9)), "hand_max": float(hand.max()),
         "turn_p999": float(np.percentile(turn, 99.9)), "turn_max": float(turn.max()),
         "foot_sliding_cm": float(np.mean([foot_sliding(j) for j, _ in dances])),
@@ -260,11 +289,14 @@ def print_tables(res: dict) -> None:
         )
     print("\nBeat lock (PLV) on real recordings and MIDI songs, own grid / other songs' grids")
     bands = [f"{lo}-{hi}" for lo, hi in TEMPO_BANDS]
-    print("| model | recordings own | other | ratio | " + " | ".join(f"{b} BPM" for b in bands) + " |")
-    print("|---|---:|---:|---:|" + "---:|" * len(bands))
+    print("| model | recordings own | other | ratio | " + " | ".join(f"{b} BPM" for b in bands)
+          + " | recordings, FACT detector |")  # fmt: skip
+    print("|---|---:|---:|---:|" + "---:|" * (len(bands) + 1))
     for name, r in res["beats"].items():
         cells = [f"{_f(r['bands'][b]['own'], 2)} / {_f(r['bands'][b]['other'], 2)}" if b in r["bands"] else "n/a"
                  for b in bands]  # fmt: skip
+        if "own_fact" in r:
+            cells.append(f"{_f(r['own_fact'], 3)} / {_f(r['other_fact'], 3)}")
         print(
             f"| {name} | {_f(r['own'], 3)} | {_f(r['other'], 3)} | {_f(r['own'] / r['other'], 2)}x | "
             + " | ".join(cells)
@@ -272,32 +304,38 @@ def print_tables(res: dict) -> None:
         )
     print("\nWords, pops and feet")
     print("| system | gesture acc. (lyrics) | music only | hand step p99.9 m | near-line hand p99 m | "
-          "root turn p99.9 deg | near-line turn p99 deg | foot sliding cm |\n|---|---:|---:|---:|---:|---:|---:|---:|")  # fmt: skip
+          "root turn p99.9 deg | near-line turn p99 deg | foot sliding cm | 3-frame judder |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|")  # fmt: skip
     for name, r in res["words"].items():
         print(f"| {name} | {_f(100 * r['gesture_lyrics'])} % | {_f(100 * r['gesture_music_only'])} % | "
               f"{_f(r['pops']['hand_p999'], 3)} | {_f(r['pops'].get('near_line_hand_p99'), 3)} | "
               f"{_f(r['pops']['turn_p999'])} | {_f(r['pops'].get('near_line_turn_p99'))} | "
-              f"{_f(r['pops']['foot_sliding_cm'], 3)} |")  # fmt: skip
+              f"{_f(r['pops']['foot_sliding_cm'], 3)} | {_f(r['pops'].get('stutter_3'), 2)} |")  # fmt: skip
     p = res["real"]["pops"]
     print(
         f"| real dancers (held out) | | | {_f(p['hand_p999'], 3)} | {_f(p['hand_p99'], 3)} (all frames) | "
-        f"{_f(p['turn_p999'])} | {_f(p['turn_p99'])} (all frames) | |"
+        f"{_f(p['turn_p999'])} | {_f(p['turn_p99'])} (all frames) | | {_f(p.get('stutter_3'), 2)} |"
     )
 
 
 def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
-    """``NAME=PATH[@STEPS][,g=G][,gl=GL]`` -> name, path, steps, guidance keyword arguments."""
+    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,snap=0|1]`` -> name, path, steps, pipeline keyword
+    arguments (guidance scales, ``beat_snap``)."""
     name, _, rest = spec.partition("=")
     path, *opts = rest.split(",")
     path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
-    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale"}
-    guidance = {}
+    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "snap": "beat_snap"}
+    options: dict = {}
     for o in opts:
         k, _, v = o.partition("=")
         if k not in keys:
-            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G or gl=GL)")
-        guidance[keys[k]] = float(v)
-    return name, path, int(n) if at else default_steps, guidance
+            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL or snap=0|1)")
+        if k == "snap":
+            if v not in ("0", "1"):
+                raise SystemExit(f"--model {spec!r}: snap must be 0 or 1, got {v!r}")
+            options[keys[k]] = v == "1"
+        else:
+            options[keys[k]] = float(v)
+    return name, path, int(n) if at else default_steps, options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -306,8 +344,9 @@ def main(argv: list[str] | None = None) -> int:
         "--model",
         action="append",
         default=[],
-        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL]",
-        help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1)",
+        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,snap=0|1]",
+        help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1), "
+        "snap= the pipeline's beat_snap (default: the pipeline's default)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
     ap.add_argument("--aistpp", default="../shared/aistpp", help="AIST++ folder (motions/*.npz)")
@@ -343,28 +382,30 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         sweep = midi_sweep(Path(tmp), 30.0, args.seed)
         for spec in args.model:
-            name, path, steps, guidance = parse_model_spec(spec, args.steps)
+            name, path, steps, options = parse_model_spec(spec, args.steps)
             pipe = LMDPipeline.from_pretrained(path)
             pipe.set_progress_bar_config(disable=True)
             t0 = time.perf_counter()
-            rec = dance_songs(pipe, recs, args.seconds, args.seed, steps, **guidance)
+            rec = dance_songs(pipe, recs, args.seconds, args.seed, steps, **options)
             res["human"][name] = human_row(real["reference"], [s for j, _ in rec for s in segments(j)])
-            sw = dance_songs(pipe, sweep, 30.0, args.seed, steps, **guidance)
+            sw = dance_songs(pipe, sweep, 30.0, args.seed, steps, **options)
             per = beat_part([j for j, _ in rec], recs)
             per.update(beat_part([j for j, _ in sw], sweep))
             rec_only = [v for k, v in per.items() if not k.startswith("midi_")]
             res["beats"][name] = {
                 "own": float(np.nanmean([r["own"] for r in rec_only])),
                 "other": float(np.nanmean([r["other"] for r in rec_only])),
+                "own_fact": float(np.nanmean([r["own_fact"] for r in rec_only])),
+                "other_fact": float(np.nanmean([r["other_fact"] for r in rec_only])),
                 "bands": _band_summary(per), "per_song": per,
             }  # fmt: skip
             with_lyrics = dance_songs(
-                pipe, test_songs, args.seconds, args.seed, steps, lyrics=True, **guidance
+                pipe, test_songs, args.seconds, args.seed, steps, lyrics=True, **options
             )
             res["words"][name] = {
                 "gesture_lyrics": gesture_accuracy(with_lyrics, test_songs),
                 "gesture_music_only": gesture_accuracy(
-                    dance_songs(pipe, test_songs, args.seconds, args.seed, steps, **guidance), test_songs),
+                    dance_songs(pipe, test_songs, args.seconds, args.seed, steps, **options), test_songs),
                 "pops": {**pops(rec), **{k: v for k, v in pops(with_lyrics, test_songs).items() if "near" in k}},
             }  # fmt: skip
             res["human"][name]["seconds"] = time.perf_counter() - t0

@@ -7,3 +7,4 @@ GUIDANCE_SCALE = 2.0  # g in x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music
 LYRICS_GUIDANCE_SCALE = 1.0  # g_l
 ETA = 1.0  # DDIM noise
 STUDENT_STEPS = 4  # a distilled student that does not say its own
+BEAT_SNAP = True  # re-time the dance onto the tracked beats (lmd_dataset.core.beat_snap)

@@ -82,6 +82,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_false",
         help="keep the raw model motion: no foot-contact clean-up (planted feet locked by leg IK)",
     )
+    p.add_argument(
+        "--no-beat-snap",
+        dest="beat_snap",
+        action="store_false",
+        help="keep the model's own timing: do not re-time the dance onto the song's tracked beats",
+    )
     e = p.add_argument_group("editing an earlier dance")
     e.add_argument(
         "--from", dest="from_motion", default=None, help="the dance to edit or continue (.npz or .bvh)"
@@ -167,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
         **settings,
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
+        beat_snap=getattr(args, "beat_snap", True),
         num_dances_per_prompt=len(outs),
         **_edit_kwargs(edit),
     )
@@ -180,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_seconds": round(seconds, 2),
         "model": str(model),
         "foot_lock": getattr(args, "foot_lock", True),
+        "beat_snap": bool(getattr(args, "beat_snap", True)) and not edit,
         **edit_info,
     }
     print(json.dumps(info, indent=2))
@@ -300,7 +308,7 @@ def _write_dances(
     for i, path in enumerate(outs):
         motion = result.motion(i)
         meta = npz_metadata(
-            result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe), **edit_info
+            result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe, edit), **edit_info
         )
         if edit and edit["kind"] == "continue":
             motion, meta = _joined(edit["known"], motion, meta, result)
@@ -313,7 +321,7 @@ def _write_dances(
     return frames, edit_info
 
 
-def _settings(args, model, steps, guidance, lyrics_guidance, pipe) -> dict:
+def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) -> dict:
     return dict(
         written_by="justlmd generate",
         audio=str(args.song),
@@ -325,6 +333,7 @@ def _settings(args, model, steps, guidance, lyrics_guidance, pipe) -> dict:
         lyrics_guidance=lyrics_guidance,
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
+        beat_snap=bool(getattr(args, "beat_snap", True)) and not edit,  # an edit keeps its timing
     )
 
 

@@ -29,6 +29,7 @@ from diffusers.utils.torch_utils import randn_tensor
 # model_index.json) only among modules already imported: import them with the pipeline.
 import justlmd.lmd_dataset.normalizer  # noqa: F401
 import justlmd.models.denoiser  # noqa: F401
+from justlmd.lmd_dataset.core.beat_snap import snap_features_to_beats
 from justlmd.lmd_dataset.core.foot_lock import lock_features
 from justlmd.lmd_dataset.core.lyrics import LyricLine, lyrics_from_any
 from justlmd.lmd_dataset.core.motion import MOTION_DIM, decode_motion, features_to_joints
@@ -464,6 +465,7 @@ class LMDPipeline(DiffusionPipeline):
         callback_on_step_end_tensor_inputs: list[str] | None = None,
         foot_lock: bool = True,
         pop_guard: bool = True,
+        beat_snap: bool = defaults.BEAT_SNAP,
         motion=None,
         motion_mask=None,
         continue_from=None,
@@ -512,6 +514,13 @@ class LMDPipeline(DiffusionPipeline):
                 (:func:`justlmd.lmd_dataset.core.pops.smooth_pop_features`); a dance without pops is
                 returned unchanged, and an edit's kept frames are never touched. Like the foot
                 lock it applies to the motion output types, not to "features".
+            beat_snap: re-time the dance so that its kinematic beats (the moments the body rests
+                between two movements) land on the beats the pipeline tracked in the song
+                (:func:`justlmd.lmd_dataset.core.beat_snap.snap_features_to_beats`: a smooth time
+                warp, nowhere more than 1.4x faster or slower, the first and last frames and the
+                length kept, so every frame stays within about half a beat of where it was). It
+                runs before the foot lock, on the motion output types, and not on edits or
+                continuations (their kept frames fix the timing). False gives the model's own timing.
             motion: a known motion to edit (in-betweening, body-part conditioning, re-dancing a
                 span; :func:`justlmd.pipelines.editing.load_known_motion`: a ``Motion``, ``(poses,
                 trans)``, ``(T, 151)`` features, an ``LMDPipelineOutput``, or a ``.npz``/``.bvh``
@@ -569,6 +578,8 @@ class LMDPipeline(DiffusionPipeline):
             output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
             window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
         )  # fmt: skip
+        if not isinstance(beat_snap, bool):
+            raise ValueError(f"beat_snap must be True or False, got {beat_snap!r}")
         start, duration = _span_of(audio, lyrics, sampling_rate, continue_from, chk.start, chk.duration)
         # 2. The edit or continuation: what is kept, read and checked before the (slower) audio.
         known, context, ctx_frames, start, duration = self.prepare_edit(
@@ -596,9 +607,9 @@ class LMDPipeline(DiffusionPipeline):
         # 7. The denoising loop (long songs as jointly denoised windows).
         with intra_op_threads(self.intra_op_threads()):
             x = self._denoise(cond, latents, chk, callback_on_step_end, edit)
-        # 8. Post-process: kept entries, foot lock, pop guard, decoding.
+        # 8. Post-process: kept entries, beat snap, foot lock, pop guard, decoding.
         out = self.postprocess(
-            x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames, beats
+            x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames, beats, beat_snap
         )
         self.maybe_free_model_hooks()
         if not return_dict:
@@ -746,13 +757,15 @@ class LMDPipeline(DiffusionPipeline):
 
     def postprocess(
         self, x: torch.Tensor, req: Excerpt, output_type: str, foot_lock: bool, pop_guard: bool, edit,
-        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None,
+        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None, beat_snap: bool = False,
     ) -> LMDPipelineOutput:  # fmt: skip
         """Step 8 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
-        entries exactly, lock the feet and guard against pops (motion outputs only), drop a
-        continuation's context, and decode to ``output_type``; ``beats`` (song seconds, from step
-        5) are reported for the frames returned."""
+        entries exactly, snap the dance to the beats, lock the feet and guard against pops (motion
+        outputs only), drop a continuation's context, and decode to ``output_type``; ``beats``
+        (song seconds, from step 5) are snapped to and reported for the frames returned."""
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
+        if beat_snap and edit is None and beats is not None and output_type != "features":
+            feats, _ = snap_features_to_beats(feats, (np.asarray(beats) - req.start) * FPS)
         if edit is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).
             feats = torch.where(keep_t, known_raw, feats)

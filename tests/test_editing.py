@@ -314,6 +314,19 @@ def test_continuation_has_the_earlier_dance_as_context(pipe, audio4):
     assert np.abs(free.features - nxt.features).max() > 1e-3
 
 
+def test_edits_and_continuations_keep_their_timing_without_beat_snap(pipe, audio4, known):
+    """Kept frames fix the timing: beat snapping would move them, so it is not applied."""
+    pipe.scheduler = make_scheduler("ddim")
+    mask = keep_frames(0, 45)
+    on = call(pipe, audio4, motion=known, motion_mask=mask)
+    off = call(pipe, audio4, motion=known, motion_mask=mask, beat_snap=False)
+    np.testing.assert_array_equal(on.features, off.features)
+    first = call(pipe, audio4, seed=0, duration=2.0)
+    on = call(pipe, audio4, seed=2, continue_from=first, context_seconds=1.0)
+    off = call(pipe, audio4, seed=2, continue_from=first, context_seconds=1.0, beat_snap=False)
+    np.testing.assert_array_equal(on.features, off.features)
+
+
 def test_bad_edit_inputs_are_clear_errors(pipe, audio4, known):
     short = known.slice(0, 60)
     with pytest.raises(ValueError, match=r"motion has 60 frames .* requested span .* has 120"):

@@ -70,7 +70,7 @@ def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir
 def test_cli_options_and_scheduler_keep_the_noise_schedule(
     monkeypatch, tmp_path, files, denoiser, normalizers
 ):
-    """--start/--duration/--guidance/--scheduler reach the pipeline; a swapped sampler keeps the
+    """--start/--duration/--guidance/--scheduler/--no-beat-snap reach the pipeline; a swapped sampler keeps the
     model's noise schedule (here 500 training steps, not make_scheduler's default 1000)."""
     _assert_offline()
     model_dir = tmp_path / "model500"
@@ -99,9 +99,13 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
             "unipc",
             "--seed",
             "7",
+            "--no-beat-snap",
         ],
     )
     assert rc == 0
+    from justlmd.lmd_dataset.core.motion import read_npz_metadata
+
+    assert read_npz_metadata(out)["beat_snap"] is False
     with np.load(out, allow_pickle=False) as data:
         poses = data["smpl_poses"]
     api = load_pipeline(model_dir)
@@ -115,6 +119,7 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
         num_inference_steps=2,
         guidance_scale=1.5,
         generator=gen(7),
+        beat_snap=False,
     )
     assert poses.shape == (60, 72)
     np.testing.assert_array_equal(poses, ref.poses[0])

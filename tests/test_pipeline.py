@@ -20,6 +20,7 @@ import pytest
 import soundfile
 import torch
 
+from justlmd.lmd_dataset.core.beat_snap import snap_features_to_beats
 from justlmd.lmd_dataset.core.foot_lock import lock_features
 from justlmd.lmd_dataset.core.lyrics import LyricLine, LyricsFormatError
 from justlmd.lmd_dataset.core.motion import decode_motion, encode_motion, features_to_joints
@@ -191,8 +192,11 @@ def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
     # Every output type carries the same dance, and the SMPL fields decode the features.
     o = outs["np"]
     np.testing.assert_array_equal(o.features, outs["smpl"].features)
-    # output_type "features" is the raw model output; the motion outputs carry its foot-locked dance.
-    np.testing.assert_array_equal(o.features, lock_features(outs["features"].features))
+    # output_type "features" is the raw model output; the motion outputs carry its dance snapped
+    # to the beats the pipeline tracked, then foot-locked.
+    raw = torch.as_tensor(outs["features"].features)
+    snapped, _ = snap_features_to_beats(raw, (outs["features"].beats - o.start) * 30.0)
+    np.testing.assert_array_equal(o.features, lock_features(snapped).numpy())
     np.testing.assert_array_equal(o.joints, outs["joints"].joints)
     poses, trans = decode_motion(o.features[0].astype(np.float64))
     np.testing.assert_allclose(o.poses[0], poses, atol=1e-5)
@@ -205,6 +209,22 @@ def test_output_types_shapes_dtypes_and_consistency(pipe, audio4):
     np.testing.assert_allclose(motion.joints(), o.joints[0], atol=1e-4)
     with pytest.raises(ValueError, match="no SMPL"):
         outs["joints"].motion(0)
+
+
+def test_beat_snap_retimes_the_dance_onto_the_tracked_beats(pipe, audio4):
+    on = run(pipe, audio4, foot_lock=False, pop_guard=False)
+    off = run(pipe, audio4, foot_lock=False, pop_guard=False, beat_snap=False)
+    raw = run(pipe, audio4, output_type="features")
+    np.testing.assert_array_equal(off.features, raw.features)  # off: the model's own timing
+    beats = (on.beats - on.start) * 30.0
+    want, anchors = snap_features_to_beats(torch.as_tensor(raw.features), beats)
+    assert len(anchors[0]) > 0  # the click track's beats: there is something to snap to
+    np.testing.assert_array_equal(on.features, want.numpy())
+    assert not np.array_equal(on.features, off.features)
+    np.testing.assert_array_equal(on.features[:, 0], off.features[:, 0])  # the ends stay
+    np.testing.assert_array_equal(on.features[:, -1], off.features[:, -1])
+    with pytest.raises(ValueError, match="beat_snap must be True or False"):
+        run(pipe, audio4, beat_snap="yes")
 
 
 def test_return_dict_false_is_the_output_as_a_tuple(pipe, audio4):
