@@ -353,7 +353,8 @@ def _gen(seed: int = 0) -> torch.Generator:
 
 def test_pipeline_foot_lock_false_is_the_raw_output(bundled, synth_audio):
     path, t0 = synth_audio
-    kw = dict(start=t0, duration=4.0, num_inference_steps=4)
+    # beat snapping off: this is about the lock (tests/test_pipeline.py checks that the two compose)
+    kw = dict(start=t0, duration=4.0, num_inference_steps=4, beat_snap=False)
     raw = bundled(str(path), None, generator=_gen(), output_type="features", **kw).features
     # "features" is the raw model output whatever foot_lock says.
     locked_feats = bundled(str(path), None, generator=_gen(), output_type="features", foot_lock=True, **kw)
