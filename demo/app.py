@@ -149,7 +149,7 @@ def _fast_pipeline(
     warm_up: bool = True,
 ) -> LMDPipeline | None:
     """The distilled student the demo offers (see :func:`build_demo`'s ``fast_model``)."""
-    from justlmd.pipelines.bundled import DEFAULT_MODEL, fast_model_path
+    from justlmd.pipelines.bundled import fast_model_path, student_of
     from justlmd.pipelines.pipeline_lmd import LMDPipeline
 
     if fast_model is False:
@@ -157,9 +157,9 @@ def _fast_pipeline(
     if isinstance(fast_model, LMDPipeline):
         pipe = fast_model
     elif fast_model is None or fast_model is True:
-        bundled = fast_model_path()
-        is_default = model_path is not None and Path(model_path).resolve() == DEFAULT_MODEL.resolve()
-        if bundled is None or not (is_default or fast_model is True):
+        # A bundled teacher comes with its own student; True asks for the default's otherwise.
+        bundled = student_of(model_path) or (fast_model_path() if fast_model is True else None)
+        if bundled is None:
             return None
         pipe = get_pipeline(bundled, device, warm_up)
     else:
@@ -1230,7 +1230,8 @@ def build_demo(
         video_size: (width, height) of the rendered video in pixels (even numbers).
         fast_model: a distilled student (loaded, or its folder) offered as the sampler
             :data:`FAST_SAMPLER` and selected by default; None: the bundled student when the
-            model is the bundled default model; False: none.
+            model is a bundled teacher (the default, or the real-dancer model); True: that, or
+            the default's student for any other model; False: none.
         warm_up: True: models loaded from folders are warmed up before this returns;
             ``"background"``: the page is built at once and a thread warms the models up and
             times one short request (:meth:`DanceDemo.calibrate`) for the page's time estimate,

@@ -45,3 +45,26 @@ def test_the_demo_tells_which_models_were_trained_on_real_dancers():
 
     assert app._model_note(PRETRAINED / "lmd-synth3-tiny") is app.NOTE_REAL
     assert app._model_note(PRETRAINED / "lmd-synth-tiny") is app.NOTE
+
+
+def test_the_real_dancer_student_names_its_teacher_and_the_demo_pairs_them():
+    from justlmd.pipelines import LMDPipeline
+    from justlmd.pipelines.bundled import (
+        DEFAULT_MODEL,
+        FAST_MODEL,
+        REAL_DANCER_FAST_MODEL,
+        REAL_DANCER_MODEL,
+        student_of,
+    )
+
+    card = REAL_DANCER_FAST_MODEL / "README.md"
+    meta = _front_matter(card)
+    assert meta["datasets"] == ["lmd-synth-3", "aist++"] and meta["base_model"] == REAL_DANCER_MODEL.name
+    text = card.read_text(encoding="utf-8")
+    assert "CC BY 4.0" in text and "Li, S. Yang" in text and "not the default model" in text
+    pipe = LMDPipeline.from_pretrained(str(REAL_DANCER_FAST_MODEL))
+    assert pipe.distillation["teacher"].endswith(REAL_DANCER_MODEL.name)
+    # each bundled teacher comes with its own student; any other folder with none
+    assert student_of(REAL_DANCER_MODEL) == REAL_DANCER_FAST_MODEL
+    assert student_of(DEFAULT_MODEL) == FAST_MODEL
+    assert student_of(REAL_DANCER_FAST_MODEL) is None and student_of(None) is None

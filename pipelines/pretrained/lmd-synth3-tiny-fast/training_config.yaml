@@ -1,0 +1,57 @@
+mode: distill
+output_dir: runs/distill-guidance-synth3-student
+seed: 0
+max_steps: 2400
+batch_size: 32
+gradient_accumulation_steps: 1
+learning_rate: 0.0001
+weight_decay: 0.0
+warmup_steps: 100
+max_grad_norm: 1.0
+mixed_precision: 'no'
+ema_decay: 0.999
+ema_warmup: true
+drop_music_prob: 0.1
+drop_lyrics_prob: 0.3
+timestep_weighting: uniform
+min_snr_gamma: 5.0
+loss_weights:
+  simple: 0.636
+  velocity: 2.964
+  fk: 0.646
+  foot_skate: 10.942
+log_every: 25
+val_every: 250
+val_batches: 4
+sample_every: 0
+sample_windows: 8
+sample_steps: 20
+checkpoint_every: 250
+keep_checkpoints: 2
+resume: null
+time_limit_minutes: 65
+early_stopping_patience: 0
+early_stopping_min_delta: 0.005
+num_workers_threads: null
+data:
+  data_dir: data/lmd-synth3
+  config: clips
+  clip_frames: 150
+  stride_frames: 15
+  validation_fraction: 0.1
+  cache_dir: null
+  music_recipe: beat41
+model:
+  preset: tiny
+  overrides: {}
+  init_from: null
+distill:
+  teacher: pipelines/pretrained/lmd-synth3-tiny
+  method: guidance
+  guidance_scale: 2.0
+  lyrics_guidance_scale: 1.0
+  num_inference_steps: 4
+  eta: 0.5
+  original_steps: 50
+  target_ema_decay: 0.95
+export_dir: null
