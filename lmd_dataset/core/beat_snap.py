@@ -8,9 +8,8 @@ module moves each of them to the nearest music beat by re-timing the motion: the
 ``(music beat, kinematic beat)``. The anchors are chosen so that the dance nowhere plays more than
 ``max_rate`` times faster or slower than it was generated (dynamic programming: the most anchors
 whose consecutive slopes all stay within ``[1 / max_rate, max_rate]``; the smooth curve between two
-anchors may overshoot that by up to about 10 %), and the first and last
-frames stay where they are, so the dance keeps its length and every frame stays within half a beat
-of where it was.
+anchors may overshoot that by up to about 10 %), and the first and last frames stay where they
+are, so the dance keeps its length and every frame stays within about half a beat of where it was.
 
 It is what LMD-Synth 3 does to real dancers (their beats warped onto the song's grid), applied to
 a generated dance; the pipeline's ``beat_snap`` option runs it on the beats it tracked in the song.
