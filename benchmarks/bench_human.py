@@ -19,13 +19,15 @@ dancers :data:`justlmd.lmd_dataset.ingest.aistpp.HELD_OUT_DANCERS`, one of the t
 
 2. **Beat lock on real recordings**: PLV of the motion beats to each song's own grid beside the
    mean to the other songs' grids (DESIGN §6), per model, and per tempo band from 80 to 190 BPM
-   (the recordings plus MIDI songs rendered at 80, 100, 120, 140 and 160 BPM with exact beats).
+   (the recordings plus MIDI songs rendered at 80, 100, 120, 140 and 160 BPM with exact beats);
+   also with FACT's beat detector, a check that does not share the detector the pipeline's beat
+   snapping aims at (``--model NAME=PATH,snap=0|1`` sets ``beat_snap``).
 3. **Words**: lyric-gesture accuracy on the first data folder's test songs with their lyrics and
    music only (17 keywords, ``justlmd.lmd_dataset.core.gestures``).
 4. **Pops and feet**: per-frame hand movement at 30 fps (99.9th percentile over all frames of all
    dances, and the 99th within ±3 frames of a lyric line's start or end), the same for the root's
    turn (degrees per frame), beside the held-out real dancers'; foot sliding (cm per planted
-   frame) beside the ground truth's.
+   frame) beside the ground truth's; the 3-frame judder (:func:`stutter`: 1.0 for smooth motion).
 
     python benchmarks/bench_human.py --model previous=runs/previous/lmd-synth-tiny \\
         --model new=pipelines/pretrained/lmd-synth-tiny --data lmd-synth3=data/lmd-synth3 \\
@@ -48,9 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from justlmd.lmd_dataset.core.metrics import (  # noqa: E402
     beat_lock_or_nan,
-    fact_motion_beat_frames,
     fid_and_diversity,
-    phase_locking,
     root_turn_per_frame,
     segments,
 )
@@ -189,14 +189,6 @@ def dance_songs(
     return out
 
 
-def _fact_lock(joints: np.ndarray, grid: np.ndarray, margin: float = 30.0) -> float:
-    """PLV of FACT's kinematic beats (a different detector from the one beat snapping aims at)."""
-    g = grid[(grid >= -margin) & (grid < joints.shape[0] + margin)]
-    return (
-        phase_locking(fact_motion_beat_frames(joints).astype(np.float64), g) if g.size >= 2 else float("nan")
-    )
-
-
 def beat_part(dances: list[np.ndarray], songs: list[dict]) -> dict:
     """Per song: beat lock to its own grid and the mean to the other songs' grids; ``*_fact``
     the same with FACT's beat detector, a check that does not share the pipeline's beat snapping's
@@ -206,8 +198,10 @@ def beat_part(dances: list[np.ndarray], songs: list[dict]) -> dict:
     for i, (j, s) in enumerate(zip(dances, songs)):
         own = beat_lock_or_nan(j, grids[i])
         other = np.nanmean([beat_lock_or_nan(j, g) for k, g in enumerate(grids) if k != i])
-        own_f = _fact_lock(j, grids[i])
-        other_f = np.nanmean([_fact_lock(j, g) for k, g in enumerate(grids) if k != i])
+        own_f = beat_lock_or_nan(j, grids[i], beat_detector="fact")
+        other_f = np.nanmean(
+            [beat_lock_or_nan(j, g, beat_detector="fact") for k, g in enumerate(grids) if k != i]
+        )
         per[s["id"]] = {"tempo": s["tempo"], "own": own, "other": float(other), "exact": s["exact"],
                         "own_fact": own_f, "other_fact": float(other_f)}  # fmt: skip
     return per

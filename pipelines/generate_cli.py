@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_seconds": round(seconds, 2),
         "model": str(model),
         "foot_lock": getattr(args, "foot_lock", True),
-        "beat_snap": bool(getattr(args, "beat_snap", True)) and not edit,
+        "beat_snap": _beat_snapped(args, edit),
         **edit_info,
     }
     print(json.dumps(info, indent=2))
@@ -333,8 +333,14 @@ def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) ->
         lyrics_guidance=lyrics_guidance,
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
-        beat_snap=bool(getattr(args, "beat_snap", True)) and not edit,  # an edit keeps its timing
+        beat_snap=_beat_snapped(args, edit),
     )
+
+
+def _beat_snapped(args: argparse.Namespace, edit) -> bool:
+    """Whether the dance was re-timed onto the beats: asked for, and not an edit or a
+    continuation (the pipeline keeps their timing, see ``LMDPipeline.__call__``)."""
+    return bool(getattr(args, "beat_snap", True)) and not edit
 
 
 def _edit_request(args: argparse.Namespace, duration: float | None) -> dict | None:

@@ -426,9 +426,6 @@ class LMDPipeline(DiffusionPipeline):
         music = music_features_at(
             audio, sr, start - audio_start, num_frames, context=context, recipe=self.music_recipe
         )
-        # The beats the model hears (the features' beat column), read by __call__ for its output:
-        # a front end draws these instead of tracking the beats again.
-        self._music_beats = start + np.flatnonzero(music[:, BEAT][:, 0] > 0.5) / FPS
         device = self._execution_device
         music_t = torch.as_tensor(music, device=device)[None]
         music_t = self.music_normalizer.normalize(music_t.to(self.music_normalizer.data_min.device)).to(
@@ -440,6 +437,13 @@ class LMDPipeline(DiffusionPipeline):
         else:
             lyrics_t = active_t = None
         return Conditioning(music=music_t, lyrics=lyrics_t, lyrics_active=active_t)
+
+    def heard_beats(self, cond: Conditioning, start: float) -> np.ndarray:
+        """The beats the model hears in ``cond``'s music features (their beat column, read back
+        through the music normaliser), seconds on the song's clock from frame 0 at ``start``: a
+        front end draws these instead of tracking the beats again."""
+        raw = self.music_normalizer.denormalize(cond.music.to(self.music_normalizer.data_min.device).float())
+        return start + np.flatnonzero(raw[0, :, BEAT][:, 0].cpu().numpy() > 0.5) / FPS
 
     # ----------------------------------------------------------------------------- sampling
 
@@ -591,12 +595,11 @@ class LMDPipeline(DiffusionPipeline):
         # 4. The kept entries in model space (an edit's known motion, or the continued context).
         edit, known_raw, keep_t = self._kept_entries(known, context, ctx_frames, motion_mask, req)
         # 5. The conditions: music features and lyric embeddings per frame (and the beats the
-        #    model hears in the features, which the output reports).
-        self._music_beats = None
+        #    model hears in the features, which the output reports and beat snapping aims at).
         cond = self.encode_conditions(
             req.y, req.sr, req.lines, req.start, req.num_frames, audio_start=req.audio_start
         )
-        beats = self._music_beats
+        beats = self.heard_beats(cond, req.start)
         # 6. The timesteps, and the initial latents (an edit's kept entries noised to the first step).
         self.scheduler.set_timesteps(chk.num_inference_steps, device=self._execution_device)
         self._num_timesteps = len(self.scheduler.timesteps)
@@ -757,7 +760,7 @@ class LMDPipeline(DiffusionPipeline):
 
     def postprocess(
         self, x: torch.Tensor, req: Excerpt, output_type: str, foot_lock: bool, pop_guard: bool, edit,
-        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None, beat_snap: bool = False,
+        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None, beat_snap: bool = defaults.BEAT_SNAP,
     ) -> LMDPipelineOutput:  # fmt: skip
         """Step 8 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
         entries exactly, snap the dance to the beats, lock the feet and guard against pops (motion

@@ -75,7 +75,7 @@ def test_no_beats_or_no_rests_leave_the_dance_unchanged():
     feats = torch.as_tensor(_swing(_rests(300), 300))[None]
     same, anchors = snap_features_to_beats(feats, np.array([]))
     assert torch.equal(same, feats) and len(anchors[0]) == 0
-    still = torch.as_tensor(_swing(np.array([1.0, 2.0]), 300))[None] * 0 + feats[:, :1]
+    still = feats[:, :1].repeat(1, 300, 1)  # one pose held: no rest to move
     same, anchors = snap_features_to_beats(still, np.arange(5.0, 300.0, 15.0))
     assert torch.equal(same, still) and len(anchors[0]) == 0
     curve = beat_snap_curve([], [10.0, 20.0], 50)

@@ -345,3 +345,20 @@ def test_beat_f_measure_and_phase_locking():
     assert phase_locking(ref[1:-1] + 0.125, ref) == pytest.approx(1.0)
     assert phase_locking(np.sort(np.concatenate([ref[1:-1], ref[1:-1] + 0.25])), ref) < 1e-9
     assert np.isnan(phase_locking(ref[:2], ref))
+
+
+def test_beat_lock_with_either_beat_detector():
+    """Rests every 30 frames lock to a 30-frame grid with Bailando's and FACT's detectors alike,
+    not to a 23-frame one; an unknown detector is a clear error."""
+    from justlmd.lmd_dataset.core.metrics import MetricInputError, beat_lock, beat_lock_or_nan
+
+    t = np.arange(600, dtype=np.float64)
+    joints = np.zeros((600, 24, 3))
+    joints[:, :, 0] = 0.3 * np.cos(np.pi * t / 30.0)[:, None]  # at rest on every multiple of 30
+    grid, other = np.arange(0.0, 600.0, 30.0), np.arange(0.0, 600.0, 23.0)
+    for detector in ("bailando", "fact"):
+        assert beat_lock(joints, grid, beat_detector=detector) > 0.9
+        assert beat_lock(joints, other, beat_detector=detector) < 0.5
+        assert beat_lock_or_nan(joints, grid, beat_detector=detector) > 0.9
+    with pytest.raises(MetricInputError, match="beat_detector"):
+        beat_lock(joints, grid, beat_detector="edge")

@@ -78,8 +78,7 @@ def _chain(points: np.ndarray, max_rate: float) -> np.ndarray:
         if ok.any():
             p = int(np.flatnonzero(ok)[np.argmax(score[:k][ok])])
             score[k], prev[k] = score[p] + 1, p
-    if score[-1] < 0:  # cannot happen: the endpoints alone are a valid chain (slope 1)
-        return points[[0, -1]]
+    # points[-1] is always reached: the two ends alone are a valid chain (slope 1)
     keep, k = [], n - 1
     while k >= 0:
         keep.append(k)

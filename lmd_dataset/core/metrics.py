@@ -573,7 +573,7 @@ def beat_align_score(
     return float(np.mean(np.exp(-(d**2) / (2.0 * sigma**2))))
 
 
-def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4) -> float:
+def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4, beat_detector: str = "bailando") -> float:
     """Phase-locking value (PLV) of the motion beats to a music beat grid, in [0, 1].
 
     For each motion beat (:func:`motion_beat_frames`, σ = 5 frames) inside the grid's span, its
@@ -589,23 +589,32 @@ def beat_lock(joints, music_beat_frames, min_motion_beats: int = 4) -> float:
         music_beat_frames: beat positions in frames of the motion's rate (may be fractional,
             e.g. exact chart beats ``seconds * 30``), increasing.
         min_motion_beats: fewer motion beats inside the grid give NaN (no estimate).
+        beat_detector: ``"bailando"`` (default, as above) or ``"fact"``
+            (:func:`fact_motion_beat_frames`), as in :func:`beat_align_score`: a check that does
+            not share the detector a method aims at (the pipeline's beat snapping aims at
+            Bailando's).
     """
+    if beat_detector not in BEAT_DETECTORS:
+        raise MetricInputError(f"beat_detector must be one of {BEAT_DETECTORS}, got {beat_detector!r}")
     p = _as_joints(joints, min_frames=2)
     beats = np.asarray(music_beat_frames, dtype=np.float64).reshape(-1)
     if not np.isfinite(beats).all():
         raise MetricInputError("music beat frames are not finite")
     if beats.size < 2 or np.any(np.diff(beats) <= 0):
         raise MetricInputError("music beat frames must be at least two increasing positions")
-    return phase_locking(motion_beat_frames(p).astype(np.float64), beats, min_motion_beats)
+    detect = fact_motion_beat_frames if beat_detector == "fact" else motion_beat_frames
+    return phase_locking(detect(p).astype(np.float64), beats, min_motion_beats)
 
 
-def beat_lock_or_nan(joints, music_beat_frames, margin: float = 30.0) -> float:
+def beat_lock_or_nan(
+    joints, music_beat_frames, margin: float = 30.0, beat_detector: str = "bailando"
+) -> float:
     """:func:`beat_lock` to the grid's beats within ``margin`` frames of the motion (the grid may
     start before and end after it), NaN when fewer than two are left (a clip without a grid)."""
     p = _as_joints(joints, min_frames=2)
     g = np.asarray(music_beat_frames, dtype=np.float64).reshape(-1)
     g = g[(g >= -margin) & (g < p.shape[0] + margin)]
-    return beat_lock(p, g) if g.size >= 2 else float("nan")
+    return beat_lock(p, g, beat_detector=beat_detector) if g.size >= 2 else float("nan")
 
 
 def phase_locking(events, grid, min_events: int = 4) -> float:
