@@ -61,13 +61,20 @@ def _weights(weights: LossWeights | Mapping[str, float] | None) -> LossWeights:
 
 
 def _masked_mean(
-    values: torch.Tensor, mask: torch.Tensor | None, sample_weights: torch.Tensor | None = None
+    values: torch.Tensor,
+    mask: torch.Tensor | None,
+    sample_weights: torch.Tensor | None = None,
+    frame_weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Mean of ``values (B, T, ...)`` over entries whose frame is True in ``mask (B, T)``, each
-    sample's entries scaled by ``sample_weights (B,)`` (the denominator is not: a weight of 2
-    counts that sample's error twice)."""
+    sample's entries scaled by ``sample_weights (B,)`` and each frame's by ``frame_weights (B, T)``
+    (the denominator is not: a weight of 2 counts that error twice)."""
     if sample_weights is not None:
         values = values * sample_weights.to(values.dtype).reshape((-1,) + (1,) * (values.ndim - 1))
+    if frame_weights is not None:
+        values = values * frame_weights.to(values.dtype).reshape(
+            frame_weights.shape + (1,) * (values.ndim - 2)
+        )
     if mask is None:
         return values.mean()
     m = mask.to(values.dtype).reshape(mask.shape + (1,) * (values.ndim - 2))
@@ -83,6 +90,7 @@ def diffusion_losses(
     padding_mask: torch.Tensor | None = None,
     contact_threshold: float = 0.95,
     sample_weights: torch.Tensor | None = None,
+    frame_weights: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """EDGE's loss terms and their weighted total.
 
@@ -98,6 +106,9 @@ def diffusion_losses(
         contact_threshold: denormalised predicted contact above which a foot counts as planted.
         sample_weights: ``(B,)`` per-sample factors on every term (e.g. the timestep weighting of
             :func:`justlmd.models.diffusion.min_snr_weights`); None = 1.
+        frame_weights: ``(B, T)`` non-negative per-frame factors on every term (e.g. more weight
+            on the frames of lyric lines that call for a gesture); the two-frame terms
+            (``velocity``, ``foot_skate``) take the mean of their two frames'. None = 1.
 
     Returns:
         dict of scalar float32 tensors: ``simple``, ``velocity``, ``fk``, ``foot_skate`` (unweighted)
@@ -124,18 +135,26 @@ def diffusion_losses(
     if sample_weights is not None and tuple(sample_weights.shape) != (b,):
         raise ValueError(f"sample_weights must be (B,) = ({b},), got {tuple(sample_weights.shape)}")
     sw = None if sample_weights is None else sample_weights.to(x0_pred.device).float()
+    fw = fw_pair = None
+    if frame_weights is not None:
+        if tuple(frame_weights.shape) != (b, t):
+            raise ValueError(f"frame_weights must be (B, T) = ({b}, {t}), got {tuple(frame_weights.shape)}")
+        fw = frame_weights.to(x0_pred.device).float()
+        if bool((fw < 0).any()) or not bool(torch.isfinite(fw).all()):
+            raise ValueError("frame_weights must be finite and >= 0")
+        fw_pair = 0.5 * (fw[:, 1:] + fw[:, :-1])
 
     pred = x0_pred.float()
     true = x0_true.float().to(pred.device)
     zero = pred.new_zeros(())
 
-    simple = _masked_mean((pred - true).square(), mask, sw)
+    simple = _masked_mean((pred - true).square(), mask, sw, fw)
 
     # Contacts are dims 0:4 (CONTACT_SLICE); the smoothness target is the rest.
     body = slice(CONTACT_SLICE.stop, MOTION_DIM)
     v_pred = pred[:, 1:, body] - pred[:, :-1, body]
     v_true = true[:, 1:, body] - true[:, :-1, body]
-    velocity = _masked_mean((v_pred - v_true).square(), pair_mask, sw)
+    velocity = _masked_mean((v_pred - v_true).square(), pair_mask, sw, fw_pair)
 
     need_fk = w.fk != 0.0 or w.foot_skate != 0.0
     if need_fk and normalizer is None:
@@ -146,12 +165,12 @@ def diffusion_losses(
             raw_true = normalizer.denormalize(true).float()
             joints_true = features_to_joints(raw_true)
         joints_pred = features_to_joints(raw_pred)  # (B, T, 24, 3) metres
-        fk = _masked_mean((joints_pred - joints_true).square(), mask, sw)
+        fk = _masked_mean((joints_pred - joints_true).square(), mask, sw, fw)
 
         feet = joints_pred[:, :, list(FOOT_JOINTS)]  # (B, T, 4, 3)
         foot_v = feet[:, 1:] - feet[:, :-1]  # velocity attributed to the earlier frame, as EDGE
         planted = (raw_pred[:, :-1, CONTACT_SLICE] > contact_threshold).detach()  # (B, T-1, 4)
-        foot_skate = _masked_mean((foot_v * planted[..., None]).square(), pair_mask, sw)
+        foot_skate = _masked_mean((foot_v * planted[..., None]).square(), pair_mask, sw, fw_pair)
     else:
         fk = zero
         foot_skate = zero

@@ -120,6 +120,11 @@ class TrainConfig:
     # justlmd.models.diffusion.min_snr_weights): less of the gradient goes to the noisiest steps.
     timestep_weighting: str = "uniform"
     min_snr_gamma: float = 5.0
+    # Loss weight of the frames of lyric lines that call for a gesture (keywords,
+    # justlmd.lmd_dataset.core.keywords), relative to the other frames, when the sample keeps its
+    # lyrics; each batch's frame weights are rescaled to mean 1 so the learning rate means the
+    # same. 1 = every frame alike. Validation losses are always unweighted.
+    keyword_frame_weight: float = 1.0
     loss_weights: dict = field(
         default_factory=lambda: {"simple": 0.636, "velocity": 2.964, "fk": 0.646, "foot_skate": 10.942}
     )
@@ -294,6 +299,13 @@ def batch_indices(n: int, batch: int, step: int, seed: int) -> np.ndarray:
     return order[pos * batch : (pos + 1) * batch]
 
 
+def keyword_frame_weights(keyword: torch.Tensor, drop_lyrics: torch.Tensor, weight: float) -> torch.Tensor:
+    """``(B, T)`` loss weights: ``weight`` on keyword-line frames ``keyword (B, T)`` of samples that
+    keep their lyrics (``drop_lyrics (B,)`` False), 1 elsewhere, rescaled to mean 1 over the batch."""
+    w = torch.where(keyword & ~drop_lyrics[:, None], float(weight), 1.0)
+    return w / w.mean()
+
+
 # ------------------------------------------------------------------------------------------ model io
 
 
@@ -361,6 +373,8 @@ class Trainer:
             raise ValueError(
                 f"timestep_weighting: expected 'uniform' or 'min_snr', got {cfg.timestep_weighting!r}"
             )
+        if not (np.isfinite(cfg.keyword_frame_weight) and cfg.keyword_frame_weight > 0):
+            raise ValueError(f"keyword_frame_weight: expected a number > 0, got {cfg.keyword_frame_weight!r}")
         self.model = build_denoiser(cfg.model, self.lyrics_dim, cfg.data.music_recipe)
         if cfg.model.init_from:
             self._init_from(Path(cfg.model.init_from))
@@ -387,6 +401,7 @@ class Trainer:
 
     def _load_data(self) -> None:
         """Training/validation windows and the lyric-line embedding table."""
+        from justlmd.lmd_dataset.core.keywords import keyword_of
         from justlmd.lmd_dataset.core.text_encoder import LyricsEncoder
 
         cfg = self.cfg
@@ -404,6 +419,7 @@ class Trainer:
         ordered = sorted(self.texts, key=self.texts.get)
         table = encoder.encode_lines(ordered) if ordered else torch.zeros(0, encoder.dim)
         self.text_table = torch.cat([table.float().cpu(), torch.zeros(1, encoder.dim)], 0)  # row -1 -> zeros
+        self.text_is_keyword = torch.tensor([keyword_of(t) is not None for t in ordered] + [False])
         self.lyrics_dim = encoder.dim
         del encoder
 
@@ -498,6 +514,7 @@ class Trainer:
             "music": self.music_normalizer.to(dev).normalize(music),
             "lyrics": lyrics,
             "active": (ids >= 0).to(dev),
+            "keyword": self.text_is_keyword[ids].to(dev),
             "has_music": torch.from_numpy(ws.has_music[idx]).to(dev),
         }
 
@@ -514,11 +531,18 @@ class Trainer:
         x_t = add_noise(self.scheduler, x0, noise, t)
         drop_m, drop_l = self._drop_masks(batch, gen, train)
         pred = self._forward(self.model, x_t, t, batch, drop_m, drop_l)
-        sample_weights = None
+        sample_weights = frame_weights = None
         if train and self.cfg.timestep_weighting == "min_snr":
             sample_weights = min_snr_weights(self.scheduler, t, self.cfg.min_snr_gamma)
+        if train and self.cfg.keyword_frame_weight != 1.0:
+            frame_weights = keyword_frame_weights(batch["keyword"], drop_l, self.cfg.keyword_frame_weight)
         return diffusion_losses(
-            pred, x0, self.normalizer, weights=self.cfg.loss_weights, sample_weights=sample_weights
+            pred,
+            x0,
+            self.normalizer,
+            weights=self.cfg.loss_weights,
+            sample_weights=sample_weights,
+            frame_weights=frame_weights,
         )
 
     def _drop_masks(
@@ -847,6 +871,7 @@ def model_card(
         f"- Model: preset `{cfg.model.preset}` {cfg.model.overrides or ''}, x0 prediction, 1000-step cosine schedule.",
         f"- Losses (weights): {cfg.loss_weights}; timestep weighting {cfg.timestep_weighting}"
         f"{f' (gamma {cfg.min_snr_gamma})' if cfg.timestep_weighting == 'min_snr' else ''}; "
+        f"{f'keyword-line frames weighted {cfg.keyword_frame_weight}x; ' if cfg.keyword_frame_weight != 1.0 else ''}"
         f"condition dropout music {cfg.drop_music_prob}, lyrics {cfg.drop_lyrics_prob}.",
         f"- Optimiser: AdamW lr {cfg.learning_rate}, wd {cfg.weight_decay}, warm-up {cfg.warmup_steps} + cosine, "
         f"batch {cfg.batch_size}, clip {cfg.max_grad_norm}, EMA {cfg.ema_decay}{' (warm-up)' if cfg.ema_warmup else ''}.",
