@@ -684,6 +684,7 @@ class DanceDemo:
         seed: int = 0,
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
+        beat_snap: bool = defaults.BEAT_SNAP,
         progress: gr.Progress | None = None,
         edit: dict | None = None,
     ) -> DemoResult:
@@ -700,6 +701,8 @@ class DanceDemo:
             start, duration: the excerpt, seconds of song time (``duration`` <= ``max_seconds``).
             steps, guidance, lyrics_guidance, seed, scheduler: sampling settings.
             body: "mannequin" or "stick figure" (video and 3D view).
+            beat_snap: re-time the dance onto the song's tracked beats (``LMDPipeline``'s
+                ``beat_snap``); edits keep the current dance's timing whatever it says.
             progress: a ``gr.Progress`` (None: no progress reports).
 
         Raises:
@@ -717,7 +720,7 @@ class DanceDemo:
         report(0.0, "Reading the song")
         req = self._prepare_request(
             song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
-            edit, notes,
+            beat_snap, edit, notes,
         )  # fmt: skip
         out = self._dance(req, report, notes)
         motion = out.motion(0)
@@ -739,7 +742,7 @@ class DanceDemo:
 
     def _prepare_request(
         self, song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler,
-        body, edit, notes: list[str],
+        body, beat_snap, edit, notes: list[str],
     ) -> _Request:  # fmt: skip
         """Step 1: every input checked and the song's span decoded, before the model runs."""
         t = time.perf_counter()
@@ -755,6 +758,8 @@ class DanceDemo:
         for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
             if not isinstance(value, int | float) or not math.isfinite(float(value)):
                 raise _user_error(f"{name} must be a number, got {value!r}.", title="Bad setting")
+        if not isinstance(beat_snap, bool | np.bool_):
+            raise _user_error(f"Snap to the beat must be on or off, got {beat_snap!r}.", title="Bad setting")
         body_style = BODIES.get(body, body)
         if body_style not in BODIES.values():
             raise _user_error(
@@ -771,6 +776,8 @@ class DanceDemo:
         sample_kw = (
             pipe.sampler_settings() if fast else pipe.sampler_settings(steps, guidance, lyrics_guidance)
         )
+        # Edits and continuations keep the current dance's timing (see LMDPipeline.__call__).
+        sample_kw["beat_snap"] = bool(beat_snap) and not edit_kw
         return _Request(
             song=song, song_path=song_path, start=start, duration=duration, excerpt=ex, seed=seed,
             scheduler=scheduler, body_style=body_style, fast=fast, pipe=pipe, sample_kw=sample_kw, edit_kw=edit_kw, timings={"read": time.perf_counter() - t},
@@ -866,7 +873,7 @@ class DanceDemo:
                 model=self.fast_model_name if req.fast else self.model_name, seed=req.seed,
                 steps=req.sample_kw["num_inference_steps"], guidance=req.sample_kw["guidance_scale"],
                 lyrics_guidance=req.sample_kw["lyrics_guidance_scale"],
-                scheduler=req.scheduler or DEFAULT_SCHEDULER,
+                scheduler=req.scheduler or DEFAULT_SCHEDULER, beat_snap=req.sample_kw["beat_snap"],
             ),
         )  # fmt: skip
         req.timings["exports"] = time.perf_counter() - t
@@ -888,7 +895,8 @@ class DanceDemo:
         parts = [
             f"**{motion.duration:.1f} s of dance** ({motion.num_frames} frames, song {req.start:.1f}-"
             f"{req.start + motion.duration:.1f} s), {n_lines} lyric line{'s' * (n_lines != 1)}, "
-            f"{req.sample_kw['num_inference_steps']} steps, seed {req.seed}",
+            f"{req.sample_kw['num_inference_steps']} steps, seed {req.seed}"
+            f"{', snapped to the beat' if req.sample_kw['beat_snap'] else ''}",
             f"took **{_fmt_s(tm['total'])}**: music + lyrics {_fmt_s(tm['read'] + tm['conditioning'])}"
             f" · diffusion {_fmt_s(tm['denoising'])} · video {_fmt_s(tm['video'])}"
             f" · 3D + downloads {_fmt_s(tm['exports'])} · plot {_fmt_s(tm['plot'])}",
@@ -991,7 +999,7 @@ class DanceDemo:
         the last error.
 
         ``inputs`` are :meth:`generate`'s (song, lyrics, lyrics_file, start, duration, steps,
-        guidance, lyrics_guidance, seed, scheduler, body). Yields (video, view3d, files, plot,
+        guidance, lyrics_guidance, seed, scheduler, body, beat_snap). Yields (video, view3d, files, plot,
         status) tuples: ``gr.skip()`` for the media and a progress line while it runs, then the
         results. On an error it yields the error (title and message) as the status, which stays
         after the toast has gone, and then raises it as ``gr.Error`` (the toast; API clients get
@@ -1239,7 +1247,7 @@ def build_demo(
 
     The generate event is exposed to ``gradio_client`` as ``api_name="/generate"`` with inputs
     (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed,
-    scheduler, body) and outputs (video, 3D view payload text (``justlmd.demo.viewer3d``), [bvh, npz,
+    scheduler, body, beat_snap) and outputs (video, 3D view payload text (``justlmd.demo.viewer3d``), [bvh, npz,
     glb], timeline png, status markdown);
     it streams the status line (stage and progress) while it runs
     (:meth:`DanceDemo.generate_stream`). On the page the button is disabled until it ends.
@@ -1390,7 +1398,12 @@ def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
                 ),
                 elem_id="jl-sampler",
             )
-        body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
+        with gr.Row():
+            body = gr.Radio(list(BODIES), value="mannequin", label="Figure")
+            beat_snap = gr.Checkbox(
+                value=defaults.BEAT_SNAP, label="Snap to the beat", elem_id="jl-beat-snap",
+                info="re-time the moves onto the beats heard in the song (not for edits)",
+            )  # fmt: skip
     button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
     # The one place for the stage, the progress and the last error, next to the button.
     status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
@@ -1416,7 +1429,7 @@ def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
         )
     return dict(how_to=how_to, song=song, lyrics=lyrics, lyrics_file=lyrics_file, start=start, duration=duration,
                 steps=steps, guidance=guidance, lyrics_guidance=lyrics_guidance, seed=seed, scheduler=scheduler,
-                body=body, button=button, status=status, edit_mode=edit_mode, edit_start=edit_start,
+                body=body, beat_snap=beat_snap, button=button, status=status, edit_mode=edit_mode, edit_start=edit_start,
                 edit_end=edit_end, edit_seed=edit_seed, edit_button=edit_button)  # fmt: skip
 
 
@@ -1441,17 +1454,19 @@ def _result_panel() -> dict[str, Any]:
 def _wire_events(demo: gr.Blocks, ui: dict[str, Any], runner: DanceDemo) -> None:
     """Generate and edit (streamed, two in flight), the button states, the page-load estimate."""
     names = ("song", "lyrics", "lyrics_file", "start", "duration", "steps", "guidance", "lyrics_guidance", "seed",
-             "scheduler", "body", "button", "status", "edit_mode", "edit_start", "edit_end", "edit_seed",
+             "scheduler", "body", "beat_snap", "button", "status", "edit_mode", "edit_start", "edit_end", "edit_seed",
              "edit_button", "video", "model3d", "files", "plot", "how_to")  # fmt: skip
-    (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body, button,
-     status, edit_mode, edit_start, edit_end, edit_seed, edit_button, video, model3d, files, plot,
+    (song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body, beat_snap,
+     button, status, edit_mode, edit_start, edit_end, edit_seed, edit_button, video, model3d, files, plot,
      how_to) = (ui[n] for n in names)  # fmt: skip
 
     def generate(
         song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+        beat_snap=defaults.BEAT_SNAP,
     ):  # fmt: skip
         yield from runner.generate_stream(
             song, lyrics, lyrics_file, start, duration, steps, guidance, lyrics_guidance, seed, scheduler, body,
+            beat_snap,
         )  # fmt: skip
 
     # click -> the button is disabled and the status says the request waits -> the generation
@@ -1473,6 +1488,7 @@ def _wire_events(demo: gr.Blocks, ui: dict[str, Any], runner: DanceDemo) -> None
             seed,
             scheduler,
             body,
+            beat_snap,
         ],
         outputs=[video, model3d, files, plot, status],
         api_name="generate",

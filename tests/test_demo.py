@@ -211,6 +211,21 @@ def test_same_seed_same_dance_and_requests_get_their_own_folder(runner, examples
     assert runner.pipe.scheduler is runner._model_scheduler  # the model's sampler is put back
 
 
+def test_beat_snap_can_be_turned_off_and_the_download_says_which(runner, examples):
+    from justlmd.lmd_dataset.core.motion import Motion, read_npz_metadata
+
+    e = examples[0]
+    kw = {**FAST, "steps": 2}
+    on = runner.generate(e["audio"], e["lrc"], None, 0.0, 4.0, **kw)  # the default: snapped
+    off = runner.generate(e["audio"], e["lrc"], None, 0.0, 4.0, **kw, beat_snap=False)
+    assert read_npz_metadata(on.npz)["beat_snap"] is True and "snapped to the beat" in on.status
+    assert read_npz_metadata(off.npz)["beat_snap"] is False and "snapped" not in off.status
+    p_on, p_off = Motion.load(on.npz).poses, Motion.load(off.npz).poses
+    assert p_on.shape == p_off.shape and not np.allclose(p_on, p_off)
+    with pytest.raises(gr.Error, match="Snap to the beat"):
+        runner.generate(e["audio"], e["lrc"], None, 0.0, 4.0, **kw, beat_snap="yes")
+
+
 def test_errors_are_messages_for_people(runner, examples, tmp_path):
     e = examples[0]
     with pytest.raises(gr.Error, match="No song"):
@@ -382,7 +397,7 @@ def test_page_and_api_through_gradio_client(served, examples, network_guard):
         ".npz",
     ]
     assert Path(plot).read_bytes()[:4] == b"\x89PNG"
-    assert "3.0 s of dance" in status
+    assert "3.0 s of dance" in status and "snapped to the beat" in status
     with pytest.raises(AppError, match="No song"):
         client.predict(None, e["lrc"], None, 0.0, 3.0, *args.values(), api_name="/generate")
     with pytest.raises(AppError, match="line 2"):

@@ -764,6 +764,38 @@ def test_sample_weights_scale_each_samples_share_of_every_loss_term():
         diffusion_losses(pred, true, norm, sample_weights=torch.ones(3))
 
 
+def test_frame_weights_count_each_frames_error_that_many_times():
+    raw = torch.stack([_clip(32, 0), _clip(32, 1)])
+    norm = _normalizer(raw)
+    true = norm.normalize(raw)
+    pred = true + 0.05 * torch.randn(true.shape, generator=torch.Generator().manual_seed(0))
+    ones = diffusion_losses(pred, true, norm, frame_weights=torch.ones(2, 32))
+    plain = diffusion_losses(pred, true, norm)
+    for k in plain:
+        torch.testing.assert_close(ones[k], plain[k])
+    # Weight 2 on sample 0 and 0 on sample 1 is sample weights (2, 0), term by term.
+    fw = torch.zeros(2, 32)
+    fw[0] = 2.0
+    by_frame = diffusion_losses(pred, true, norm, frame_weights=fw)
+    by_sample = diffusion_losses(pred, true, norm, sample_weights=torch.tensor([2.0, 0.0]))
+    for k in plain:
+        torch.testing.assert_close(by_frame[k], by_sample[k])
+    # Error only on frame 10: weighting another frame changes nothing, weighting frame 10 scales it.
+    only = true.clone()
+    only[:, 10] += 0.3
+    hit = torch.ones(2, 32)
+    hit[:, 10] = 5.0
+    miss = torch.ones(2, 32)
+    miss[:, 20] = 5.0
+    base = diffusion_losses(only, true, norm)["simple"]
+    torch.testing.assert_close(diffusion_losses(only, true, norm, frame_weights=miss)["simple"], base)
+    torch.testing.assert_close(diffusion_losses(only, true, norm, frame_weights=hit)["simple"], 5.0 * base)
+    with pytest.raises(ValueError, match="frame_weights must be"):
+        diffusion_losses(pred, true, norm, frame_weights=torch.ones(2, 31))
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        diffusion_losses(pred, true, norm, frame_weights=-torch.ones(2, 32))
+
+
 def test_min_snr_weights_cap_the_clean_steps_and_fade_the_noisiest():
     from justlmd.models.diffusion import min_snr_weights
 

@@ -295,3 +295,46 @@ def test_model_card_credits_real_dancers_named_by_the_data_manifest(tmp_path):
     (data / "manifest.json").write_text(json.dumps({"generator": "lmd-synth-2"}))  # a procedural dancer
     card = model_card(cfg, {}, None, Windows())
     assert "procedurally generated dance" in card and "aist++" not in card
+
+
+def test_keyword_frame_weight_puts_more_loss_on_the_frames_of_gesture_lines(tmp_path, synth_dir):
+    import torch
+
+    from justlmd.lmd_dataset.core.keywords import keyword_of
+    from justlmd.pipelines.training import keyword_frame_weights
+
+    trainer = Trainer(
+        _cfg(tmp_path / "run", synth_dir, tmp_path / "cache", keyword_frame_weight=4.0), show_progress=False
+    )
+    trainer.setup()
+    ws = trainer.train_set
+    texts = sorted(trainer.texts, key=trainer.texts.get)
+    want = np.array([[i >= 0 and keyword_of(texts[i]) is not None for i in row] for row in ws.text_ids])
+    assert want.any() and not want.all()  # the synthetic songs have keyword and other lines
+    idx = np.flatnonzero(want.any(axis=1) & ~want.all(axis=1))[:4]  # windows with both kinds of frames
+    assert len(idx) == 4
+    batch = trainer._tensors(ws, idx)
+    np.testing.assert_array_equal(batch["keyword"].numpy(), want[idx])
+
+    w = keyword_frame_weights(batch["keyword"], torch.tensor([False, True, False, False]), 4.0)
+    torch.testing.assert_close(w.mean(), torch.tensor(1.0))
+    kw = batch["keyword"][0]
+    assert torch.allclose(w[1], w[1, :1].expand_as(w[1]))  # lyrics dropped: no extra weight
+    torch.testing.assert_close(w[0][kw], torch.full_like(w[0][kw], 4.0) * w[0][~kw][0])
+    torch.testing.assert_close(w[0][~kw], w[1][~kw])
+
+    def loss(weight: float) -> float:
+        trainer.cfg.keyword_frame_weight = weight
+        return float(trainer._loss(batch, torch.Generator().manual_seed(3), train=True)["total"])
+
+    assert loss(4.0) != loss(1.0)
+    # Validation losses stay unweighted.
+    trainer.cfg.keyword_frame_weight = 4.0
+    a = float(trainer._loss(batch, torch.Generator().manual_seed(3), train=False)["total"])
+    trainer.cfg.keyword_frame_weight = 1.0
+    b = float(trainer._loss(batch, torch.Generator().manual_seed(3), train=False)["total"])
+    assert a == b
+    with pytest.raises(ValueError, match="keyword_frame_weight"):
+        Trainer(
+            _cfg(tmp_path / "run2", synth_dir, tmp_path / "cache", keyword_frame_weight=0), show_progress=False
+        ).setup()
