@@ -336,5 +336,6 @@ def test_keyword_frame_weight_puts_more_loss_on_the_frames_of_gesture_lines(tmp_
     assert a == b
     with pytest.raises(ValueError, match="keyword_frame_weight"):
         Trainer(
-            _cfg(tmp_path / "run2", synth_dir, tmp_path / "cache", keyword_frame_weight=0), show_progress=False
+            _cfg(tmp_path / "run2", synth_dir, tmp_path / "cache", keyword_frame_weight=0),
+            show_progress=False,
         ).setup()
