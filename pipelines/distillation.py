@@ -35,6 +35,7 @@ runs unguided (its guidance is in its weights).
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -85,6 +86,26 @@ def teacher_guided_x0(
     return uncond + g * (full - uncond) + g_l * (full - music)
 
 
+def _student_weights(folder: Path, student: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The denoiser weights of the student in pipeline ``folder`` (``distill.student_init``),
+    checked to fit ``student`` (a copy of the teacher)."""
+    from justlmd.models.denoiser import LMDDenoiser
+
+    if not (folder / "denoiser").is_dir():
+        raise FileNotFoundError(f"distill.student_init: {folder} is not a pipeline folder (no denoiser/)")
+    init = LMDDenoiser.from_pretrained(str(folder / "denoiser"))
+    keys = ("d_model", "num_layers", "num_heads", "ff_dim", "num_cond_layers", "patch_size", "motion_dim",
+            "music_dim", "lyrics_dim", "music_recipe")  # fmt: skip
+    diff = {
+        k: (init.config.get(k), student.config.get(k))
+        for k in keys
+        if init.config.get(k) != student.config.get(k)
+    }
+    if diff:
+        raise ValueError(f"distill.student_init: {folder}/denoiser does not match the teacher: {diff}")
+    return init.state_dict()
+
+
 class DistillTrainer(Trainer):
     """A :class:`~justlmd.pipelines.training.Trainer` whose model is a student of ``cfg.distill.teacher``."""
 
@@ -118,6 +139,8 @@ class DistillTrainer(Trainer):
         device = self.accelerator.device
         self.teacher = teacher.denoiser.float().to(device).eval().requires_grad_(False)
         student = copy.deepcopy(self.teacher).train().requires_grad_(True)
+        if dc.student_init:
+            student.load_state_dict(_student_weights(Path(dc.student_init), student))
         student.register_to_config(
             distillation={
                 "method": dc.method,

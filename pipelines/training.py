@@ -97,6 +97,9 @@ class DistillConfig:
     eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
     original_steps: int = defaults.NUM_INFERENCE_STEPS  # teacher DDIM grid (trailing: 999, 979, ..., 19)
     target_ema_decay: float = 0.95  # consistency target network
+    # A student (pipeline folder) of the same architecture to start from instead of a copy of the
+    # teacher: re-distilling after the teacher was fine-tuned, from the student of its earlier self.
+    student_init: str | None = None
 
 
 @dataclass
@@ -886,6 +889,11 @@ def model_card(
                     f"target EMA {cfg.distill.target_ema_decay}."
                     if cfg.distill.method == "consistency"
                     else " with DDIM."
+                )
+                + (
+                    f" Started from the student `{cfg.distill.student_init}` (not a copy of the teacher)."
+                    if cfg.distill.student_init
+                    else ""
                 ),
             ]
             if cfg.mode == "distill"

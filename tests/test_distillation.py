@@ -257,3 +257,27 @@ def test_the_bundled_fast_student_runs_one_row_per_window_and_step():
     )
     assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
     assert rows == [1, 1, 1, 1]
+
+
+def test_student_init_starts_from_an_earlier_student(tmp_path, synth_dir, teacher):
+    from justlmd.models.denoiser import LMDDenoiser
+
+    earlier = _distill(tmp_path / "earlier", synth_dir, teacher, method="guidance", max_steps=4, ema_decay=0.0)
+    earlier.setup()
+    student_dir = earlier.export(summary=earlier.train())
+    trainer = _distill(
+        tmp_path / "run", synth_dir, teacher, method="guidance", max_steps=1,
+        **{"distill.student_init": student_dir},
+    )  # fmt: skip
+    trainer.setup()
+    init = LMDDenoiser.from_pretrained(str(student_dir / "denoiser")).state_dict()
+    got = trainer.accelerator.unwrap_model(trainer.model).state_dict()
+    teacher_w = LMDDenoiser.from_pretrained(str(teacher / "denoiser")).state_dict()
+    assert any(not torch.equal(init[k], teacher_w[k]) for k in init)  # the two starts differ
+    for k in init:
+        torch.testing.assert_close(got[k], init[k])
+    assert trainer.accelerator.unwrap_model(trainer.model).config.distillation["method"] == "guidance"
+    path = trainer.export(summary=trainer.train())
+    assert "Started from the student" in (path / "README.md").read_text()
+    with pytest.raises(FileNotFoundError, match="student_init"):
+        _distill(tmp_path / "b", synth_dir, teacher, **{"distill.student_init": tmp_path}).setup()
