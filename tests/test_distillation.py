@@ -262,7 +262,9 @@ def test_the_bundled_fast_student_runs_one_row_per_window_and_step():
 def test_student_init_starts_from_an_earlier_student(tmp_path, synth_dir, teacher):
     from justlmd.models.denoiser import LMDDenoiser
 
-    earlier = _distill(tmp_path / "earlier", synth_dir, teacher, method="guidance", max_steps=4, ema_decay=0.0)
+    earlier = _distill(
+        tmp_path / "earlier", synth_dir, teacher, method="guidance", max_steps=4, ema_decay=0.0
+    )
     earlier.setup()
     student_dir = earlier.export(summary=earlier.train())
     trainer = _distill(
