@@ -267,6 +267,21 @@ def gesture_accuracy(dances, songs) -> float:
     return float(np.mean(accs)) if accs else float("nan")
 
 
+def gesture_per_keyword(dances, songs) -> dict[str, list[int]]:
+    """``{keyword: [hits, lines]}`` pooled over the songs (``lyric_gesture_hits``)."""
+    from justlmd.lmd_dataset.core.metrics import lyric_gesture_hits
+
+    pooled: dict[str, list[int]] = {}
+    for (j, _), s in zip(dances, songs):
+        lines = [{"text": ln.text, "start": ln.start, "end": ln.end, "gesture": g}
+                 for ln, g in zip(s["lines"], s["gestures"])]  # fmt: skip
+        for k, (h, t) in lyric_gesture_hits(j, lines, t0=s["t0"]).items():
+            c = pooled.setdefault(k, [0, 0])
+            c[0] += h
+            c[1] += t
+    return dict(sorted(pooled.items()))
+
+
 def _f(v, nd: int = 1) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "n/a"
@@ -304,6 +319,15 @@ def print_tables(res: dict) -> None:
               f"{_f(r['pops']['hand_p999'], 3)} | {_f(r['pops'].get('near_line_hand_p99'), 3)} | "
               f"{_f(r['pops']['turn_p999'])} | {_f(r['pops'].get('near_line_turn_p99'))} | "
               f"{_f(r['pops']['foot_sliding_cm'], 3)} | {_f(r['pops'].get('stutter_3'), 2)} |")  # fmt: skip
+    per_kw = {
+        name: r["gesture_per_keyword"] for name, r in res["words"].items() if r.get("gesture_per_keyword")
+    }
+    if per_kw:
+        kws = sorted({k for v in per_kw.values() for k in v})
+        print("\nGesture accuracy per keyword (lines with the gesture, and no other / lines)")
+        print("| model | " + " | ".join(kws) + " |\n|---|" + "---:|" * len(kws))
+        for name, v in per_kw.items():
+            print(f"| {name} | " + " | ".join(f"{v[k][0]}/{v[k][1]}" if k in v else "" for k in kws) + " |")
     p = res["real"]["pops"]
     print(
         f"| real dancers (held out) | | | {_f(p['hand_p999'], 3)} | {_f(p['hand_p99'], 3)} (all frames) | "
@@ -398,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             res["words"][name] = {
                 "gesture_lyrics": gesture_accuracy(with_lyrics, test_songs),
+                "gesture_per_keyword": gesture_per_keyword(with_lyrics, test_songs),
                 "gesture_music_only": gesture_accuracy(
                     dance_songs(pipe, test_songs, args.seconds, args.seed, steps, **options), test_songs),
                 "pops": {**pops(rec), **{k: v for k, v in pops(with_lyrics, test_songs).items() if "near" in k}},

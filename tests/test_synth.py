@@ -202,6 +202,17 @@ def test_gestures_own_output_vs_shuffled(songs: list[dict]) -> None:
         if cross is not None:
             shuffled.append(cross)
     assert np.mean(shuffled) < 0.35, np.mean(shuffled)
+    # The per-keyword counts add up to the accuracy, and a line's keyword counts under its own name.
+    from justlmd.lmd_dataset.core.metrics import lyric_gesture_hits
+
+    t = songs[0]["truth"]
+    hits = lyric_gesture_hits(songs[0]["joints"], t["lines"], t0=t["t0"])
+    assert set(hits) == {ln["gesture"] for ln in t["lines"] if ln["gesture"]}
+    assert sum(h for h, _ in hits.values()) / sum(n for _, n in hits.values()) == pytest.approx(
+        lyric_gesture_accuracy(songs[0]["joints"], t["lines"], t0=t["t0"])
+    )
+    one = next(iter(hits))
+    assert lyric_gesture_hits(songs[0]["joints"], t["lines"], t0=t["t0"], keywords=[one]) == {one: hits[one]}
 
 
 def test_feet_planted_do_not_slide(songs: list[dict]) -> None:

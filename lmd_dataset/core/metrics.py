@@ -91,6 +91,8 @@ __all__ = [
     "geometric_features",
     "fact_motion_beat_frames",
     "kinetic_features",
+    "lyric_gesture_accuracy",
+    "lyric_gesture_hits",
     "motion_beat_frames",
     "normalize_features",
     "physical_foot_contact",
@@ -839,6 +841,40 @@ def _gesture_line_fields(line) -> tuple[str, float, float, str | None]:
     return text, start, end, g
 
 
+def lyric_gesture_hits(
+    joints, lines: Sequence, fps: float = 30.0, t0: float = 0.0, keywords: Sequence[str] | None = None
+) -> dict[str, tuple[int, int]]:
+    """Per keyword, ``(hits, lines)``: of its lines within the motion, on how many the called-for
+    gesture, and no other, is present (the counts behind :func:`lyric_gesture_accuracy`).
+
+    Arguments as in :func:`lyric_gesture_accuracy`. Keywords with no line in the motion are left out.
+    """
+    allowed = set(KEYWORDS if keywords is None else keywords)
+    unknown = allowed - set(KEYWORDS)
+    if unknown:
+        raise ValueError(f"unknown gesture keywords {sorted(unknown)}; expected some of {list(KEYWORDS)}")
+
+    j = _check_joints(joints)
+    scores = gesture_scores(j, fps)
+    n = j.shape[0]
+    counts: dict[str, list[int]] = {}
+    for line in lines:
+        _, start, end, g = _gesture_line_fields(line)
+        if g is None or g not in allowed:
+            continue
+        lo = int(np.ceil((start - t0) * fps - 1e-6))
+        hi = int(np.ceil((end - t0) * fps - 1e-6))
+        lo, hi = max(lo, 0), min(hi, n)
+        if hi - lo < max(3, int(0.25 * fps)):
+            continue  # (almost) outside the motion
+        pres = gesture_presence(j, lo, hi, fps, scores)
+        present = {k for k, v in pres.items() if v >= PRESENCE}
+        c = counts.setdefault(g, [0, 0])
+        c[0] += int(present == {g})
+        c[1] += 1
+    return {k: (h, t) for k, (h, t) in counts.items()}
+
+
 def lyric_gesture_accuracy(
     joints, lines: Sequence, fps: float = 30.0, t0: float = 0.0, keywords: Sequence[str] | None = None
 ) -> float | None:
@@ -853,26 +889,6 @@ def lyric_gesture_accuracy(
 
     Returns the accuracy in [0, 1], or None when no line calls for a gesture within the motion.
     """
-    allowed = set(KEYWORDS if keywords is None else keywords)
-    unknown = allowed - set(KEYWORDS)
-    if unknown:
-        raise ValueError(f"unknown gesture keywords {sorted(unknown)}; expected some of {list(KEYWORDS)}")
-
-    j = _check_joints(joints)
-    scores = gesture_scores(j, fps)
-    n = j.shape[0]
-    hits, total = 0, 0
-    for line in lines:
-        _, start, end, g = _gesture_line_fields(line)
-        if g is None or g not in allowed:
-            continue
-        lo = int(np.ceil((start - t0) * fps - 1e-6))
-        hi = int(np.ceil((end - t0) * fps - 1e-6))
-        lo, hi = max(lo, 0), min(hi, n)
-        if hi - lo < max(3, int(0.25 * fps)):
-            continue  # (almost) outside the motion
-        pres = gesture_presence(j, lo, hi, fps, scores)
-        present = {k for k, v in pres.items() if v >= PRESENCE}
-        total += 1
-        hits += int(present == {g})
-    return None if total == 0 else hits / total
+    counts = lyric_gesture_hits(joints, lines, fps, t0, keywords)
+    total = sum(t for _, t in counts.values())
+    return None if total == 0 else sum(h for h, _ in counts.values()) / total
