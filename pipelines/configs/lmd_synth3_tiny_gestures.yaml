@@ -1,9 +1,11 @@
 # Issue 22: the real-dancer model acts out only the held gestures (point, wave, left, ...) and
 # misses the moving ones (clap, shake, jump, step, turn), even on its training songs. 55 more
 # minutes from the bundled real-dancer model (pipelines/pretrained/lmd-synth3-tiny) on the same
-# data, with the loss on keyword-line frames weighted 4x (27 % of the frames are keyword-line frames).
+# data, with the loss on keyword-line frames weighted 8x (27 % of the frames are keyword-line frames).
+# Chosen on the 17 validation songs of LMD-Synth 3 (82 keyword lines, bench-style gesture accuracy):
+# the bundled model 50.0 %, this recipe with weight 4 51.2 %, with weight 8 56.1 %.
 # OMP_NUM_THREADS=1 justlmd train --config lmd_synth3_tiny_gestures   (resume: add resume=latest)
-output_dir: runs/lmd-synth3-tiny-gestures
+output_dir: runs/lmd-synth3-tiny-gestures8
 seed: 1
 max_steps: 3000
 time_limit_minutes: 55
@@ -16,7 +18,7 @@ drop_music_prob: 0.2
 drop_lyrics_prob: 0.3
 timestep_weighting: min_snr   # min(SNR_t, 5), as the bundled model's second stage
 min_snr_gamma: 5.0
-keyword_frame_weight: 4.0
+keyword_frame_weight: 8.0
 log_every: 50
 val_every: 500
 val_batches: 8
