@@ -319,6 +319,11 @@ def print_tables(res: dict) -> None:
               f"{_f(r['pops']['hand_p999'], 3)} | {_f(r['pops'].get('near_line_hand_p99'), 3)} | "
               f"{_f(r['pops']['turn_p999'])} | {_f(r['pops'].get('near_line_turn_p99'))} | "
               f"{_f(r['pops']['foot_sliding_cm'], 3)} | {_f(r['pops'].get('stutter_3'), 2)} |")  # fmt: skip
+    p = res["real"]["pops"]
+    print(
+        f"| real dancers (held out) | | | {_f(p['hand_p999'], 3)} | {_f(p['hand_p99'], 3)} (all frames) | "
+        f"{_f(p['turn_p999'])} | {_f(p['turn_p99'])} (all frames) | | {_f(p.get('stutter_3'), 2)} |"
+    )
     per_kw = {
         name: r["gesture_per_keyword"] for name, r in res["words"].items() if r.get("gesture_per_keyword")
     }
@@ -328,11 +333,6 @@ def print_tables(res: dict) -> None:
         print("| model | " + " | ".join(kws) + " |\n|---|" + "---:|" * len(kws))
         for name, v in per_kw.items():
             print(f"| {name} | " + " | ".join(f"{v[k][0]}/{v[k][1]}" if k in v else "" for k in kws) + " |")
-    p = res["real"]["pops"]
-    print(
-        f"| real dancers (held out) | | | {_f(p['hand_p999'], 3)} | {_f(p['hand_p99'], 3)} (all frames) | "
-        f"{_f(p['turn_p999'])} | {_f(p['turn_p99'])} (all frames) | | {_f(p.get('stutter_3'), 2)} |"
-    )
 
 
 def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
