@@ -1327,46 +1327,11 @@ def _make_runner(pipe_or_path, device, max_seconds, output_root, video_size, fas
     return runner, model_path, model_name
 
 
-def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
-    """The left column: song, lyrics, excerpt, settings, the button, the status and the edit
-    controls; returns its components by name."""
+def _advanced_settings(runner: DanceDemo) -> dict[str, Any]:
+    """The *Advanced* accordion: steps, guidance, seed, sampler, figure and beat snapping."""
     from justlmd.models.diffusion import SCHEDULERS
 
-    fast_pipe, cap = runner.fast_pipe, runner.max_seconds
-    on_gpu = runner.pipe.device.type == "cuda"
-    how_to = gr.Markdown(HOW_TO.format(estimate=runner.time_estimate()), elem_id="jl-howto")
-    song = gr.Audio(
-        sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
-        elem_id="jl-song",
-    )  # fmt: skip
-    with gr.Tabs():
-        with gr.Tab("Lyrics"):
-            lyrics = gr.Textbox(
-                show_label=False,
-                lines=6,
-                max_lines=14,
-                placeholder="[00:02.25] wave your hand now\n[00:06.12] move it left yeah\n...",
-                info="One line per row as [mm:ss.xx] words (LRC). Lines without times are "
-                "spread evenly over the excerpt. Leave empty to dance to the music only.",
-                elem_id="jl-lyrics",
-            )
-        with gr.Tab("Lyrics file"):
-            lyrics_file = gr.File(
-                label="An .lrc, .srt or .txt file (used instead of the text box)",
-                file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
-            )  # fmt: skip
-    # Plain number boxes, no min/max: a value out of range is refused with a message that
-    # states the limits, instead of being clamped without a word (a slider would).
-    with gr.Row():
-        start = gr.Number(
-            value=0.0, label="Start (s)", info="where in the song (0 s or later)", precision=1,
-            min_width=110, scale=1, elem_id="jl-start",
-        )  # fmt: skip
-        duration = gr.Number(
-            value=min(DEFAULT_SECONDS, cap), label="Duration (s)",
-            info=f"{MIN_SECONDS:g} to {cap:g} s of dance per request on {'GPU' if on_gpu else 'CPU'}",
-            elem_id="jl-duration", scale=2,
-        )  # fmt: skip
+    fast_pipe = runner.fast_pipe
     with gr.Accordion("Advanced", open=False):
         steps = gr.Number(
             value=DEFAULT_STEPS, precision=0, label="Diffusion steps",
@@ -1404,6 +1369,49 @@ def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
                 value=defaults.BEAT_SNAP, label="Snap to the beat", elem_id="jl-beat-snap",
                 info="re-time the moves onto the beats heard in the song (not for edits)",
             )  # fmt: skip
+    return dict(steps=steps, guidance=guidance, lyrics_guidance=lyrics_guidance, seed=seed, scheduler=scheduler,
+                body=body, beat_snap=beat_snap)  # fmt: skip
+
+
+def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
+    """The left column: song, lyrics, excerpt, settings, the button, the status and the edit
+    controls; returns its components by name."""
+    cap = runner.max_seconds
+    on_gpu = runner.pipe.device.type == "cuda"
+    how_to = gr.Markdown(HOW_TO.format(estimate=runner.time_estimate()), elem_id="jl-howto")
+    song = gr.Audio(
+        sources=["upload", "microphone"], type="filepath", label="Song (wav, mp3, ogg, flac)",
+        elem_id="jl-song",
+    )  # fmt: skip
+    with gr.Tabs():
+        with gr.Tab("Lyrics"):
+            lyrics = gr.Textbox(
+                show_label=False,
+                lines=6,
+                max_lines=14,
+                placeholder="[00:02.25] wave your hand now\n[00:06.12] move it left yeah\n...",
+                info="One line per row as [mm:ss.xx] words (LRC). Lines without times are "
+                "spread evenly over the excerpt. Leave empty to dance to the music only.",
+                elem_id="jl-lyrics",
+            )
+        with gr.Tab("Lyrics file"):
+            lyrics_file = gr.File(
+                label="An .lrc, .srt or .txt file (used instead of the text box)",
+                file_types=list(LYRICS_TYPES), type="filepath", elem_id="jl-lyrics-file",
+            )  # fmt: skip
+    # Plain number boxes, no min/max: a value out of range is refused with a message that
+    # states the limits, instead of being clamped without a word (a slider would).
+    with gr.Row():
+        start = gr.Number(
+            value=0.0, label="Start (s)", info="where in the song (0 s or later)", precision=1,
+            min_width=110, scale=1, elem_id="jl-start",
+        )  # fmt: skip
+        duration = gr.Number(
+            value=min(DEFAULT_SECONDS, cap), label="Duration (s)",
+            info=f"{MIN_SECONDS:g} to {cap:g} s of dance per request on {'GPU' if on_gpu else 'CPU'}",
+            elem_id="jl-duration", scale=2,
+        )  # fmt: skip
+    advanced = _advanced_settings(runner)
     button = gr.Button("Generate dance", variant="primary", elem_id="jl-generate")
     # The one place for the stage, the progress and the last error, next to the button.
     status = gr.Markdown(IDLE_STATUS.format(cap=cap), elem_id="jl-status")
@@ -1428,8 +1436,7 @@ def _request_panel(runner: DanceDemo, examples: list[dict]) -> dict[str, Any]:
             elem_id="jl-examples",
         )
     return dict(how_to=how_to, song=song, lyrics=lyrics, lyrics_file=lyrics_file, start=start, duration=duration,
-                steps=steps, guidance=guidance, lyrics_guidance=lyrics_guidance, seed=seed, scheduler=scheduler,
-                body=body, beat_snap=beat_snap, button=button, status=status, edit_mode=edit_mode, edit_start=edit_start,
+                **advanced, button=button, status=status, edit_mode=edit_mode, edit_start=edit_start,
                 edit_end=edit_end, edit_seed=edit_seed, edit_button=edit_button)  # fmt: skip
 
 
