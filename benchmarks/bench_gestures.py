@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 def load_songs(data_dir: Path, split: str, seconds: float, validation_fraction: float) -> list[dict]:
     """``split`` "validation": the training folder's held-out songs; "test": ``Songs_Test``."""
-    from justlmd.lmd_dataset.core.lyrics import LyricLine
-    from justlmd.lmd_dataset.core.motion import Motion
+    import bench_human
+
     from justlmd.lmd_dataset.hub.builder import is_validation_song
 
     if split == "validation":
@@ -38,22 +38,7 @@ def load_songs(data_dir: Path, split: str, seconds: float, validation_fraction: 
         dirs = [d for d in sorted(root.iterdir()) if is_validation_song(d.name, validation_fraction)]
     else:
         dirs = sorted((data_dir / "Songs_Test").iterdir())
-    songs = []
-    for d in dirs:
-        fit = (
-            d / "smplfull.json" if (d / "smplfull.json").is_file() else d / "output-smpl-3d" / "smplfull.json"
-        )
-        if not ((d / "synth.json").is_file() and fit.is_file() and (d / "audio.wav").is_file()):
-            continue
-        info = json.loads((d / "synth.json").read_text(encoding="utf-8"))
-        m = Motion.load(fit)
-        n = min(m.num_frames, int(seconds * 30))
-        songs.append({
-            "id": d.name, "audio": d / "audio.wav", "t0": float(info["t0"]), "frames": n,
-            "lines": [LyricLine(ln["text"], ln["start"], ln["end"]) for ln in info["lines"]],
-            "gestures": [ln.get("gesture") for ln in info["lines"]],
-            "joints": m.joints()[:n].astype(np.float64),
-        })  # fmt: skip
+    songs = bench_human.load_songs(dirs, seconds)
     if not songs:
         raise SystemExit(f"{data_dir}: no {split} songs with synth.json, a motion fit and audio.wav")
     return songs

@@ -108,13 +108,21 @@ def human_row(reference: list[np.ndarray], segs: list[np.ndarray]) -> dict:
 
 def load_test_split(data_dir: Path, seconds: float) -> list[dict]:
     """Test songs of an LMD-Synth folder: audio, lyric lines, ground-truth joints, beats, t0."""
+    return load_songs(sorted((data_dir / "Songs_Test").iterdir()), seconds)
+
+
+def load_songs(dirs: list[Path], seconds: float) -> list[dict]:
+    """LMD-Synth song folders (``synth.json``, ``audio.wav`` and the motion fit, in
+    ``output-smpl-3d/`` or beside them) -> audio, lyric lines, ground-truth joints, beats, t0;
+    folders missing one of them are left out."""
     from justlmd.lmd_dataset.core.lyrics import LyricLine
     from justlmd.lmd_dataset.core.motion import Motion
 
     songs = []
-    for d in sorted((data_dir / "Songs_Test").iterdir()):
+    for d in dirs:
         truth = d / "synth.json"
         fit = d / "output-smpl-3d" / "smplfull.json"
+        fit = fit if fit.is_file() else d / "smplfull.json"
         if not (truth.is_file() and fit.is_file() and (d / "audio.wav").is_file()):
             continue
         info = json.loads(truth.read_text(encoding="utf-8"))
