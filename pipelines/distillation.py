@@ -91,16 +91,12 @@ def _student_weights(folder: Path, student: torch.nn.Module) -> dict[str, torch.
     checked to fit ``student`` (a copy of the teacher)."""
     from justlmd.models.denoiser import LMDDenoiser
 
+    from .training import architecture_differences
+
     if not (folder / "denoiser").is_dir():
         raise FileNotFoundError(f"distill.student_init: {folder} is not a pipeline folder (no denoiser/)")
     init = LMDDenoiser.from_pretrained(str(folder / "denoiser"))
-    keys = ("d_model", "num_layers", "num_heads", "ff_dim", "num_cond_layers", "patch_size", "motion_dim",
-            "music_dim", "lyrics_dim", "music_recipe")  # fmt: skip
-    diff = {
-        k: (init.config.get(k), student.config.get(k))
-        for k in keys
-        if init.config.get(k) != student.config.get(k)
-    }
+    diff = architecture_differences(init, student)
     if diff:
         raise ValueError(f"distill.student_init: {folder}/denoiser does not match the teacher: {diff}")
     return init.state_dict()

@@ -311,6 +311,17 @@ def keyword_frame_weights(keyword: torch.Tensor, drop_lyrics: torch.Tensor, weig
 
 # ------------------------------------------------------------------------------------------ model io
 
+#: Denoiser config entries two models must share for one's weights to load into the other.
+ARCHITECTURE_KEYS = ("d_model", "num_layers", "num_heads", "ff_dim", "num_cond_layers", "patch_size",
+                     "motion_dim", "music_dim", "lyrics_dim", "music_recipe")  # fmt: skip
+
+
+def architecture_differences(a, b) -> dict:
+    """``{key: (a's, b's)}`` of the :data:`ARCHITECTURE_KEYS` where two denoisers differ."""
+    return {
+        k: (a.config.get(k), b.config.get(k)) for k in ARCHITECTURE_KEYS if a.config.get(k) != b.config.get(k)
+    }
+
 
 def build_denoiser(mc: ModelConfig, lyrics_dim: int, music_recipe: str = "edge35"):
     from justlmd.lmd_dataset.core.music import music_dim
@@ -392,10 +403,7 @@ class Trainer:
         if not (folder / "denoiser").is_dir():
             raise FileNotFoundError(f"model.init_from: {folder} is not a pipeline folder (no denoiser/)")
         src = LMDDenoiser.from_pretrained(str(folder / "denoiser"))
-        keys = ("d_model", "num_layers", "num_heads", "ff_dim", "patch_size", "music_dim", "lyrics_dim",
-                "motion_dim", "music_recipe")  # fmt: skip
-        diff = {k: (src.config.get(k), self.model.config.get(k)) for k in keys
-                if src.config.get(k) != self.model.config.get(k)}  # fmt: skip
+        diff = architecture_differences(src, self.model)
         if diff:
             raise ValueError(f"model.init_from: {folder}/denoiser does not match the model config: {diff}")
         self.model.load_state_dict(src.state_dict())
