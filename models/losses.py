@@ -91,6 +91,7 @@ def diffusion_losses(
     contact_threshold: float = 0.95,
     sample_weights: torch.Tensor | None = None,
     frame_weights: torch.Tensor | None = None,
+    check_weights: bool = True,
 ) -> dict[str, torch.Tensor]:
     """EDGE's loss terms and their weighted total.
 
@@ -109,6 +110,9 @@ def diffusion_losses(
         frame_weights: ``(B, T)`` non-negative per-frame factors on every term (e.g. more weight
             on the frames of lyric lines that call for a gesture); the two-frame terms
             (``velocity``, ``foot_skate``) take the mean of their two frames'. None = 1.
+        check_weights: check that ``frame_weights`` are finite and >= 0. That check copies a flag
+            from the device every call (a host sync per step on a GPU); a trainer that builds the
+            weights itself passes False.
 
     Returns:
         dict of scalar float32 tensors: ``simple``, ``velocity``, ``fk``, ``foot_skate`` (unweighted)
@@ -140,7 +144,7 @@ def diffusion_losses(
         if tuple(frame_weights.shape) != (b, t):
             raise ValueError(f"frame_weights must be (B, T) = ({b}, {t}), got {tuple(frame_weights.shape)}")
         fw = frame_weights.to(x0_pred.device).float()
-        if bool((fw < 0).any()) or not bool(torch.isfinite(fw).all()):
+        if check_weights and (bool((fw < 0).any()) or not bool(torch.isfinite(fw).all())):
             raise ValueError("frame_weights must be finite and >= 0")
         fw_pair = 0.5 * (fw[:, 1:] + fw[:, :-1])
 

@@ -121,6 +121,29 @@ class CallSettings:
 
 
 @dataclass(frozen=True)
+class KeptEntries:
+    """What an edit or a continuation keeps (step 4 of :meth:`LMDPipeline.__call__`)."""
+
+    known: torch.Tensor  # (1, T, 151) the kept motion, normalised (what the denoising loop takes)
+    raw: torch.Tensor  # (1, T, 151) the same in raw features (what the output keeps exactly)
+    keep: torch.Tensor  # (1, T, 151) bool, True = kept entry
+
+    @property
+    def loop_input(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(known, keep)`` as :meth:`LMDPipeline.prepare_latents` and the loop take them."""
+        return self.known, self.keep
+
+
+@dataclass(frozen=True)
+class Finishing:
+    """The post-processing a call asked for (step 8 of :meth:`LMDPipeline.__call__`)."""
+
+    foot_lock: bool
+    pop_guard: bool
+    beat_snap: bool
+
+
+@dataclass(frozen=True)
 class Excerpt:
     """The decoded span of a song a call dances to, and its lyric lines: step 3 of
     :meth:`LMDPipeline.__call__`, or :func:`prepare_excerpt` ahead of the call. Given as the
@@ -593,7 +616,8 @@ class LMDPipeline(DiffusionPipeline):
         #    the audio is an Excerpt prepared for this call.
         req = self.prepare_excerpt(audio, sampling_rate, lyrics, start, duration)
         # 4. The kept entries in model space (an edit's known motion, or the continued context).
-        edit, known_raw, keep_t = self._kept_entries(known, context, ctx_frames, motion_mask, req)
+        kept = self._kept_entries(known, context, ctx_frames, motion_mask, req)
+        edit = None if kept is None else kept.loop_input
         # 5. The conditions: music features and lyric embeddings per frame (and the beats the
         #    model hears in the features, which the output reports and beat snapping aims at).
         cond = self.encode_conditions(
@@ -612,7 +636,7 @@ class LMDPipeline(DiffusionPipeline):
             x = self._denoise(cond, latents, chk, callback_on_step_end, edit)
         # 8. Post-process: kept entries, beat snap, foot lock, pop guard, decoding.
         out = self.postprocess(
-            x, req, output_type, foot_lock, pop_guard, edit, known_raw, keep_t, ctx_frames, beats, beat_snap
+            x, req, output_type, kept, ctx_frames, beats, Finishing(foot_lock, pop_guard, beat_snap)
         )
         self.maybe_free_model_hooks()
         if not return_dict:
@@ -727,10 +751,9 @@ class LMDPipeline(DiffusionPipeline):
             return audio
         return prepare_excerpt(audio, lyrics, sampling_rate=sampling_rate, start=start, duration=duration)
 
-    def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: Excerpt):
-        """Step 4 of :meth:`__call__`: ``(edit, known_raw, keep_t)``: the kept entries as the loop
-        takes them (``(normalised known (1, T, 151), mask (1, T, 151))``), and in raw features;
-        all None when nothing is kept."""
+    def _kept_entries(self, known, context, ctx_frames: int, motion_mask, req: Excerpt) -> KeptEntries | None:
+        """Step 4 of :meth:`__call__`: the kept entries, normalised (as the loop takes them) and in
+        raw features, with their mask; None when nothing is kept."""
         num_frames = req.num_frames
         known_np = keep_np = None
         if known is not None:
@@ -752,38 +775,40 @@ class LMDPipeline(DiffusionPipeline):
             keep_np = np.zeros((num_frames, MOTION_DIM), bool)
             keep_np[:ctx_frames] = True
         if keep_np is None:
-            return None, None, None
+            return None
         ndev = self.normalizer.data_min.device
         known_raw = torch.as_tensor(known_np, dtype=torch.float32, device=ndev)[None]
         keep_t = torch.as_tensor(keep_np, device=ndev)[None]
-        return (self.normalizer.normalize(known_raw), keep_t), known_raw, keep_t
+        return KeptEntries(known=self.normalizer.normalize(known_raw), raw=known_raw, keep=keep_t)
 
     def postprocess(
-        self, x: torch.Tensor, req: Excerpt, output_type: str, foot_lock: bool, pop_guard: bool, edit,
-        known_raw, keep_t, ctx_frames: int, beats: np.ndarray | None = None, beat_snap: bool = defaults.BEAT_SNAP,
+        self, x: torch.Tensor, req: Excerpt, output_type: str, kept: KeptEntries | None, ctx_frames: int,
+        beats: np.ndarray | None, finishing: Finishing,
     ) -> LMDPipelineOutput:  # fmt: skip
         """Step 8 of :meth:`__call__`: de-normalise the loop's ``x (B, T, 151)``, keep the kept
         entries exactly, snap the dance to the beats, lock the feet and guard against pops (motion
-        outputs only), drop a continuation's context, and decode to ``output_type``; ``beats``
-        (song seconds, from step 5) are snapped to and reported for the frames returned."""
+        outputs only, as ``finishing`` asks), drop a continuation's first ``ctx_frames``, and
+        decode to ``output_type``; ``beats`` (song seconds, from step 5) are snapped to and
+        reported for the frames returned."""
         feats = self.normalizer.denormalize(x.to(self.normalizer.data_min.device).float())
-        if beat_snap and edit is None and beats is not None and output_type != "features":
+        motion_out = output_type != "features"  # output_type "features" stays raw
+        if finishing.beat_snap and kept is None and beats is not None and motion_out:
             feats, _ = snap_features_to_beats(feats, (np.asarray(beats) - req.start) * FPS)
-        if edit is not None:
+        if kept is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).
-            feats = torch.where(keep_t, known_raw, feats)
-        if foot_lock and output_type != "features":
-            # Driven by the model's own contact channels; output_type "features" stays raw.
+            feats = torch.where(kept.keep, kept.raw, feats)
+        if finishing.foot_lock and motion_out:
+            # Driven by the model's own contact channels.
             feats = lock_features(feats)
-            if edit is not None:  # the lock may re-solve kept legs: they stay as given
-                feats = torch.where(keep_t, known_raw, feats)
-        if edit is not None:
+            if kept is not None:  # the lock may re-solve kept legs: they stay as given
+                feats = torch.where(kept.keep, kept.raw, feats)
+        if kept is not None:
             # What is left of a step at kept/generated borders is closed on the generated side.
-            feats = stitch_borders(feats, keep_t, known_raw)
-        if pop_guard and output_type != "features":
+            feats = stitch_borders(feats, kept.keep, kept.raw)
+        if finishing.pop_guard and motion_out:
             # No dancer moves a joint 0.45 m in one frame: such a jump (a lyric line change has
             # made the model's arm jump 0.85 m) is spread over the frames around it.
-            feats, _ = smooth_pop_features(feats, keep_t if edit is not None else None)
+            feats, _ = smooth_pop_features(feats, kept.keep if kept is not None else None)
         start = req.start
         if ctx_frames:
             feats = feats[:, ctx_frames:]

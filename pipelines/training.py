@@ -554,6 +554,7 @@ class Trainer:
             weights=self.cfg.loss_weights,
             sample_weights=sample_weights,
             frame_weights=frame_weights,
+            check_weights=False,  # built just above from a mask: finite, >= 0, no host sync per step
         )
 
     def _drop_masks(

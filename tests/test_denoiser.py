@@ -794,6 +794,12 @@ def test_frame_weights_count_each_frames_error_that_many_times():
         diffusion_losses(pred, true, norm, frame_weights=torch.ones(2, 31))
     with pytest.raises(ValueError, match="finite and >= 0"):
         diffusion_losses(pred, true, norm, frame_weights=-torch.ones(2, 32))
+    # the trainer, which builds its weights itself, skips the value check (a host sync per step)
+    # but not the shape check, and the weights still apply
+    unchecked = diffusion_losses(only, true, norm, frame_weights=hit, check_weights=False)["simple"]
+    torch.testing.assert_close(unchecked, 5.0 * base)
+    with pytest.raises(ValueError, match="frame_weights must be"):
+        diffusion_losses(pred, true, norm, frame_weights=torch.ones(2, 31), check_weights=False)
 
 
 def test_min_snr_weights_cap_the_clean_steps_and_fade_the_noisiest():
