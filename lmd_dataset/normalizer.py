@@ -15,6 +15,9 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from .core.motion import MOTION_DIM
 
+#: Rows per block when fitting (about 40 MB of float32 features at 151 dims).
+_FIT_BLOCK_ROWS = 65536
+
 
 class MotionNormalizer(ModelMixin, ConfigMixin):
     """Maps features x (..., dim) to ``2 (x - min) / (max - min) - 1`` per dimension.
@@ -36,20 +39,28 @@ class MotionNormalizer(ModelMixin, ConfigMixin):
 
     @torch.no_grad()
     def fit(self, features: torch.Tensor | np.ndarray | Iterable) -> MotionNormalizer:
-        """Fit min/max on (..., dim) features, or on an iterable of such arrays (streamed)."""
+        """Fit min/max on (..., dim) features, or on an iterable of such arrays (streamed).
+
+        Works through a large array in blocks of rows, in its own dtype: min and max need no
+        wider type, and a float64 copy of a training set (hours of clips) would double its memory."""
         if isinstance(features, torch.Tensor | np.ndarray):
             features = [features]
         lo = hi = None
         for f in features:
-            f = torch.as_tensor(np.asarray(f) if not isinstance(f, torch.Tensor) else f, dtype=torch.float64)
+            f = f if isinstance(f, torch.Tensor) else torch.as_tensor(np.asarray(f))
+            if not f.is_floating_point():
+                f = f.double()
             if f.shape[-1] != self.config.dim:
                 raise ValueError(f"features must be (..., {self.config.dim}), got {tuple(f.shape)}")
             f = f.reshape(-1, self.config.dim)
-            if not torch.isfinite(f).all():
-                raise ValueError("cannot fit the normaliser on non-finite features")
-            mn, mx = f.min(0).values, f.max(0).values
-            lo = mn if lo is None else torch.minimum(lo, mn)
-            hi = mx if hi is None else torch.maximum(hi, mx)
+            for block in torch.split(f, _FIT_BLOCK_ROWS):
+                if not torch.isfinite(block).all():
+                    raise ValueError("cannot fit the normaliser on non-finite features")
+                if not len(block):
+                    continue
+                mn, mx = block.min(0).values.double(), block.max(0).values.double()
+                lo = mn if lo is None else torch.minimum(lo, mn)
+                hi = mx if hi is None else torch.maximum(hi, mx)
         if lo is None:
             raise ValueError("cannot fit the normaliser on an empty set")
         self.data_min.copy_(lo.float())

@@ -263,20 +263,25 @@ def load_windows(
     if "has_audio" in d.features:
         has_music &= np.asarray(d["has_audio"], bool)
     cols = d.with_format("numpy", columns=["motion", "music", "line_index"])
-    motion, music, ids = [], [], []
     lines_all: list[list[dict]] = []
+    # Filled in place block by block: a list of blocks joined at the end would hold every window
+    # twice at its peak (gigabytes for a few hours of clips).
+    motion_a = music_a = line_idx = None
     for start in range(0, len(d), 512):
         chunk = cols[start : start + 512]
-        motion.append(np.asarray(chunk["motion"], np.float32))
+        mo = np.asarray(chunk["motion"], np.float32)
         # A window without audio has music None (NaN in the numpy format): zeros, never used.
         m = np.asarray(chunk["music"], np.float32)
         m[~has_music[start : start + 512]] = 0.0
-        music.append(m)
-        ids.append(np.asarray(chunk["line_index"], np.int64))
+        li = np.asarray(chunk["line_index"], np.int64)
+        if motion_a is None:
+            motion_a = np.empty((len(d), *mo.shape[1:]), np.float32)
+            music_a = np.empty((len(d), *m.shape[1:]), np.float32)
+            line_idx = np.empty((len(d), *li.shape[1:]), np.int64)
+        motion_a[start : start + len(mo)] = mo
+        music_a[start : start + len(m)] = m
+        line_idx[start : start + len(li)] = li
     lyr = d["lyrics"]
-    motion_a = np.concatenate(motion)
-    music_a = np.concatenate(music)
-    line_idx = np.concatenate(ids)
     text_ids = np.full(line_idx.shape, -1, np.int32)
     for i, window_lines in enumerate(lyr):
         lines_all.append(list(window_lines))

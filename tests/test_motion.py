@@ -186,6 +186,29 @@ def test_normalizer_fit_save_load(tmp_path):
     assert torch.equal(loaded.data_min, norm.data_min) and torch.equal(loaded.data_max, norm.data_max)
 
 
+def test_normalizer_fit_in_blocks_matches_the_whole_array_and_checks_every_block(monkeypatch):
+    import justlmd.lmd_dataset.normalizer as normalizer_module
+
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(40, 30, 151)).astype(np.float32) * rng.uniform(0.1, 5.0, 151).astype(np.float32)
+    whole = MotionNormalizer().fit(feats)
+    monkeypatch.setattr(normalizer_module, "_FIT_BLOCK_ROWS", 7)  # 1 200 rows in 172 blocks
+    blocks = MotionNormalizer().fit(feats)
+    flat = feats.reshape(-1, 151)
+    assert torch.equal(blocks.data_min, whole.data_min) and torch.equal(blocks.data_max, whole.data_max)
+    np.testing.assert_array_equal(blocks.data_min.numpy(), flat.min(0))
+    np.testing.assert_array_equal(blocks.data_max.numpy(), flat.max(0))
+    bad = feats.copy()
+    bad[-1, -1, 3] = np.inf  # in the last block only
+    with pytest.raises(ValueError, match="non-finite"):
+        MotionNormalizer().fit(bad)
+    with pytest.raises(ValueError, match="empty"):
+        MotionNormalizer().fit(np.zeros((0, 151), np.float32))
+    # integer features (a hand-made set) are fitted too
+    ints = MotionNormalizer().fit(np.arange(2 * 151).reshape(2, 151))
+    assert ints.data_min[0] == 0 and ints.data_max[-1] == 2 * 151 - 1
+
+
 def test_bad_input_names_the_field_or_frame():
     poses, trans = _dance_like(10)
     with pytest.raises(ValueError, match="poses"):
