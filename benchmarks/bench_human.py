@@ -381,8 +381,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--floor-segments", type=int, default=192, help="size of the 'other real dancers' row")
     ap.add_argument("--steps", type=int, default=None, help="sampler steps (default: each model's own)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--threads",
+        default="auto",
+        help="the pipelines' num_threads: N or auto (default; the CPUs left free)",
+    )
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
+    if args.threads != "auto" and not (args.threads.isdigit() and int(args.threads) > 0):
+        raise SystemExit(f"--threads: expected a whole number > 0 or 'auto', got {args.threads!r}")
     from justlmd.pipelines import LMDPipeline
 
     t_start = time.perf_counter()
@@ -411,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
             name, path, steps, options = parse_model_spec(spec, args.steps)
             pipe = LMDPipeline.from_pretrained(path)
             pipe.set_progress_bar_config(disable=True)
+            # A fixed count makes seeded dances the same whatever else the machine runs.
+            pipe.num_threads = "auto" if args.threads == "auto" else int(args.threads)
             t0 = time.perf_counter()
             rec = dance_songs(pipe, recs, args.seconds, args.seed, steps, **options)
             res["human"][name] = human_row(real["reference"], [s for j, _ in rec for s in segments(j)])
