@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, rs in runs.items():
         peak = statistics.median(r["peak_rss_bytes"] for r in rs)
         arrays = rs[0]["array_bytes"]
-        same = all(r["motion_range_sum"] == runs["this tree"][0]["motion_range_sum"] for r in rs)
+        ref = runs["this tree"][0]
+        same = all(r[k] == ref[k] for r in rs for k in ("motion_range_sum", "music_range_sum"))
         rows.append({"code": name, "peak_rss_bytes": peak, "array_bytes": arrays, "same_normaliser": same,
                      "seconds": statistics.median(r["seconds"] for r in rs), "runs": rs})  # fmt: skip
         print(f"| {name} | {peak / 2**30:.2f} | {arrays / 2**30:.2f} | {peak / arrays:.2f} | "
