@@ -1,7 +1,7 @@
 # LMD-Synth 3 with two more hours of real-dancer songs (issue 22: does more data -- more songs per
-# dancer and tempo, three times the keyword lines -- let the real-dancer model act out the words and
-# move more like the dancers without the over-fitting of stage 3?): 60 more minutes from the bundled
-# real-dancer model (pipelines/pretrained/lmd-synth3-tiny), min-SNR-5, learning rate 2e-4.
+# dancer and tempo, over twice the keyword lines -- let the real-dancer model act out the words and
+# move more like the dancers without the over-fitting of stage 3?): 5 000 more steps (52-54 min on one
+# core) from the bundled real-dancer model (pipelines/pretrained/lmd-synth3-tiny), min-SNR-5, lr 2e-4.
 # justlmd synth --out data/lmd-synth3b --hours 2 --music data/music/train --aistpp ../shared/aistpp --seed 4 --keyword-rate 0.3
 # python scripts/mix_lmd_synth.py --main data/lmd-synth3 --add data/lmd-synth3b --out data/lmd-mix33
 # OMP_NUM_THREADS=1 justlmd train --config lmd_synth3_tiny_more   (resume: add resume=latest)
