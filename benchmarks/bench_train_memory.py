@@ -45,8 +45,11 @@ dc = DataConfig(data_dir=a["data"], config="clips", clip_frames=a["clip_frames"]
                 validation_fraction=0.1, music_recipe=a["music_recipe"])
 t0 = time.perf_counter()
 w = load_windows(dc, {}, "train", False)
-norm = MotionNormalizer(w.motion.shape[-1]).fit(w.motion)
-music = MotionNormalizer(w.music.shape[-1]).fit(w.music[w.has_music])
+if hasattr(training, "fit_normalizers"):  # the trainer's own set-up
+    norm, music = training.fit_normalizers(w)
+else:  # a commit from before it: what its Trainer.setup did inline
+    norm = MotionNormalizer(w.motion.shape[-1]).fit(w.motion)
+    music = MotionNormalizer(w.music.shape[-1]).fit(w.music[w.has_music])
 print(json.dumps({
     "module": training.__file__,
     "windows": int(len(w.motion)),

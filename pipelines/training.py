@@ -20,7 +20,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -31,6 +31,9 @@ from justlmd.lmd_dataset.core.music import BEAT
 from justlmd.lmd_dataset.core.skeleton import WINDOW_FRAMES
 
 from . import defaults
+
+if TYPE_CHECKING:
+    from justlmd.lmd_dataset.normalizer import MotionNormalizer
 
 #: The training configs that ship with the package (``justlmd train --config NAME``).
 CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
@@ -295,6 +298,18 @@ def load_windows(
     )
 
 
+def fit_normalizers(windows: WindowSet) -> tuple[MotionNormalizer, MotionNormalizer]:
+    """``(motion, music)`` :class:`~justlmd.lmd_dataset.normalizer.MotionNormalizer` fitted on the
+    training windows; the music one on the windows with audio only (none: the neutral identity)."""
+    from justlmd.lmd_dataset.normalizer import MotionNormalizer
+
+    motion = MotionNormalizer(MOTION_DIM).fit(windows.motion)
+    music = MotionNormalizer(windows.music.shape[-1])
+    if windows.has_music.any():
+        music.fit(windows.music[windows.has_music])
+    return motion, music
+
+
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
     return np.random.default_rng([seed, epoch]).permutation(n)
 
@@ -377,17 +392,12 @@ class Trainer:
 
     # -------------------------------------------------------------- setup
     def setup(self) -> None:
-        from justlmd.lmd_dataset.normalizer import MotionNormalizer
         from justlmd.models.diffusion import make_scheduler
 
         cfg = self.cfg
         torch.manual_seed(cfg.seed)
         self._load_data()
-        self.normalizer = MotionNormalizer(MOTION_DIM).fit(self.train_set.motion)
-        # Fitted on the windows with audio only; none (motion + lyrics only): the neutral identity one.
-        self.music_normalizer = MotionNormalizer(self.train_set.music.shape[-1])
-        if self.train_set.has_music.any():
-            self.music_normalizer.fit(self.train_set.music[self.train_set.has_music])
+        self.normalizer, self.music_normalizer = fit_normalizers(self.train_set)
         if cfg.timestep_weighting not in ("uniform", "min_snr"):
             raise ValueError(
                 f"timestep_weighting: expected 'uniform' or 'min_snr', got {cfg.timestep_weighting!r}"
