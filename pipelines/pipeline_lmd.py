@@ -529,8 +529,9 @@ class LMDPipeline(DiffusionPipeline):
             callback_on_step_end: ``fn(pipe, step, timestep, callback_kwargs) -> dict`` with
                 the tensors named in ``callback_on_step_end_tensor_inputs`` ("latents", "x0").
             foot_lock: clean up foot sliding (default on): every foot the model itself marks as
-                in contact (its 4 contact channels) is held at a fixed world position by two-bone
-                leg IK, blended in and out smoothly (:func:`justlmd.lmd_dataset.core.foot_lock.lock_features`).
+                in contact (its 4 contact channels), or that is slow and near the floor, is held
+                at a fixed world position by two-bone leg IK, blended in and out smoothly
+                (:func:`justlmd.lmd_dataset.core.foot_lock.lock_features`).
                 Only hip, knee and ankle rotations change; ``trans`` does not. It applies to
                 every output type that returns motion ("smpl", "np", "pt", "joints"; there the
                 ``features`` field holds the locked motion, contact channels as predicted);

@@ -83,6 +83,11 @@ class ModelConfig:
     # normaliser is kept (so the music pathway sees the features it learned on); the motion
     # normaliser is fitted on the new data. The denoiser's config must match preset + overrides.
     init_from: str | None = None
+    # Depth growth from ``init_from``: for each decoder layer of the new model, the index of the
+    # init_from layer it starts as, or -1 for a new layer that starts as the identity (its
+    # attention and feed-forward output projections zeroed), so the grown model begins exactly
+    # where init_from ended. None: the architectures must match.
+    init_layers: list[int] | None = None
 
 
 @dataclass
@@ -343,6 +348,39 @@ def architecture_differences(a, b) -> dict:
     }
 
 
+def grown_state_dict(src, dst, layers: list[int]) -> dict:
+    """The state dict that starts ``dst`` (a denoiser with ``len(layers)`` decoder layers) from
+    ``src`` (same architecture but for the number of decoder layers): decoder layer ``j`` of
+    ``dst`` is ``src``'s layer ``layers[j]``, or for ``-1`` ``dst``'s own freshly initialised
+    layer with the output projections of its self-attention, cross-attention and feed-forward
+    zeroed. Each such layer adds zero to the residual stream (pre-norm blocks, FiLM zero at
+    init), so the grown model computes exactly what ``src`` does; every other weight is ``src``'s.
+    """
+    n_src, n_dst = src.config.num_layers, dst.config.num_layers
+    if not isinstance(layers, (list, tuple)) or len(layers) != n_dst:
+        raise ValueError(
+            f"model.init_layers: expected a list of {n_dst} layer indices (one per layer), got {layers!r}"
+        )
+    if any(not isinstance(i, int) or not -1 <= i < n_src for i in layers):
+        raise ValueError(
+            f"model.init_layers: each entry must be -1 or a layer index 0..{n_src - 1}, got {layers!r}"
+        )
+    src_sd, out = src.state_dict(), {}
+    for key, value in dst.state_dict().items():
+        if not key.startswith("layers."):
+            out[key] = src_sd[key].clone()
+            continue
+        _, j, rest = key.split(".", 2)
+        i = layers[int(j)]
+        if i >= 0:
+            out[key] = src_sd[f"layers.{i}.{rest}"].clone()
+        elif rest.startswith(("self_attn.to_out.", "cross_attn.to_out.", "ff.net.3.")):
+            out[key] = torch.zeros_like(value)
+        else:
+            out[key] = value.clone()
+    return out
+
+
 def build_denoiser(mc: ModelConfig, lyrics_dim: int, music_recipe: str = "edge35"):
     from justlmd.lmd_dataset.core.music import music_dim
     from justlmd.models.denoiser import LMDDenoiser
@@ -419,9 +457,15 @@ class Trainer:
             raise FileNotFoundError(f"model.init_from: {folder} is not a pipeline folder (no denoiser/)")
         src = LMDDenoiser.from_pretrained(str(folder / "denoiser"))
         diff = architecture_differences(src, self.model)
+        layers = self.cfg.model.init_layers
+        if layers is not None:
+            diff.pop("num_layers", None)
         if diff:
             raise ValueError(f"model.init_from: {folder}/denoiser does not match the model config: {diff}")
-        self.model.load_state_dict(src.state_dict())
+        if layers is None:
+            self.model.load_state_dict(src.state_dict())
+        else:
+            self.model.load_state_dict(grown_state_dict(src, self.model, layers))
         if (folder / "music_normalizer").is_dir():
             self.music_normalizer = MotionNormalizer.from_pretrained(str(folder / "music_normalizer"))
 

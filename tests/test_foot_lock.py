@@ -16,9 +16,11 @@ import pytest
 import torch
 
 from justlmd.lmd_dataset.core.foot_lock import (
+    DEFAULT_MAX_BLEND_SPEED,
     clean_contacts,
     contact_segments,
     foot_lock,
+    kinematic_contacts,
     lock_features,
     lock_matrices,
     two_bone_ik,
@@ -97,6 +99,77 @@ def test_clean_contacts_hysteresis_gaps_and_short_runs():
     )
 
 
+def test_kinematic_contacts_plant_slow_feet_near_the_floor():
+    # A still body with its ankles 8 cm and toes 2 cm above the floor: every foot joint planted.
+    j = np.zeros((12, 24, 3))
+    j[:, [7, 8], 1], j[:, [10, 11], 1] = 0.08, 0.02
+    j[:, [7, 10], 0], j[:, [8, 11], 0] = -0.1, 0.1
+    assert kinematic_contacts(j).all()
+    # The left foot held still 30 cm up (a kick's apex) is not planted; the right foot sliding
+    # at 2 cm per frame on the floor is not either (EDGE's 1 cm threshold).
+    j[:, [7, 10], 1] += 0.3
+    j[:, [8, 11], 0] += 0.02 * np.arange(12)[:, None]
+    c = kinematic_contacts(j)
+    assert not c.any()
+    # The limits are per joint: an ankle 12 cm up is planted, a toe 12 cm up is not.
+    j2 = np.zeros((5, 24, 3))
+    j2[:, [7, 8, 10, 11], 1] = 0.12
+    np.testing.assert_array_equal(kinematic_contacts(j2)[0], [True, True, False, False])
+    # floor_height=None measures from each joint's lowest point: a body standing on a floor at
+    # y = 0.5 is planted relative to it, not relative to y = 0.
+    j3 = np.zeros((6, 24, 3))
+    j3[:, [7, 8], 1], j3[:, [10, 11], 1] = 0.58, 0.52
+    assert not kinematic_contacts(j3).any()
+    assert kinematic_contacts(j3, floor_height=None).all()
+    with pytest.raises(ValueError, match="joints"):
+        kinematic_contacts(np.zeros((6, 22, 3)))
+    with pytest.raises(ValueError, match="kinematic_ankle_height"):
+        foot_lock(np.zeros((6, 72)), np.zeros((6, 3)), np.zeros((6, 4)), kinematic_ankle_height=0.0)
+
+
+def test_a_two_frame_hop_is_bridged_in_model_contacts_but_not_in_kinematic_ones():
+    """Standing still, then a hop of 5 cm for one frame: frames 9 and 10 move fast. Marked by the
+    model, a break that short is bridged (max_gap_frames=2); found kinematically, it is not."""
+    n = 24
+    rot = torch.eye(3, dtype=torch.float64).expand(n, 24, 3, 3).clone()
+    trans = torch.zeros(n, 3, dtype=torch.float64)
+    floor = forward_kinematics(rot[:1], trans[:1])[0, [7, 8, 10, 11], 1].min()
+    trans[:, 1] = 0.02 - floor  # the lowest foot joint 2 cm above the floor
+    trans[10, 1] += 0.05
+    kin = kinematic_contacts(forward_kinematics(rot, trans).numpy())
+    assert not kin[9:11].any() and kin[:9].all() and kin[11:-1].all()
+    _, by_model = lock_matrices(rot, trans, kin.astype(np.float64), kinematic_contacts=False)
+    assert by_model.contact.all()
+    _, by_motion = lock_matrices(rot, trans, np.zeros((n, 4)))
+    np.testing.assert_array_equal(by_motion.contact[:, 0], ~np.isin(np.arange(n), [9, 10]))
+
+
+def test_feet_the_model_does_not_mark_are_held_when_the_motion_plants_them(planted_song):
+    """The lock's answer to a model that under-marks its contacts: with every contact channel at
+    0, the dance's planted feet (slow, on the floor) are still held; the given contacts alone
+    (kinematic_contacts=False) change nothing."""
+    poses, trans, planted = planted_song
+    drifted = trans + _drift(len(trans))  # 2 mm per frame: slow enough to count as planted
+    none = np.zeros((len(poses), 4))
+    off, _ = foot_lock(poses, drifted, none, kinematic_contacts=False)
+    np.testing.assert_array_equal(off, poses)
+    before = smpl_to_joints(poses, drifted)
+    new_poses, _, info = foot_lock(poses, drifted, none, return_info=True)
+    after = smpl_to_joints(new_poses, drifted)
+    assert np.isfinite(new_poses).all()
+    assert foot_sliding(after) < 0.3 * foot_sliding(before)
+    # It holds the dance's own contacts, and no foot high in the air.
+    assert info.contact[planted].mean() > 0.8
+    lifted = (before[:, [7, 8], 1] > 0.16) & (before[:, [10, 11], 1] > 0.10)  # ankle and toe up
+    assert lifted.sum() >= 10 and not info.contact[lifted].any()
+    # The features path does the same from all-zero contact channels.
+    feats = encode_motion(poses, drifted)
+    feats[:, :4] = 0.0
+    locked = lock_features(feats)
+    assert foot_sliding(features_to_joints(locked.astype(np.float64))) < 0.3 * foot_sliding(before)
+    np.testing.assert_array_equal(lock_features(feats, kinematic_contacts=False), feats)
+
+
 # ----------------------------------------------------------------------------- the lock on LMD-Synth
 
 
@@ -104,7 +177,10 @@ def test_a_sliding_planted_foot_is_locked(planted_song):
     poses, trans, planted = planted_song
     drifted = trans + _drift(len(trans))
     before = smpl_to_joints(poses, drifted)
-    new_poses, new_trans, info = foot_lock(poses, drifted, planted.astype(np.float64), return_info=True)
+    # The given contacts only (kinematic_contacts=False): the synth's planted feet never turn.
+    new_poses, new_trans, info = foot_lock(
+        poses, drifted, planted.astype(np.float64), kinematic_contacts=False, return_info=True
+    )
     after = smpl_to_joints(new_poses, new_trans)
     assert np.isfinite(new_poses).all()
     np.testing.assert_array_equal(new_trans, drifted)  # the pelvis is never moved
@@ -130,14 +206,15 @@ def test_a_sliding_planted_foot_is_locked(planted_song):
 
 
 def test_no_pops(planted_song):
-    """Locking never makes any joint jump more between two frames than it ever did (plus 5 mm)."""
+    """Locking never makes any joint jump more between two frames than it ever did (plus 1 cm:
+    a kinematic contact can end just before a foot's fastest swing, and its fade adds to it)."""
     poses, trans, planted = planted_song
     for drift in (0.001, 0.002):
         drifted = trans + _drift(len(trans), drift)
         before = smpl_to_joints(poses, drifted)
         new_poses, new_trans = foot_lock(poses, drifted, planted.astype(np.float64))
         after = smpl_to_joints(new_poses, new_trans)
-        assert (_max_step(after) <= _max_step(before) + 0.005).all(), (
+        assert (_max_step(after) <= _max_step(before) + 0.01).all(), (
             _max_step(after) - _max_step(before)
         ).max()
     # Adversarial: a pelvis on a random walk and noisy 4-channel contacts (velocity labels,
@@ -164,7 +241,7 @@ def test_frames_far_from_contacts_are_unchanged(planted_song):
     contacts = planted.astype(np.float64)
     contacts[:150] = 0.0
     contacts[250:] = 0.0
-    new_poses, _, info = foot_lock(poses, drifted, contacts, return_info=True)
+    new_poses, _, info = foot_lock(poses, drifted, contacts, kinematic_contacts=False, return_info=True)
     changed = info.changed.any(axis=1)
     assert changed[150:250].any()
     np.testing.assert_array_equal(new_poses[~changed], poses[~changed])  # bit for bit
@@ -179,7 +256,7 @@ def test_frames_far_from_contacts_are_unchanged(planted_song):
 def test_identity_without_contacts_and_edge_cases(planted_song):
     poses, trans, _ = planted_song
     none = np.zeros((len(poses), 4))
-    p1, t1 = foot_lock(poses, trans, none)
+    p1, t1 = foot_lock(poses, trans, none, kinematic_contacts=False)
     np.testing.assert_array_equal(p1, poses)
     np.testing.assert_array_equal(t1, trans)
     # One frame: too short a contact by default (identity); with min_contact_frames=1 it is
@@ -286,9 +363,12 @@ def test_batched_torch_and_feature_inputs(planted_song):
     assert isinstance(pt, torch.Tensor) and pt.dtype == torch.float64
     np.testing.assert_array_equal(pt.numpy(), ref)
     pb, _ = foot_lock(
-        np.stack([poses[:n], poses[:n]]), np.stack([drifted, drifted]), np.stack([contacts, 0 * contacts])
+        np.stack([poses[:n], poses[:n]]),
+        np.stack([drifted, drifted]),
+        np.stack([contacts, 0 * contacts]),
+        kinematic_contacts=False,
     )
-    np.testing.assert_array_equal(pb[0], ref)
+    np.testing.assert_array_equal(pb[0], foot_lock(poses[:n], drifted, contacts, kinematic_contacts=False)[0])
     np.testing.assert_array_equal(pb[1], poses[:n])
     # Features: the same lock driven by the feature's own contact channels (4 of them here).
     feats = encode_motion(poses[:n], drifted)
@@ -384,10 +464,10 @@ def test_pipeline_foot_lock_reduces_foot_sliding(bundled, synth_audio):
     # The bundled model skates (~0.4 cm per planted frame); locked, ~0.08 (bench_foot_lock.py).
     assert foot_sliding(on) < 0.7 * foot_sliding(off)
     assert physical_foot_contact(on) <= physical_foot_contact(off)
-    # No pops: the fastest joint motion is no faster, and no joint more than 2 cm faster, than
-    # it was (a fade adds at most max_blend_speed = 2 cm per frame to a foot).
+    # No pops: the fastest joint motion is no faster, and no joint faster by more than what a
+    # fade may add to a foot (max_blend_speed, 3 cm per frame), than it was.
     assert _max_step(on).max() <= _max_step(off).max() + 0.005
-    assert (_max_step(on) <= _max_step(off) + 0.02).all()
+    assert (_max_step(on) <= _max_step(off) + DEFAULT_MAX_BLEND_SPEED).all()
 
 
 def test_cli_no_foot_lock_flag(monkeypatch, tmp_path, bundled, synth_audio):

@@ -177,6 +177,56 @@ def test_init_from_starts_from_a_trained_pipeline_and_keeps_its_music_normaliser
     with pytest.raises(FileNotFoundError, match="not a pipeline folder"):
         Trainer(_cfg(tmp_path / "d", synth_dir, tmp_path / "cache", **{"model.init_from": str(tmp_path)}),
                 show_progress=False).setup()  # fmt: skip
+    # Depth growth: 3 layers from the 2-layer run, the middle one new; without init_layers the
+    # extra layer is an architecture mismatch.
+    deeper = json.dumps({**TINY_MODEL, "num_layers": 3})
+    grown = Trainer(
+        _cfg(tmp_path / "e", synth_dir, tmp_path / "cache", **{"model.init_from": str(path),
+             "model.overrides": deeper, "model.init_layers": "[0, -1, 1]"}), show_progress=False,
+    )  # fmt: skip
+    grown.setup()
+    layers = grown.accelerator.unwrap_model(grown.model).layers
+    torch.testing.assert_close(layers[2].cross_attn.to_q.weight, exported["layers.1.cross_attn.to_q.weight"])
+    assert layers[1].ff.net[3].weight.abs().sum() == 0
+    with pytest.raises(ValueError, match="num_layers"):
+        Trainer(_cfg(tmp_path / "f", synth_dir, tmp_path / "cache", **{"model.init_from": str(path),
+                "model.overrides": deeper}), show_progress=False).setup()  # fmt: skip
+
+
+def test_grown_model_starts_exactly_where_its_source_ended():
+    """Depth growth (``model.init_layers``): new identity layers between copied ones give the
+    source's output bit for bit at the start, and they still learn (their gradients are not 0)."""
+    import torch
+
+    from justlmd.models import LMDDenoiser
+    from justlmd.pipelines.training import grown_state_dict
+
+    kw = {**TINY_MODEL, "lyrics_dim": 16, "dropout": 0.0}
+    torch.manual_seed(0)
+    src = LMDDenoiser(**kw)
+    with torch.no_grad():  # trained-looking weights: FiLM and output layers are zero at init
+        for name, p in src.named_parameters():
+            if "film" in name or "output_proj" in name:
+                p.copy_(torch.randn_like(p) * 0.1)
+    src.eval()
+    dst = LMDDenoiser(**{**kw, "num_layers": 4}).eval()
+    dst.load_state_dict(grown_state_dict(src, dst, [0, -1, 1, -1]))
+    g = torch.Generator().manual_seed(1)
+    x, music = torch.randn(2, 40, 151, generator=g), torch.randn(2, 40, 35, generator=g)
+    lyrics, active = torch.randn(2, 40, 16, generator=g), torch.rand(2, 40, generator=g) > 0.5
+    ts = torch.tensor([10, 900])
+    with torch.no_grad():
+        want = src(x, ts, music, lyrics, active).sample
+    got = dst(x, ts, music, lyrics, active).sample
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
+    torch.testing.assert_close(dst.layers[2].ff.net[0].weight, src.layers[1].ff.net[0].weight)
+    got.square().mean().backward()
+    assert dst.layers[1].self_attn.to_out.weight.grad.abs().sum() > 0
+    assert dst.layers[3].ff.net[3].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="one per layer"):
+        grown_state_dict(src, dst, [0, 1])
+    with pytest.raises(ValueError, match="-1 or a layer index 0..1"):
+        grown_state_dict(src, dst, [0, 1, 2, -1])
 
 
 def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):

@@ -9,7 +9,13 @@ canonical world (y-up, metres, ground at ``floor_height``, 30 fps):
    r_foot, as in the features; or ``(T, 2)``: left, right) are cleaned by :func:`clean_contacts`:
    hysteresis around ``threshold``, gaps of at most ``max_gap_frames`` filled, segments shorter
    than ``min_contact_frames`` dropped. With 4 channels a foot is in contact when its ankle *or*
-   its toe is.
+   its toe is. With ``kinematic_contacts`` (the default) a foot joint also counts as planted
+   where the motion itself plants it (:func:`kinematic_contacts`: slower than the features'
+   contact threshold and near the floor): a model marks fewer contacts than its feet make (the
+   real-dancer model: 25-90 % of the frames where its feet are slow), and the unmarked ones skate.
+   Kinematic contacts are not gap-filled: a foot that is up for a frame or two (a tap) stays up
+   (bridging those gaps held the real-dancer model's feet down through its quick steps: foot
+   sliding 0.083 instead of 0.132 cm, but FID_g 20.7 instead of 19.5 against held-out dancers).
 2. **Targets.** Per contact segment the ankle's anchor is the robust mean (median, then the mean
    of the points near it) of its world position over the segment's ankle-contact frames (heel
    down; all frames when there are none), kept at or above the floor. With ``lock_heading`` the
@@ -69,8 +75,14 @@ DEFAULT_HYSTERESIS = 0.1
 DEFAULT_MIN_CONTACT_FRAMES = 3
 DEFAULT_MAX_GAP_FRAMES = 2
 DEFAULT_BLEND_FRAMES = 5
-DEFAULT_MAX_BLEND_SPEED = 0.02  # metres per frame (0.6 m/s at 30 fps) a fade may add to a foot
+DEFAULT_MAX_BLEND_SPEED = 0.03  # metres per frame (0.9 m/s at 30 fps) a fade may add to a foot
 DEFAULT_SOFT_REACH = 0.95
+# A foot joint this close to the floor (metres) that moves less than the contact threshold of the
+# 151-d features counts as planted even where the model's own contact channel says otherwise:
+# about the 95th percentile of ankle / toe heights on the contact frames of AIST++ dancers
+# (ankles 0.159-0.164 m, toes 0.096-0.107 m; every 8th sequence of ../shared/aistpp).
+DEFAULT_KINEMATIC_ANKLE_HEIGHT = 0.16
+DEFAULT_KINEMATIC_TOE_HEIGHT = 0.10
 _ALPHA_KERNEL = np.array([1.0, 2.0, 3.0, 2.0, 1.0]) / 9.0  # smoothing of the ankle/toe mix
 
 
@@ -91,10 +103,18 @@ class FootLockConfig:
     floor_height: float | None = 0.0  # metres (y); None: no floor
     soft_reach: float = DEFAULT_SOFT_REACH  # fraction of the leg's length
     lock_heading: bool = True
+    kinematic_contacts: bool = True
+    kinematic_ankle_height: float = DEFAULT_KINEMATIC_ANKLE_HEIGHT  # metres above the floor
+    kinematic_toe_height: float = DEFAULT_KINEMATIC_TOE_HEIGHT  # metres above the floor
 
     def __post_init__(self):
         if self.blend_frames < 0 or self.min_contact_frames < 1 or self.max_gap_frames < 0:
             raise ValueError("blend_frames and max_gap_frames must be >= 0 and min_contact_frames >= 1")
+        if not (self.kinematic_ankle_height > 0 and self.kinematic_toe_height > 0):
+            raise ValueError(
+                "kinematic_ankle_height and kinematic_toe_height must be positive (metres), got "
+                f"{self.kinematic_ankle_height} and {self.kinematic_toe_height}"
+            )
         if not self.max_blend_speed > 0:
             raise ValueError(
                 f"max_blend_speed must be positive (metres per frame), got {self.max_blend_speed}"
@@ -536,6 +556,38 @@ def _foot_targets(
 # the lock
 
 
+def kinematic_contacts(
+    joints,
+    floor_height: float | None = 0.0,
+    ankle_height: float = DEFAULT_KINEMATIC_ANKLE_HEIGHT,
+    toe_height: float = DEFAULT_KINEMATIC_TOE_HEIGHT,
+) -> np.ndarray:
+    """Feet planted by their own motion: (T, 24, 3) joints (metres, y-up, 30 fps) -> (T, 4) bool
+    for l_ankle, r_ankle, l_foot (toe), r_foot.
+
+    A foot joint is planted at frame t when it moves less than the features' contact threshold
+    (:data:`justlmd.lmd_dataset.core.motion.CONTACT_THRESHOLD`, EDGE's rule) from t to t + 1 *and*
+    is within ``ankle_height`` / ``toe_height`` metres of the floor (``floor_height``; None: the
+    joint's lowest point in the clip), so a foot that slows down in the air is not held there.
+    The last frame repeats the previous frame's speed.
+    """
+    from .motion import CONTACT_THRESHOLD, foot_contacts  # motion imports this module's neighbours
+
+    j = np.asarray(joints, dtype=np.float64)
+    if j.ndim != 3 or j.shape[1:] != (NUM_JOINTS, 3):
+        raise ValueError(f"joints must be (T, {NUM_JOINTS}, 3), got shape {j.shape}")
+    slow = np.asarray(foot_contacts(j, threshold=CONTACT_THRESHOLD)) > 0.5
+    y = j[:, [LEGS[0][2], LEGS[1][2], LEGS[0][3], LEGS[1][3]], 1]
+    floor = y.min(axis=0) if floor_height is None else float(floor_height)
+    limit = np.array([ankle_height, ankle_height, toe_height, toe_height])
+    return slow & (y - floor < limit)
+
+
+def _as_channels(kinematic: np.ndarray, num_channels: int) -> np.ndarray:
+    """(T, 4) kinematic contacts -> the given contacts' layout: (T, 4), or (T, 2) ankle or toe."""
+    return kinematic[:, :2] | kinematic[:, 2:] if num_channels == 2 else kinematic
+
+
 def _per_foot_channels(contacts: np.ndarray) -> list[np.ndarray]:
     """(T, 4) [l_ankle, r_ankle, l_toe, r_toe] or (T, 2) [left, right] -> per foot (T, 2) or (T, 1)."""
     if contacts.shape[1] == 4:
@@ -568,14 +620,47 @@ def lock_matrices(
         raise ValueError(f"trans must be ({num_frames}, 3), got {tuple(trans.shape)}")
     c = contacts.detach().cpu().numpy() if isinstance(contacts, torch.Tensor) else np.asarray(contacts)
     c = np.asarray(c, dtype=np.float64)
-    if c.ndim != 2 or c.shape[0] != num_frames:
+    if c.ndim != 2 or c.shape[0] != num_frames or c.shape[1] not in (2, 4):
         raise ValueError(f"contacts must be ({num_frames}, 4) or ({num_frames}, 2), got shape {c.shape}")
     cfg = FootLockConfig.resolve(config, **options)
+    rot = rotations.detach().to("cpu", torch.float64)
+    tr = trans.detach().to("cpu", torch.float64)
+    joints = forward_kinematics(rot, tr)
+    kinematic = _as_channels(_kinematic(joints, cfg), c.shape[1]) if cfg.kinematic_contacts else None
+    return _solve_lock(rotations, rot, tr, joints, c, cfg, kinematic)
+
+
+def _kinematic(joints: torch.Tensor, cfg: FootLockConfig) -> np.ndarray:
+    return kinematic_contacts(
+        joints.numpy(), cfg.floor_height, cfg.kinematic_ankle_height, cfg.kinematic_toe_height
+    )
+
+
+def _solve_lock(
+    rotations: torch.Tensor,
+    rot: torch.Tensor,
+    tr: torch.Tensor,
+    joints: torch.Tensor,
+    c: np.ndarray,
+    cfg: FootLockConfig,
+    kinematic: np.ndarray | None = None,
+) -> tuple[torch.Tensor, FootLockInfo]:
+    """The lock itself: ``rot`` / ``tr`` / ``joints`` the float64 CPU copies of the motion
+    and its forward kinematics, ``c`` the (T, 4) or (T, 2) contact values to clean and hold,
+    ``kinematic`` the same layout of :func:`kinematic_contacts` to hold as well (or None)."""
+    num_frames = rotations.shape[0]
+    device, dtype = rotations.device, rotations.dtype
     per_foot = _per_foot_channels(c)
     clean = [
         clean_contacts(p, cfg.threshold, cfg.hysteresis, cfg.min_contact_frames, cfg.max_gap_frames)
         for p in per_foot
     ]
+    if kinematic is not None:
+        # Kinematic contacts join the model's, but their breaks are never bridged: a foot that
+        # leaves the floor for one or two frames (a tap, a quick step) is really up then.
+        kin = _per_foot_channels(kinematic.astype(np.float64))
+        clean = [cl | clean_contacts(k, 0.5, 0.0, cfg.min_contact_frames, 0) for cl, k in zip(clean, kin)]
+        per_foot = [np.maximum(p, k) for p, k in zip(per_foot, kin)]  # the ankle/toe mix sees them too
 
     info = FootLockInfo(
         contact=np.stack([cl.any(axis=1) for cl in clean], 1),
@@ -588,11 +673,7 @@ def lock_matrices(
     if not info.contact.any():
         return out, info
 
-    device, dtype = rotations.device, rotations.dtype
-    rot = rotations.detach().to("cpu", torch.float64)
-    tr = trans.detach().to("cpu", torch.float64)
     glob = global_rotations(rot)
-    joints = forward_kinematics(rot, tr)
     glob_np, joints_np = glob.numpy(), joints.numpy()
     new_local = {}
     for side, (hip, knee, ankle, toe) in enumerate(LEGS):
@@ -676,6 +757,10 @@ def foot_lock(
         lock_heading: also hold each planted foot's heading (its yaw about the vertical) at the
             segment's mean, faded in and out like the position, so the toe does not swing
             around a locked ankle; False keeps the foot's original global orientation exactly.
+        kinematic_contacts: also hold a foot joint where the motion plants it itself
+            (:func:`kinematic_contacts`) as well; False uses ``contacts`` only.
+        kinematic_ankle_height, kinematic_toe_height: how far above the floor (metres) an ankle /
+            toe may be and still be planted kinematically.
         return_info: also return the :class:`FootLockInfo` (a list of them for batched input).
 
     Returns:
@@ -712,7 +797,8 @@ def foot_lock(
 
 
 def lock_features(features, config: FootLockConfig | None = None, *, return_info: bool = False, **options):
-    """:func:`foot_lock` on 151-d motion features (..., T, 151), using their own contact channels.
+    """:func:`foot_lock` on 151-d motion features (..., T, 151), using their own contact channels
+    (and, with the default ``kinematic_contacts``, where their feet are planted kinematically).
 
     The root (4:7) and the contact channels (0:4) are kept; the 6-D rotations of hips, knees and
     ankles are replaced on the frames the lock changes (the first two columns of the new local
@@ -748,6 +834,7 @@ __all__ = [
     "clean_contacts",
     "contact_segments",
     "foot_lock",
+    "kinematic_contacts",
     "lock_features",
     "lock_matrices",
     "two_bone_ik",

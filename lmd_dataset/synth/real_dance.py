@@ -511,7 +511,11 @@ def choreograph_real(
     poses = _quat_to_aa(q).reshape(num_frames, 72)
     poses, t, _ = smooth_pops(poses, t)
     contacts = foot_contacts(smpl_to_joints(poses, t))
-    poses, t = foot_lock(poses, t, contacts.astype(np.float64))
+    # The dance's own velocity contacts, with the settings LMD-Synth 3 was built with (one pass,
+    # fades of at most 0.02 m per frame), so the published data regenerates byte for byte.
+    poses, t = foot_lock(
+        poses, t, contacts.astype(np.float64), kinematic_contacts=False, max_blend_speed=0.02
+    )
     joints = smpl_to_joints(poses, t)
     c = foot_contacts(joints)
     planted = np.stack([np.maximum(c[:, 0], c[:, 2]), np.maximum(c[:, 1], c[:, 3])], -1) > 0.5
