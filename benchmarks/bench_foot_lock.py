@@ -88,14 +88,14 @@ def score(raw_joints: np.ndarray, joints: np.ndarray) -> dict:
     }
 
 
-def timed_lock(features: np.ndarray, repeats: int) -> tuple[np.ndarray, object, float]:
+def timed_lock(features: np.ndarray, repeats: int, **options) -> tuple[np.ndarray, object, float]:
     from justlmd.lmd_dataset.core.foot_lock import lock_features
 
-    locked, info = lock_features(features, return_info=True)  # warm-up (and the result)
+    locked, info = lock_features(features, return_info=True, **options)  # warm-up (and the result)
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        lock_features(features)
+        lock_features(features, **options)
         times.append(time.perf_counter() - t)
     return locked, info, statistics.median(times)
 
@@ -151,8 +151,10 @@ def main(argv: list[str] | None = None) -> int:
             ).features[0]
             gen_s = time.perf_counter() - t
             locked, info, lock_s = timed_lock(raw, args.repeats)
+            own, own_info, own_s = timed_lock(raw, args.repeats, kinematic_contacts=False)
             j_raw = features_to_joints(raw.astype(np.float64))
             j_lock = features_to_joints(locked.astype(np.float64))
+            j_own = features_to_joints(own.astype(np.float64))
             gt = song.motion.features()
             gt_locked, gt_info, _ = timed_lock(gt, 1)
             j_gt = features_to_joints(gt.astype(np.float64))
@@ -168,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
                         **score(j_raw, j_lock),
                         "changed": float(info.changed.any(axis=1).mean()),
                         "lock_s": lock_s,
+                    },
+                    "model_locked_own": {
+                        **score(j_raw, j_own),
+                        "changed": float(own_info.changed.any(axis=1).mean()),
+                        "lock_s": own_s,
                     },
                     "ground_truth": score(j_gt, j_gt),
                     "ground_truth_locked": {
@@ -187,25 +194,26 @@ def main(argv: list[str] | None = None) -> int:
         return None if any(v is None for v in vals) else float(np.mean(vals))
 
     frames = sum(s["frames"] for s in per_song)
-    lock_ms = 1000 * float(np.mean([s["model_locked"]["lock_s"] for s in per_song]))
     rows = []
     for key, label in (
         ("model", "model, raw (`foot_lock=False`)"),
-        ("model_locked", "model, locked (default)"),
+        ("model_locked", "model, locked (default: its contacts and the kinematic ones)"),
+        ("model_locked_own", "model, locked on its own contacts only (`kinematic_contacts=False`)"),
         ("ground_truth", "ground truth (LMD-Synth)"),
-        ("ground_truth_locked", "ground truth, locked (own velocity contacts)"),
+        ("ground_truth_locked", "ground truth, locked (own velocity contacts, default lock)"),
     ):
         row = {
             "label": label,
             "foot_sliding_cm": mean(key, "foot_sliding_cm"),
             "pfc": mean(key, "pfc"),
-            "pop_cm": mean(key, "pop_cm") if key.endswith("locked") else None,
-            "pop_fastest_cm": mean(key, "pop_fastest_cm") if key.endswith("locked") else None,
+            "pop_cm": mean(key, "pop_cm") if "locked" in key else None,
+            "pop_fastest_cm": mean(key, "pop_fastest_cm") if "locked" in key else None,
             "changed": mean(key, "changed"),
-            "lock_ms": lock_ms if key == "model_locked" else None,
+            "lock_ms": None,
         }
-        if key == "model_locked":
-            row["lock_ms_per_30s"] = lock_ms * 900.0 / (frames / len(per_song))
+        if key.startswith("model_locked"):
+            ms = 1000 * float(np.mean([s[key]["lock_s"] for s in per_song]))
+            row.update(lock_ms=ms, lock_ms_per_30s=ms * 900.0 / (frames / len(per_song)))
             row["pop_cm_max"] = float(max(s[key]["pop_cm"] for s in per_song))
         rows.append(row)
     result = {

@@ -461,7 +461,7 @@ def test_pipeline_foot_lock_reduces_foot_sliding(bundled, synth_audio):
     off = bundled(str(path), None, generator=_gen(1), foot_lock=False, **kw).joints[0]
     on = bundled(str(path), None, generator=_gen(1), **kw).joints[0]
     assert np.isfinite(on).all()
-    # The bundled model skates (~0.4 cm per planted frame); locked, ~0.08 (bench_foot_lock.py).
+    # The bundled model skates (~0.3 cm per planted frame); locked, ~0.05 (bench_foot_lock.py).
     assert foot_sliding(on) < 0.7 * foot_sliding(off)
     assert physical_foot_contact(on) <= physical_foot_contact(off)
     # No pops: the fastest joint motion is no faster, and no joint faster by more than what a
