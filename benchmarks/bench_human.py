@@ -344,17 +344,17 @@ def print_tables(res: dict) -> None:
 
 
 def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
-    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,snap=0|1]`` -> name, path, steps, pipeline keyword
-    arguments (guidance scales, ``beat_snap``)."""
+    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1]`` -> name, path, steps, pipeline
+    keyword arguments (guidance scales, DDIM ``eta``, ``beat_snap``)."""
     name, _, rest = spec.partition("=")
     path, *opts = rest.split(",")
     path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
-    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "snap": "beat_snap"}
+    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "eta": "eta", "snap": "beat_snap"}
     options: dict = {}
     for o in opts:
         k, _, v = o.partition("=")
         if k not in keys:
-            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL or snap=0|1)")
+            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E or snap=0|1)")
         if k == "snap":
             if v not in ("0", "1"):
                 raise SystemExit(f"--model {spec!r}: snap must be 0 or 1, got {v!r}")
@@ -370,9 +370,10 @@ def main(argv: list[str] | None = None) -> int:
         "--model",
         action="append",
         default=[],
-        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,snap=0|1]",
+        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1]",
         help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1), "
-        "snap= the pipeline's beat_snap (default: the pipeline's default)",
+        "eta= its DDIM eta (default: the pipeline's), snap= the pipeline's beat_snap (default: the "
+        "pipeline's default)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
     ap.add_argument("--aistpp", default="../shared/aistpp", help="AIST++ folder (motions/*.npz)")
