@@ -354,7 +354,9 @@ def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, in
     for o in opts:
         k, _, v = o.partition("=")
         if k not in keys:
-            raise SystemExit(f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E or snap=0|1)")
+            raise SystemExit(
+                f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E or snap=0|1)"
+            )
         if k == "snap":
             if v not in ("0", "1"):
                 raise SystemExit(f"--model {spec!r}: snap must be 0 or 1, got {v!r}")
