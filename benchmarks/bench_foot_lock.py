@@ -2,9 +2,10 @@
 
 A few LMD-Synth songs (synthetic; seeds that are not the training set's, rendered in a temporary
 folder) are danced by the bundled pipeline with their timed lyrics, over the span the synth's own
-dance covers. Each generated dance is scored raw (``foot_lock=False``) and after the lock (the
-pipeline's default, here applied to the same raw features with
-:func:`justlmd.lmd_dataset.core.foot_lock.lock_features`, which is exactly what ``LMDPipeline`` does), beside
+dance covers. Each generated dance is scored raw (``output_type="features"``: no beat snap, no
+lock, no pop guard) and after the lock (the pipeline's default settings, applied to the same raw
+features with :func:`justlmd.lmd_dataset.core.foot_lock.lock_features`, the call ``LMDPipeline``
+makes; the pipeline beat-snaps before it and guards against pops after it), beside
 the synth's ground-truth dance raw and locked with its own velocity contacts:
 
 * foot sliding (``justlmd.lmd_dataset.core.metrics.foot_sliding``): cm per planted frame (lower is better);
@@ -14,7 +15,12 @@ the synth's ground-truth dance raw and locked with its own velocity contacts:
   0 = the lock made no joint faster than it ever was), and the increase of the dance's largest
   frame-to-frame joint displacement (any joint: the fastest moment of the dance);
 * the share of frames the lock changed, and its runtime per song and per 30 s of dance (median
-  of ``--repeats`` calls, torch on ``--threads`` threads).
+  of ``--repeats`` calls, torch on ``--threads`` threads);
+* where the sliding that is left comes from (:func:`sliding_sources`): the planted (foot joint,
+  frame) pairs of the locked dance split into those the lock holds, those in its fades, and those
+  it leaves alone, each with its share of the pairs, its mean sliding and its share of the total,
+  and of the fading and untouched ones the share that lie in runs of at most 2 slow frames of the
+  raw dance (a foot that creeps in steps, as the 3-frame patches of the bundled models make it).
 
     python benchmarks/bench_foot_lock.py                 # 3 songs of 30 s, DDIM 50 steps
     python benchmarks/bench_foot_lock.py --quick         # 3 songs of 12 s, 10 steps
@@ -88,6 +94,99 @@ def score(raw_joints: np.ndarray, joints: np.ndarray) -> dict:
     }
 
 
+SOURCES = ("held", "fading", "untouched")
+
+
+def _slow_run_lengths(slow: np.ndarray) -> np.ndarray:
+    """(T, C) bool -> (T, C) the length of the run of True each True frame is in (0 elsewhere)."""
+    out = np.zeros(slow.shape, dtype=np.int64)
+    for c in range(slow.shape[1]):
+        t = 0
+        while t < slow.shape[0]:
+            if not slow[t, c]:
+                t += 1
+                continue
+            e = t
+            while e < slow.shape[0] and slow[e, c]:
+                e += 1
+            out[t:e, c] = e - t
+            t = e
+    return out
+
+
+def sliding_sources(raw_joints: np.ndarray, joints: np.ndarray, weight: np.ndarray) -> dict:
+    """Where a locked dance's foot sliding comes from.
+
+    Args:
+        raw_joints, joints: (T, 24, 3) the dance before and after the lock (metres, 30 fps).
+        weight: (T, 2) the lock's per-foot weight (``FootLockInfo.weight``: 1 held, (0, 1) in a
+            fade, 0 untouched).
+
+    Returns:
+        Per source (``held``, ``fading``, ``untouched``): ``pairs`` (how many planted (joint,
+        frame) pairs of :func:`justlmd.lmd_dataset.core.metrics.foot_sliding`), ``share`` of all
+        of them, their mean sliding ``cm``, ``share_of_sliding``, and ``short_raw_runs``: the
+        share of them that are slow in the raw dance too, in a run of at most 2 slow frames.
+    """
+    from justlmd.lmd_dataset.core.motion import foot_contacts
+    from justlmd.lmd_dataset.core.skeleton import FOOT_JOINTS
+
+    planted = np.asarray(foot_contacts(joints))[:-1] > 0.5  # (T-1, 4), as foot_sliding counts them
+    feet = joints[:, list(FOOT_JOINTS)][:, :, [0, 2]]
+    slide = np.linalg.norm(np.diff(feet, axis=0), axis=-1) * 100.0  # cm per frame
+    runs = _slow_run_lengths(np.asarray(foot_contacts(raw_joints)) > 0.5)[:-1]
+    short = (runs >= 1) & (runs <= 2)
+    w = weight[:-1][:, [0, 1, 0, 1]]  # FOOT_JOINTS: l_ankle, r_ankle, l_toe, r_toe
+    masks = {"held": w >= 1.0, "fading": (w > 0.0) & (w < 1.0), "untouched": w <= 0.0}
+    total_pairs, total_cm = int(planted.sum()), float(slide[planted].sum())
+    out = {}
+    for name in SOURCES:
+        m = masks[name] & planted
+        n = int(m.sum())
+        out[name] = {
+            "pairs": n,
+            "share": n / max(total_pairs, 1),
+            "cm": float(slide[m].mean()) if n else 0.0,
+            "share_of_sliding": float(slide[m].sum()) / total_cm if total_cm > 0 else 0.0,
+            "short_raw_runs": float((m & short).sum()) / n if n else 0.0,
+        }
+    return out
+
+
+def pool_sources(per_song: list[dict]) -> dict:
+    """:func:`sliding_sources` of several dances pooled over their planted pairs."""
+    out = {}
+    total = sum(s[name]["pairs"] for s in per_song for name in SOURCES)
+    total_cm = sum(s[name]["pairs"] * s[name]["cm"] for s in per_song for name in SOURCES)
+    for name in SOURCES:
+        n = sum(s[name]["pairs"] for s in per_song)
+        cm = sum(s[name]["pairs"] * s[name]["cm"] for s in per_song)
+        short = sum(s[name]["pairs"] * s[name]["short_raw_runs"] for s in per_song)
+        out[name] = {
+            "pairs": n,
+            "share": n / max(total, 1),
+            "cm": cm / n if n else 0.0,
+            "share_of_sliding": cm / total_cm if total_cm > 0 else 0.0,
+            "short_raw_runs": short / n if n else 0.0,
+        }
+    return out
+
+
+def sources_table(sources: dict) -> str:
+    out = [
+        "| planted foot frames of the locked dance | share | sliding cm | share of the sliding "
+        "| in raw slow runs of <= 2 frames |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name in SOURCES:
+        r = sources[name]
+        out.append(
+            f"| {name} | {100 * r['share']:.1f} % | {r['cm']:.3f} | {100 * r['share_of_sliding']:.0f} % "
+            f"| {100 * r['short_raw_runs']:.0f} % |"
+        )
+    return "\n".join(out)
+
+
 def timed_lock(features: np.ndarray, repeats: int, **options) -> tuple[np.ndarray, object, float]:
     from justlmd.lmd_dataset.core.foot_lock import lock_features
 
@@ -102,14 +201,18 @@ def timed_lock(features: np.ndarray, repeats: int, **options) -> tuple[np.ndarra
 
 def markdown_table(result: dict) -> str:
     out = [
-        "| dance | foot sliding (cm / planted frame) | PFC | pop: any joint / fastest (cm) | frames changed "
+        "| dance | foot sliding (cm / planted frame) | PFC | pop: any joint / fastest (cm), mean (max) | frames changed "
         "| lock ms (per 30 s) |",
         "|---|---:|---:|---:|---:|---:|",
     ]
     for row in result["rows"]:
         ms = "-" if row.get("lock_ms") is None else f"{row['lock_ms']:.1f} ({row['lock_ms_per_30s']:.1f})"
         changed = "-" if row.get("changed") is None else f"{100 * row['changed']:.0f} %"
-        pop = "-" if row.get("pop_cm") is None else f"{row['pop_cm']:.2f} / {row['pop_fastest_cm']:.2f}"
+        pop = (
+            "-"
+            if row.get("pop_cm") is None
+            else f"{row['pop_cm']:.2f} / {row['pop_fastest_cm']:.2f} ({row['pop_cm_max']:.2f} / {row['pop_fastest_cm_max']:.2f})"
+        )
         out.append(
             f"| {row['label']} | {row['foot_sliding_cm']:.3f} | {row['pfc']:.3f} | {pop} | {changed} | {ms} |"
         )
@@ -152,9 +255,11 @@ def main(argv: list[str] | None = None) -> int:
             gen_s = time.perf_counter() - t
             locked, info, lock_s = timed_lock(raw, args.repeats)
             own, own_info, own_s = timed_lock(raw, args.repeats, kinematic_contacts=False)
+            one, one_info, one_s = timed_lock(raw, args.repeats, max_drift=None)
             j_raw = features_to_joints(raw.astype(np.float64))
             j_lock = features_to_joints(locked.astype(np.float64))
             j_own = features_to_joints(own.astype(np.float64))
+            j_one = features_to_joints(one.astype(np.float64))
             gt = song.motion.features()
             gt_locked, gt_info, _ = timed_lock(gt, 1)
             j_gt = features_to_joints(gt.astype(np.float64))
@@ -176,12 +281,18 @@ def main(argv: list[str] | None = None) -> int:
                         "changed": float(own_info.changed.any(axis=1).mean()),
                         "lock_s": own_s,
                     },
+                    "model_locked_one_anchor": {
+                        **score(j_raw, j_one),
+                        "changed": float(one_info.changed.any(axis=1).mean()),
+                        "lock_s": one_s,
+                    },
                     "ground_truth": score(j_gt, j_gt),
                     "ground_truth_locked": {
                         **score(j_gt, j_gt_lock),
                         "changed": float(gt_info.changed.any(axis=1).mean()),
                     },
                     "model_contact_share": float(info.contact.mean()),
+                    "sliding_sources": sliding_sources(j_raw, j_lock, info.weight),
                 }
             )
             print(
@@ -199,6 +310,10 @@ def main(argv: list[str] | None = None) -> int:
         ("model", "model, raw (`foot_lock=False`)"),
         ("model_locked", "model, locked (default: its contacts and the kinematic ones)"),
         ("model_locked_own", "model, locked on its own contacts only (`kinematic_contacts=False`)"),
+        (
+            "model_locked_one_anchor",
+            "model, locked, one anchor per contact however far it drifts (`max_drift=None`)",
+        ),
         ("ground_truth", "ground truth (LMD-Synth)"),
         ("ground_truth_locked", "ground truth, locked (own velocity contacts, default lock)"),
     ):
@@ -214,7 +329,9 @@ def main(argv: list[str] | None = None) -> int:
         if key.startswith("model_locked"):
             ms = 1000 * float(np.mean([s[key]["lock_s"] for s in per_song]))
             row.update(lock_ms=ms, lock_ms_per_30s=ms * 900.0 / (frames / len(per_song)))
+        if "locked" in key:
             row["pop_cm_max"] = float(max(s[key]["pop_cm"] for s in per_song))
+            row["pop_fastest_cm_max"] = float(max(s[key]["pop_fastest_cm"] for s in per_song))
         rows.append(row)
     result = {
         "benchmark": "foot_lock",
@@ -227,12 +344,17 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "steps": args.steps,
         "rows": rows,
+        "sliding_sources": pool_sources([s["sliding_sources"] for s in per_song]),
         "per_song": per_song,
-        "command": "python benchmarks/bench_foot_lock.py" + (" --quick" if args.quick else ""),
+        "command": "python benchmarks/bench_foot_lock.py"
+        + ("" if args.model == BUNDLED else f" --model {args.model}")
+        + (" --quick" if args.quick else ""),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(markdown_table(result))
+    print("\nWhere the locked dance's sliding is left (default lock):\n")
+    print(sources_table(result["sliding_sources"]))
     print(
         f"\n{args.songs} LMD-Synth songs (seeds {args.seed}..{args.seed + args.songs - 1}, "
         f"~{args.seconds:g} s), DDIM {args.steps} steps, {frames} frames in all; "

@@ -344,23 +344,34 @@ def print_tables(res: dict) -> None:
 
 
 def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
-    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1]`` -> name, path, steps, pipeline
-    keyword arguments (guidance scales, DDIM ``eta``, ``beat_snap``)."""
+    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none]`` -> name, path, steps,
+    pipeline keyword arguments (guidance scales, DDIM ``eta``, ``beat_snap``, and ``foot_lock`` as a
+    ``FootLockConfig`` whose ``max_drift`` is M metres, or None for ``none``)."""
     name, _, rest = spec.partition("=")
     path, *opts = rest.split(",")
     path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
-    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "eta": "eta", "snap": "beat_snap"}
+    keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "eta": "eta", "snap": "beat_snap",
+            "drift": "foot_lock"}  # fmt: skip
     options: dict = {}
     for o in opts:
         k, _, v = o.partition("=")
         if k not in keys:
             raise SystemExit(
-                f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E or snap=0|1)"
+                f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E, snap=0|1 or drift=M|none)"
             )
         if k == "snap":
             if v not in ("0", "1"):
                 raise SystemExit(f"--model {spec!r}: snap must be 0 or 1, got {v!r}")
             options[keys[k]] = v == "1"
+        elif k == "drift":
+            from justlmd.lmd_dataset.core.foot_lock import FootLockConfig
+
+            try:
+                options[keys[k]] = FootLockConfig(max_drift=None if v == "none" else float(v))
+            except ValueError as e:
+                raise SystemExit(
+                    f"--model {spec!r}: drift must be a positive number of metres or none ({e})"
+                ) from None
         else:
             options[keys[k]] = float(v)
     return name, path, int(n) if at else default_steps, options
@@ -372,10 +383,10 @@ def main(argv: list[str] | None = None) -> int:
         "--model",
         action="append",
         default=[],
-        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1]",
+        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none]",
         help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1), "
         "eta= its DDIM eta (default: the pipeline's), snap= the pipeline's beat_snap (default: the "
-        "pipeline's default)",
+        "pipeline's default), drift= the foot lock's max_drift in metres or none (default: the lock's)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
     ap.add_argument("--aistpp", default="../shared/aistpp", help="AIST++ folder (motions/*.npz)")

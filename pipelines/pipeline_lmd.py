@@ -30,7 +30,7 @@ from diffusers.utils.torch_utils import randn_tensor
 import justlmd.lmd_dataset.normalizer  # noqa: F401
 import justlmd.models.denoiser  # noqa: F401
 from justlmd.lmd_dataset.core.beat_snap import snap_features_to_beats
-from justlmd.lmd_dataset.core.foot_lock import lock_features
+from justlmd.lmd_dataset.core.foot_lock import FootLockConfig, lock_features
 from justlmd.lmd_dataset.core.lyrics import LyricLine, lyrics_from_any
 from justlmd.lmd_dataset.core.motion import MOTION_DIM, decode_motion, features_to_joints
 from justlmd.lmd_dataset.core.music import (
@@ -138,7 +138,7 @@ class KeptEntries:
 class Finishing:
     """The post-processing a call asked for (step 8 of :meth:`LMDPipeline.__call__`)."""
 
-    foot_lock: bool
+    foot_lock: FootLockConfig | None  # None: no foot lock
     pop_guard: bool
     beat_snap: bool
 
@@ -490,7 +490,7 @@ class LMDPipeline(DiffusionPipeline):
         window_batch_size: int = 16,
         callback_on_step_end: Callable | None = None,
         callback_on_step_end_tensor_inputs: list[str] | None = None,
-        foot_lock: bool = True,
+        foot_lock: bool | FootLockConfig = True,
         pop_guard: bool = True,
         beat_snap: bool = defaults.BEAT_SNAP,
         motion=None,
@@ -536,7 +536,10 @@ class LMDPipeline(DiffusionPipeline):
                 every output type that returns motion ("smpl", "np", "pt", "joints"; there the
                 ``features`` field holds the locked motion, contact channels as predicted);
                 output_type "features" always returns the raw model output, unlocked. False
-                gives exactly the output of the pipeline without the lock.
+                gives exactly the output of the pipeline without the lock; a
+                :class:`~justlmd.lmd_dataset.core.foot_lock.FootLockConfig` locks with those
+                settings (e.g. ``FootLockConfig(max_drift=None)``: one anchor per contact, however
+                far the foot creeps over it).
             pop_guard: (default on) any joint that moves more than 0.45 m in one frame (a pop no
                 dancer makes) is spread over the 9 frames around it by slerp / lerp
                 (:func:`justlmd.lmd_dataset.core.pops.smooth_pop_features`); a dance without pops is
@@ -608,6 +611,9 @@ class LMDPipeline(DiffusionPipeline):
         )  # fmt: skip
         if not isinstance(beat_snap, bool):
             raise ValueError(f"beat_snap must be True or False, got {beat_snap!r}")
+        if not isinstance(foot_lock, (bool, FootLockConfig)):
+            raise ValueError(f"foot_lock must be True, False or a FootLockConfig, got {foot_lock!r}")
+        lock_cfg = FootLockConfig() if foot_lock is True else (foot_lock or None)
         start, duration = _span_of(audio, lyrics, sampling_rate, continue_from, chk.start, chk.duration)
         # 2. The edit or continuation: what is kept, read and checked before the (slower) audio.
         known, context, ctx_frames, start, duration = self.prepare_edit(
@@ -637,7 +643,7 @@ class LMDPipeline(DiffusionPipeline):
             x = self._denoise(cond, latents, chk, callback_on_step_end, edit)
         # 8. Post-process: kept entries, beat snap, foot lock, pop guard, decoding.
         out = self.postprocess(
-            x, req, output_type, kept, ctx_frames, beats, Finishing(foot_lock, pop_guard, beat_snap)
+            x, req, output_type, kept, ctx_frames, beats, Finishing(lock_cfg, pop_guard, beat_snap)
         )
         self.maybe_free_model_hooks()
         if not return_dict:
@@ -798,9 +804,9 @@ class LMDPipeline(DiffusionPipeline):
         if kept is not None:
             # Kept entries exactly as given (raw values: no normaliser round trip).
             feats = torch.where(kept.keep, kept.raw, feats)
-        if finishing.foot_lock and motion_out:
-            # Driven by the model's own contact channels.
-            feats = lock_features(feats)
+        if finishing.foot_lock is not None and motion_out:
+            # Driven by the model's own contact channels (and the kinematic ones).
+            feats = lock_features(feats, finishing.foot_lock)
             if kept is not None:  # the lock may re-solve kept legs: they stay as given
                 feats = torch.where(kept.keep, kept.raw, feats)
         if kept is not None:

@@ -23,6 +23,7 @@ from justlmd.lmd_dataset.core.foot_lock import (
     kinematic_contacts,
     lock_features,
     lock_matrices,
+    split_drifting,
     two_bone_ik,
 )
 from justlmd.lmd_dataset.core.kinematics import forward_kinematics
@@ -205,6 +206,47 @@ def test_a_sliding_planted_foot_is_locked(planted_song):
     np.testing.assert_allclose(r1[held, 7], r0[held, 7], atol=1e-6)  # synth: planted feet do not turn
 
 
+def test_split_drifting_cuts_a_creeping_foot_but_not_a_pivot():
+    t = np.arange(60, dtype=np.float64)
+    still = np.zeros((60, 3))
+    creep = np.stack([0.01 * t, np.zeros_like(t), np.zeros_like(t)], 1)  # 1 cm per frame along x
+    # Ankle and toe creep together: a new anchor every 15 frames (the first frame past 0.145 m).
+    assert split_drifting([(0, 60)], creep, creep + [0.0, 0.0, 0.15], 0.145, 3) == [
+        (0, 15), (15, 30), (30, 45), (45, 60)
+    ]  # fmt: skip
+    # A pivot keeps one end of the foot put: the toe sweeps round a still heel, or the reverse.
+    ang = np.linspace(0.0, np.pi, 60)
+    sweep = np.stack([0.2 * np.cos(ang), np.zeros_like(ang), 0.2 * np.sin(ang)], 1)
+    assert split_drifting([(0, 60)], still, sweep, 0.15, 3) == [(0, 60)]
+    assert split_drifting([(0, 60)], sweep, still, 0.15, 3) == [(0, 60)]
+    # No piece shorter than min_frames is cut off at either end; other segments pass through.
+    assert split_drifting([(0, 20), (30, 35)], creep, creep, 0.145, 5) == [(0, 15), (15, 20), (30, 35)]
+    assert split_drifting([(0, 20)], creep, creep, 0.145, 6) == [(0, 20)]
+    assert split_drifting([], creep, creep, 0.15, 3) == []
+
+
+def test_a_long_contact_over_which_the_foot_creeps_is_replanted(planted_song):
+    """A contact channel left on for seconds while the dance walks away (the real-dancer model did
+    this for 7.5 s): held at one anchor the leg stretches after the pelvis and the foot jumps when
+    it is let go; ``max_drift`` re-plants it, so it never lags far behind where the dance puts it."""
+    poses, trans, _ = planted_song
+    clip = slice(0, 150)
+    walked = trans[clip] + _drift(150, 0.006)  # the pelvis walks 0.9 m along x over 5 s
+    contacts = np.zeros((150, 2))
+    contacts[:140, 0] = 1.0  # the left foot "in contact" for 140 frames, the right one never
+    before = smpl_to_joints(poses[clip], walked)
+    lag = {}
+    for drift in (None, 0.15):
+        new_poses, _ = foot_lock(poses[clip], walked, contacts, kinematic_contacts=False, max_drift=drift)
+        after = smpl_to_joints(new_poses, walked)
+        assert np.isfinite(after).all()
+        lag[drift] = np.linalg.norm((after - before)[:, 7][:, [0, 2]], axis=-1).max()
+        if drift is not None:  # no joint moves more than 2 cm farther in a frame than it did
+            assert (_max_step(after) <= _max_step(before) + 0.02).all()
+    assert lag[None] > 0.5  # one anchor: the held ankle ends up more than half a metre behind
+    assert lag[0.15] < 0.15, lag  # re-planted: never farther behind than max_drift
+
+
 def test_no_pops(planted_song):
     """Locking never makes any joint jump more between two frames than it ever did (plus 1 cm:
     a kinematic contact can end just before a foot's fastest swing, and its fade adds to it)."""
@@ -265,11 +307,12 @@ def test_identity_without_contacts_and_edge_cases(planted_song):
     np.testing.assert_array_equal(p1, poses[:1])
     p1, _ = foot_lock(poses[:1], trans[:1], np.ones((1, 4)), min_contact_frames=1, floor_height=None)
     np.testing.assert_allclose(smpl_to_joints(p1, trans[:1]), smpl_to_joints(poses[:1], trans[:1]), atol=1e-6)
-    # Every frame in contact: a drifting clip is held throughout (as far as the legs reach) and
-    # stays finite.
+    # Every frame in contact, one anchor per foot (max_drift=None; the dance steps farther than
+    # the default max_drift in these 40 frames): a drifting clip is held throughout (as far as the
+    # legs reach) and stays finite.
     clip = slice(200, 240)
     drifted = trans[clip] + _drift(40, 0.001)
-    p1, _ = foot_lock(poses[clip], drifted, np.ones((40, 2)))
+    p1, _ = foot_lock(poses[clip], drifted, np.ones((40, 2)), max_drift=None)
     assert np.isfinite(p1).all()
     slide = [
         np.linalg.norm(np.diff(j[:, [7, 8]][:, :, [0, 2]], axis=0), axis=-1)
@@ -284,14 +327,15 @@ def test_unreachable_targets_stay_finite_and_clamped(planted_song):
     p, t = poses[:n].copy(), trans[:n].copy()
     # Both feet claim contact for 45 frames, and over the last 15 the pelvis shoots up 0.6 m and
     # 0.3 m sideways: the anchors (mostly from the first 30 frames) go far out of reach. The
-    # legs extend towards them (never past full length) and nothing is NaN.
+    # legs extend towards them (never past full length) and nothing is NaN. One anchor per contact
+    # (max_drift=None): the feet follow the pelvis, and would otherwise be re-planted in reach.
     k = np.arange(n)
     rise = np.clip((k - 30) / 10, 0, 1)
     t[:, 1] += 0.6 * rise
     t[:, 0] += 0.3 * rise
     contacts = np.zeros((n, 4))
     contacts[:45] = 1.0
-    new_poses, _, info = foot_lock(p, t, contacts, return_info=True)
+    new_poses, _, info = foot_lock(p, t, contacts, max_drift=None, return_info=True)
     assert np.isfinite(new_poses).all()
     j = smpl_to_joints(new_poses, t)
     for hip, ankle, side in ((1, 7, 0), (2, 8, 1)):
@@ -453,6 +497,18 @@ def test_pipeline_foot_lock_false_is_the_raw_output(bundled, synth_audio):
     assert not np.array_equal(on.poses, off.poses)
     joints = bundled(str(path), None, generator=_gen(), output_type="joints", **kw).joints
     np.testing.assert_array_equal(joints, on.joints)
+    # A FootLockConfig locks with its settings: exactly lock_features with that config.
+    from justlmd.lmd_dataset.core.foot_lock import FootLockConfig
+
+    cfg = FootLockConfig(max_drift=None, blend_frames=8)
+    tuned = bundled(str(path), None, generator=_gen(), foot_lock=cfg, **kw)
+    np.testing.assert_array_equal(tuned.features, lock_features(raw, cfg))
+    assert not np.array_equal(tuned.features, on.features)
+    np.testing.assert_array_equal(
+        bundled(str(path), None, generator=_gen(), foot_lock=FootLockConfig(), **kw).features, on.features
+    )
+    with pytest.raises(ValueError, match="foot_lock must be True, False or a FootLockConfig, got 'yes'"):
+        bundled(str(path), None, generator=_gen(), foot_lock="yes", **kw)
 
 
 def test_pipeline_foot_lock_reduces_foot_sliding(bundled, synth_audio):
@@ -519,6 +575,8 @@ def test_one_frozen_config_drives_every_entry_point():
         lock_features(feats, blend=3)
     with pytest.raises(ValueError, match="max_blend_speed must be positive"):
         FootLockConfig(max_blend_speed=0.0)
+    with pytest.raises(ValueError, match=r"max_drift must be positive \(metres\) or None, got -0.1"):
+        FootLockConfig(max_drift=-0.1)
     poses, trans = np.zeros((60, 72)), np.zeros((60, 3))
     with pytest.raises(ValueError, match="min_contact_frames >= 1"):
         foot_lock(poses, trans, feats[:, :4], min_contact_frames=0)

@@ -25,7 +25,12 @@ canonical world (y-up, metres, ground at ``floor_height``, 30 fps):
    (smoothed) share of the ankle channel in the frame's contact: a flat foot holds its ankle, a
    foot on its toes (heel raised) pivots about its fixed toe, and a foot that does not rotate is
    not moved by a change of ``alpha``. With 2 channels ``alpha = 1``. Targets never go below the
-   floor.
+   floor. A segment over which the foot *creeps* is first cut (:func:`split_drifting`) at the
+   frame where both its ankle and its toe are more than ``max_drift`` from where the piece began
+   (horizontally), and each piece gets its own anchor, the pieces touching: a contact channel can
+   stay on for seconds while the dance walks off (the real-dancer model: 7.5 s, the ankle 0.77 m
+   away by the end), and one anchor for all of it stretches the leg and makes the foot jump when
+   it is let go (13 cm more in one frame than the unlocked dance on that song).
 3. **Blending.** Inside a segment the correction ``delta = target - ankle`` is applied in full;
    outside it fades out with a smoothstep from its value at the segment's edge frame over
    ``blend_frames`` frames, or longer where a large correction would otherwise add more than
@@ -52,7 +57,8 @@ milliseconds (``benchmarks/bench_foot_lock.py``).
 
 API: :func:`foot_lock` (SMPL axis-angle in and out), :func:`lock_features` (151-d features in and
 out; what :class:`justlmd.pipelines.pipeline_lmd.LMDPipeline` applies), :func:`lock_matrices` (the core on
-local rotation matrices), all configured by one frozen :class:`FootLockConfig`, :func:`clean_contacts` and :func:`contact_segments`.
+local rotation matrices), all configured by one frozen :class:`FootLockConfig`; :func:`clean_contacts`,
+:func:`contact_segments` and :func:`split_drifting`.
 """
 
 from __future__ import annotations
@@ -83,6 +89,13 @@ DEFAULT_SOFT_REACH = 0.95
 # (ankles 0.159-0.164 m, toes 0.096-0.107 m; every 8th sequence of ../shared/aistpp).
 DEFAULT_KINEMATIC_ANKLE_HEIGHT = 0.16
 DEFAULT_KINEMATIC_TOE_HEIGHT = 0.10
+# A held foot whose ankle *and* toe drift farther than this (metres, horizontally) from where the
+# hold began is re-planted there: a model's contact channel can stay on for seconds while its
+# foot creeps (the real-dancer model: a 7.5 s contact over which the ankle drifted 0.77 m; held at
+# one anchor, the foot jumped 13 cm more in one frame than the unlocked dance did). 0.5 m: on the
+# 16 recordings of bench_human it leaves FID, beat lock and foot sliding as they were (0.3 m: beat
+# lock 0.318 instead of 0.328; 0.15 m: sliding 0.142 instead of 0.132 cm) and removes that jump.
+DEFAULT_MAX_DRIFT = 0.5
 _ALPHA_KERNEL = np.array([1.0, 2.0, 3.0, 2.0, 1.0]) / 9.0  # smoothing of the ankle/toe mix
 
 
@@ -106,6 +119,7 @@ class FootLockConfig:
     kinematic_contacts: bool = True
     kinematic_ankle_height: float = DEFAULT_KINEMATIC_ANKLE_HEIGHT  # metres above the floor
     kinematic_toe_height: float = DEFAULT_KINEMATIC_TOE_HEIGHT  # metres above the floor
+    max_drift: float | None = DEFAULT_MAX_DRIFT  # metres; None: one anchor per contact, however long
 
     def __post_init__(self):
         if self.blend_frames < 0 or self.min_contact_frames < 1 or self.max_gap_frames < 0:
@@ -115,6 +129,8 @@ class FootLockConfig:
                 "kinematic_ankle_height and kinematic_toe_height must be positive (metres), got "
                 f"{self.kinematic_ankle_height} and {self.kinematic_toe_height}"
             )
+        if self.max_drift is not None and not self.max_drift > 0:
+            raise ValueError(f"max_drift must be positive (metres) or None, got {self.max_drift}")
         if not self.max_blend_speed > 0:
             raise ValueError(
                 f"max_blend_speed must be positive (metres per frame), got {self.max_blend_speed}"
@@ -143,7 +159,7 @@ class FootLockInfo:
             where the foot is held fully; the fade weight outside and at released edges).
         changed: (T, 2) bool, frames whose leg rotations were re-solved.
         segments: per foot, the cleaned contact segments as ``(start, end)`` frame ranges (end
-            exclusive).
+            exclusive), long drifting ones cut where the foot was re-planted (``max_drift``).
         target: (T, 2, 3) float64 ankle targets (world, metres) where ``changed``, else NaN.
     """
 
@@ -382,6 +398,41 @@ def _fade(
     return w_prev, i_prev, w_next, i_next
 
 
+def split_drifting(
+    segments: list[tuple[int, int]], ankle: np.ndarray, toe: np.ndarray, max_drift: float, min_frames: int
+) -> list[tuple[int, int]]:
+    """Contact segments cut where the foot has drifted away from where its hold began.
+
+    Args:
+        segments: ``(start, end)`` contact segments (end exclusive), in order.
+        ankle, toe: (T, 3) world positions of the foot's ankle and toe (metres, y-up).
+        max_drift: a segment is cut at the first frame where both the ankle and the toe are
+            farther than this (metres, horizontally) from their positions at the (sub-)segment's
+            first frame; a pivot on the heel or the toe keeps one of them put and is not cut.
+        min_frames: no piece shorter than this is cut off.
+
+    Returns:
+        The segments, long drifting ones cut into consecutive pieces (touching: the lock then
+        moves the foot from one anchor to the next like the gap between two contacts).
+    """
+    flat = (np.asarray(ankle)[:, [0, 2]], np.asarray(toe)[:, [0, 2]])
+    out = []
+    for s, e in segments:
+        start = s
+        while e - start >= 2 * min_frames:  # room for two pieces
+            lo, hi = start + min_frames, e - min_frames + 1  # the frames a cut may fall on
+            far = np.ones(hi - lo, dtype=bool)
+            for p in flat:  # both the ankle and the toe have drifted
+                far &= np.linalg.norm(p[lo:hi] - p[start], axis=-1) > max_drift
+            if not far.any():
+                break
+            cut = lo + int(np.argmax(far))
+            out.append((start, cut))
+            start = cut
+        out.append((start, e))
+    return out
+
+
 def _release_edges(
     segments: list[tuple[int, int]], delta: np.ndarray, turn: np.ndarray, max_speed: float
 ) -> list[tuple[int, int]]:
@@ -483,6 +534,8 @@ def _foot_targets(
     max_speed: float,
     floor: float | None,
     lock_heading: bool,
+    max_drift: float | None = None,
+    min_frames: int = DEFAULT_MIN_CONTACT_FRAMES,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int]]]:
     """One foot's ankle targets and foot orientations.
 
@@ -494,6 +547,7 @@ def _foot_targets(
         blend, max_speed: the fades last at least ``blend`` frames, longer where the correction
             would otherwise move the foot more than ``max_speed`` metres per frame.
         lock_heading: hold the foot's heading (yaw) at the segment's mean during a contact.
+        max_drift, min_frames: contacts over which the foot drifts are cut (:func:`split_drifting`).
 
     Returns:
         (target (T, 3), foot rotation (T, 3, 3), changed (T,) bool, weight (T,), segments).
@@ -501,6 +555,9 @@ def _foot_targets(
     num_frames = ankle.shape[0]
     contact = clean.any(axis=1)
     segments = contact_segments(contact)
+    if max_drift is not None and segments:
+        toe = ankle + np.einsum("tij,j->ti", foot_rot, toe_offset)
+        segments = split_drifting(segments, ankle, toe, max_drift, min_frames)
     target = ankle.copy()
     weight = np.zeros(num_frames)
     if not segments:
@@ -687,6 +744,8 @@ def _solve_lock(
             cfg.max_blend_speed,
             cfg.floor_height,
             cfg.lock_heading,
+            cfg.max_drift,
+            cfg.min_contact_frames,
         )
         info.weight[:, side] = weight
         info.changed[:, side] = changed
@@ -761,6 +820,9 @@ def foot_lock(
             (:func:`kinematic_contacts`) as well; False uses ``contacts`` only.
         kinematic_ankle_height, kinematic_toe_height: how far above the floor (metres) an ankle /
             toe may be and still be planted kinematically.
+        max_drift: metres; a contact over which the foot's ankle and toe both drift farther than
+            this from where the hold began is re-planted there (:func:`split_drifting`); None:
+            one anchor per contact segment, however far the foot creeps.
         return_info: also return the :class:`FootLockInfo` (a list of them for batched input).
 
     Returns:
@@ -837,5 +899,6 @@ __all__ = [
     "kinematic_contacts",
     "lock_features",
     "lock_matrices",
+    "split_drifting",
     "two_bone_ik",
 ]

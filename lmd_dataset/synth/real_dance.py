@@ -512,9 +512,15 @@ def choreograph_real(
     poses, t, _ = smooth_pops(poses, t)
     contacts = foot_contacts(smpl_to_joints(poses, t))
     # The dance's own velocity contacts, with the settings LMD-Synth 3 was built with (one pass,
-    # fades of at most 0.02 m per frame), so the published data regenerates byte for byte.
+    # fades of at most 0.02 m per frame, no drift split), so the published data regenerates byte
+    # for byte.
     poses, t = foot_lock(
-        poses, t, contacts.astype(np.float64), kinematic_contacts=False, max_blend_speed=0.02
+        poses,
+        t,
+        contacts.astype(np.float64),
+        kinematic_contacts=False,
+        max_blend_speed=0.02,
+        max_drift=None,
     )
     joints = smpl_to_joints(poses, t)
     c = foot_contacts(joints)
