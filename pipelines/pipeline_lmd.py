@@ -118,6 +118,7 @@ class CallSettings:
     duration: float | None  # seconds; None = to the end of the audio
     generator: torch.Generator | list[torch.Generator] | None
     tensor_inputs: list[str]  # what callback_on_step_end receives
+    guidance_steps: range | None = None  # the guided step indices; None = every step
 
 
 @dataclass(frozen=True)
@@ -482,6 +483,8 @@ class LMDPipeline(DiffusionPipeline):
         num_inference_steps: int | None = None,
         guidance_scale: float | None = None,
         lyrics_guidance_scale: float | None = None,
+        guidance_start: float = 0.0,
+        guidance_end: float = 1.0,
         num_dances_per_prompt: int = 1,
         generator: torch.Generator | list[torch.Generator] | None = None,
         eta: float | None = None,
@@ -519,6 +522,13 @@ class LMDPipeline(DiffusionPipeline):
                 (one forward pass per step): it runs the weights it was distilled with, and any
                 other value warns and is ignored.
             lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none; default 1).
+            guidance_start, guidance_end: the guided part of the denoising, as fractions of the
+                ``num_inference_steps`` steps (0 = the first, noisiest step), as in diffusers'
+                guiders (``start`` / ``stop``): step ``i`` is guided when ``int(guidance_start * N)
+                <= i < int(guidance_end * N)``; the other steps run the conditional prediction
+                alone (one forward row instead of up to three). Guiding only a limited interval
+                of noise levels (Kynkäänniemi et al., 2024) keeps more of the model's variety at
+                the noisiest steps. Default: every step. A distilled student warns and ignores it.
             num_dances_per_prompt: N dances for the same inputs.
             generator: torch generator(s) for reproducibility.
             eta: DDIM stochasticity (default 1 as in EDGE, or a distilled student's own, e.g. 0.5
@@ -608,6 +618,7 @@ class LMDPipeline(DiffusionPipeline):
         chk = self.check_inputs(
             output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
             window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
+            guidance_start=guidance_start, guidance_end=guidance_end,
         )  # fmt: skip
         if not isinstance(beat_snap, bool):
             raise ValueError(f"beat_snap must be True or False, got {beat_snap!r}")
@@ -653,6 +664,7 @@ class LMDPipeline(DiffusionPipeline):
     def check_inputs(
         self, output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
         window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
+        *, guidance_start: float = 0.0, guidance_end: float = 1.0,
     ) -> CallSettings:  # fmt: skip
         """Step 1 of :meth:`__call__`: every number and option checked (a NaN guidance would
         otherwise run the whole sampling and return NaN motion); returns them resolved (this
@@ -666,6 +678,7 @@ class LMDPipeline(DiffusionPipeline):
             if self.distillation
             else (settings["guidance_scale"], settings["lyrics_guidance_scale"])
         )
+        guidance_steps = self._guidance_steps(guidance_start, guidance_end, settings["num_inference_steps"])
         num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
         window_batch_size = check_whole("window_batch_size", window_batch_size)
         start = check_number("start", start, unit=" of seconds")
@@ -701,8 +714,28 @@ class LMDPipeline(DiffusionPipeline):
             num_inference_steps=settings["num_inference_steps"], eta=settings["eta"], guidance_scale=guidance_scale,
             lyrics_guidance_scale=lyrics_guidance_scale, num_dances_per_prompt=num_dances_per_prompt,
             window_batch_size=window_batch_size, start=start, duration=duration, generator=generator,
-            tensor_inputs=tensor_inputs,
+            tensor_inputs=tensor_inputs, guidance_steps=guidance_steps,
         )  # fmt: skip
+
+    def _guidance_steps(self, start, end, num_steps: int) -> range | None:
+        """The guided step indices of ``guidance_start`` / ``guidance_end`` (checked); None when
+        every step is guided or the model is a distilled student (which warns if they were set)."""
+        start = check_number("guidance_start", start, minimum=0.0)
+        end = check_number("guidance_end", end, minimum=0.0)
+        if not start < end <= 1.0:
+            raise ValueError(
+                f"guidance_start and guidance_end must satisfy 0 <= guidance_start < guidance_end <= 1 "
+                f"(fractions of the denoising steps), got {start} and {end}"
+            )
+        if (start, end) == (0.0, 1.0):
+            return None
+        if self.distillation:
+            _warn(
+                f"guidance_start={start:g} / guidance_end={end:g} are ignored: this model is a distilled "
+                "student with its guidance folded into its weights; use the teacher pipeline"
+            )
+            return None
+        return range(int(start * num_steps), int(end * num_steps))
 
     def prepare_edit(self, motion, motion_mask, continue_from, context_seconds, start: float, duration):
         """Step 2 of :meth:`__call__`: the known motion of an edit, or the last ``context_seconds``
@@ -973,11 +1006,28 @@ class LMDPipeline(DiffusionPipeline):
             )
             for group in groups
         ]
+        # Outside guidance_start / guidance_end the conditional prediction alone (one row).
+        plain, step_of = None, {}
+        if chk.guidance_steps is not None and guided and guided[0].num_blocks > 1:
+            plain = [
+                prepare_guidance(
+                    self.denoiser,
+                    _cat_conditions([cond.slice_frames(s, s + wlen) for s in group]),
+                    1.0,
+                    0.0,
+                    precompute_kv=kv,
+                )
+                for group in groups
+            ]
+            step_of = {float(t): i for i, t in enumerate(timesteps)}
 
         def predict(model_in, t):
             """The windows' guided x0 predictions, blended into one full-length x0."""
             x0 = torch.zeros_like(model_in)
-            for c, (group, gc) in enumerate(zip(groups, guided)):
+            rows = guided
+            if plain is not None and step_of[float(t)] not in chk.guidance_steps:
+                rows = plain
+            for c, (group, gc) in enumerate(zip(groups, rows)):
                 xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
                 pred = predict_x0_guided(self.denoiser, xw, t, gc)
                 for k, s in enumerate(group):

@@ -120,6 +120,16 @@ def test_consistency_student_exports_an_lcm_pipeline_with_folded_guidance(tmp_pa
             generator=torch.Generator().manual_seed(0),
         )
     np.testing.assert_array_equal(again.poses, out.poses)
+    with pytest.warns(LMDWarning, match="guidance_start=0.3 / guidance_end=1 are ignored"):
+        again = pipe(
+            audio,
+            lrc,
+            start=4.0,
+            duration=3.0,
+            guidance_start=0.3,
+            generator=torch.Generator().manual_seed(0),
+        )
+    np.testing.assert_array_equal(again.poses, out.poses)
     with warnings.catch_warnings():
         warnings.simplefilter("error", LMDWarning)  # the folded values themselves do not warn
         pipe(

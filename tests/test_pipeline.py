@@ -267,6 +267,56 @@ def test_interrupt_num_timesteps_guidance_scale_and_callback_objects(pipe, audio
     assert seen and all(k == ["latents", "x0"] for k in seen) and len(seen) == 2 * STEPS
 
 
+def test_guidance_start_and_end_guide_only_those_steps(pipe, audio4):
+    rows = []  # rows of each denoiser forward pass (4 s: one window)
+    hook = pipe.denoiser.register_forward_hook(lambda m, args, out: rows.append(args[0].shape[0]))
+    try:
+        every = run(pipe, audio4, num_inference_steps=10, output_type="features").features
+        assert rows == [3] * 10  # full, music-only and unconditional rows at every step
+        rows.clear()
+        same = run(
+            pipe, audio4, num_inference_steps=10, output_type="features", guidance_start=0.0, guidance_end=1.0
+        )
+        assert rows == [3] * 10 and np.array_equal(same.features, every)
+        rows.clear()
+        part = run(
+            pipe, audio4, num_inference_steps=10, output_type="features", guidance_start=0.2, guidance_end=0.7
+        )
+        assert rows == [
+            1,
+            1,
+            3,
+            3,
+            3,
+            3,
+            3,
+            1,
+            1,
+            1,
+        ]  # diffusers' guider rule: int(0.2*10) <= i < int(0.7*10)
+        assert not np.allclose(part.features, every)
+        # An interval holding no step of a 10-step run: the conditional prediction alone.
+        none = run(
+            pipe,
+            audio4,
+            num_inference_steps=10,
+            output_type="features",
+            guidance_start=0.01,
+            guidance_end=0.05,
+        )
+        plain = run(
+            pipe,
+            audio4,
+            num_inference_steps=10,
+            output_type="features",
+            guidance_scale=1.0,
+            lyrics_guidance_scale=0.0,
+        )
+        assert np.array_equal(none.features, plain.features)
+    finally:
+        hook.remove()
+
+
 def test_datasets_audio_decoder_and_dict_are_accepted(pipe, audio4, files):
     class DecoderLike:  # what datasets >= 4 returns for an Audio column
         def __getitem__(self, key):
@@ -900,6 +950,10 @@ def test_no_warnings_on_a_clean_call(pipe, audio4):
         ({"duration": float("inf")}, r"duration must be positive and finite"),
         ({"num_inference_steps": 2.5}, r"num_inference_steps must be a whole number"),
         ({"window_batch_size": 0}, r"window_batch_size must be >= 1"),
+        ({"guidance_start": -0.1}, r"guidance_start must be >= 0"),
+        ({"guidance_end": float("nan")}, r"guidance_end must be a finite number"),
+        ({"guidance_start": 0.5, "guidance_end": 0.5}, r"0 <= guidance_start < guidance_end <= 1"),
+        ({"guidance_end": 1.5}, r"0 <= guidance_start < guidance_end <= 1 .*got 0.0 and 1.5"),
     ],
 )
 def test_every_number_is_checked_before_any_work(pipe, audio4, monkeypatch, kw, message):
