@@ -996,29 +996,24 @@ class LMDPipeline(DiffusionPipeline):
         # The conditions of each chunk of windows are encoded once, not at every step.
         # Cross-attention K/V are cached too unless that would hold many rows (memory bound).
         kv = len(starts) * n * 3 <= 256
-        guided = [
-            prepare_guidance(
-                self.denoiser,
-                _cat_conditions([cond.slice_frames(s, s + wlen) for s in group]),
-                g,
-                g_l,
-                precompute_kv=kv,
-            )
-            for group in groups
-        ]
-        # Outside guidance_start / guidance_end the conditional prediction alone (one row).
-        plain, step_of = None, {}
-        if chk.guidance_steps is not None and guided and guided[0].num_blocks > 1:
-            plain = [
+
+        def encode(g_music: float, g_lyrics: float) -> list:
+            return [
                 prepare_guidance(
                     self.denoiser,
                     _cat_conditions([cond.slice_frames(s, s + wlen) for s in group]),
-                    1.0,
-                    0.0,
+                    g_music,
+                    g_lyrics,
                     precompute_kv=kv,
                 )
                 for group in groups
             ]
+
+        guided = encode(g, g_l)
+        # Outside guidance_start / guidance_end the conditional prediction alone (one row).
+        plain, step_of = None, {}
+        if chk.guidance_steps is not None and guided and guided[0].num_blocks > 1:
+            plain = encode(1.0, 0.0)
             step_of = {float(t): i for i, t in enumerate(timesteps)}
 
         def predict(model_in, t):
