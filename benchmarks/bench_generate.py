@@ -89,7 +89,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seconds", default="30,180", help="song lengths to generate (default 30,180)")
     p.add_argument("--seed", type=int, default=90210, help="synth seed of the first song (+1 per song)")
     p.add_argument(
-        "--samplers", default=DEFAULT_SAMPLERS, help=f"name:steps list (default {DEFAULT_SAMPLERS})"
+        "--samplers",
+        default=DEFAULT_SAMPLERS,
+        help=f"name:steps[@START-END] list; @START-END guides only that fraction of the steps "
+        f"(guidance_start / guidance_end; default every step) (default {DEFAULT_SAMPLERS})",
     )
     p.add_argument("--repeats", type=int, default=3, help="timed runs per row after the warm-up (median)")
     p.add_argument("--ddpm-repeats", type=int, default=1, help="timed runs for DDPM rows (default 1)")
@@ -129,15 +132,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def parse_samplers(spec: str) -> list[tuple[str, int]]:
+def parse_samplers(spec: str) -> list[tuple[str, int, tuple[float, float] | None]]:
+    """``name:steps[@START-END]`` items -> (name, steps, guided interval or None for every step)."""
     rows = []
     for item in spec.split(","):
-        name, _, steps = item.strip().partition(":")
+        head, _, interval = item.strip().partition("@")
+        name, _, steps = head.partition(":")
+        expected = f"expected name:steps[@START-END] with name in {list(SAMPLER_NAMES)}"
         if name.lower() not in SAMPLER_NAMES or not steps.isdigit() or int(steps) < 1:
-            raise SystemExit(
-                f"--samplers: bad item {item!r}; expected name:steps with name in {list(SAMPLER_NAMES)}"
-            )
-        rows.append((name.lower(), int(steps)))
+            raise SystemExit(f"--samplers: bad item {item!r}; {expected}")
+        gi = None
+        if interval:
+            lo, _, hi = interval.partition("-")
+            try:
+                gi = (float(lo), float(hi))
+            except ValueError:
+                raise SystemExit(f"--samplers: bad guided interval in {item!r}; {expected}") from None
+            if not 0.0 <= gi[0] < gi[1] <= 1.0 or name.lower() == "student":
+                raise SystemExit(
+                    f"--samplers: {item!r}: the interval needs 0 <= START < END <= 1 (not for a student)"
+                )
+        rows.append((name.lower(), int(steps), gi))
     return rows
 
 
@@ -361,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"bench_generate: --student {args.student} is not a distilled pipeline")
             student.set_progress_bar_config(disable=True)
             student_timer = ForwardTimer(student.denoiser)
-        elif any(name == "student" for name, _ in samplers):
+        elif any(name == "student" for name, _, _ in samplers):
             raise SystemExit("bench_generate: 'student:N' rows need --student DIR")
         # Random weights say nothing about quality; --quick still scores them to exercise the code.
         quality = not args.random_weights or args.quick
@@ -406,7 +421,7 @@ def main(argv: list[str] | None = None) -> int:
             s["breakdown"] = {k: statistics.median(v) for k, v in parts.items()}
 
         plan = []
-        for s, (name, steps), threads in (
+        for s, (name, steps, gi), threads in (
             (s, sm, th) for s in songs for sm in samplers for th in args.thread_counts
         ):
             if (
@@ -421,6 +436,7 @@ def main(argv: list[str] | None = None) -> int:
                     "song": s,
                     "name": name,
                     "steps": steps,
+                    "guidance_interval": gi,
                     "threads": threads,
                     "runs": runs,
                     "times": [],
@@ -445,6 +461,8 @@ def main(argv: list[str] | None = None) -> int:
                         "guidance_scale": args.guidance,
                         "lyrics_guidance_scale": args.lyrics_guidance,
                     }
+                    if row["guidance_interval"] is not None:
+                        guidance["guidance_start"], guidance["guidance_end"] = row["guidance_interval"]
                 p.num_threads = row["threads"]
                 row["threads_used"] = p.intra_op_threads() or torch.get_num_threads()
                 p.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
@@ -484,7 +502,9 @@ def main(argv: list[str] | None = None) -> int:
                     "song_seconds": s["audio_seconds"],
                     "dance_seconds": dance_s,
                     "sampler": SAMPLER_NAMES[row["name"]]
-                    + (f" ({type(student.scheduler).__name__})" if row["name"] == "student" else ""),
+                    + (f" ({type(student.scheduler).__name__})" if row["name"] == "student" else "")
+                    + (f", guided {gi[0]:g}-{gi[1]:g}" if (gi := row["guidance_interval"]) else ""),
+                    "guidance_interval": row["guidance_interval"],
                     "scheduler": row["name"],
                     "steps": row["steps"],
                     "threads": row["threads"],
@@ -536,7 +556,10 @@ def main(argv: list[str] | None = None) -> int:
         (
             r
             for r in rows
-            if r["scheduler"] == "ddim" and r["steps"] == 50 and abs(r["song_seconds"] - 30) < 15
+            if r["scheduler"] == "ddim"
+            and r["steps"] == 50
+            and abs(r["song_seconds"] - 30) < 15
+            and r["guidance_interval"] is None
         ),
         None,
     )
