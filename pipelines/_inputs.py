@@ -57,6 +57,21 @@ def check_number(
     return v
 
 
+def check_guidance_interval(
+    start, end, names: tuple[str, str] = ("guidance_start", "guidance_end")
+) -> tuple[float, float]:
+    """``(start, end)`` as floats: the guided fraction of the denoising steps, checked
+    (``0 <= start < end <= 1``); ValueError naming ``names`` (the argument or flag names) otherwise."""
+    start = check_number(names[0], start, minimum=0.0)
+    end = check_number(names[1], end, minimum=0.0)
+    if not start < end <= 1.0:
+        raise ValueError(
+            f"{names[0]} and {names[1]} must satisfy 0 <= {names[0]} < {names[1]} <= 1 "
+            f"(fractions of the denoising steps), got {start:g} and {end:g}"
+        )
+    return start, end
+
+
 def check_whole(name: str, value, *, minimum: int = 1, maximum: int | None = None) -> int:
     """``value`` as an int; ValueError naming ``name`` unless it is a whole number in range."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -72,6 +72,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="extra lyrics guidance (default 1; built into a distilled model)",
     )
     p.add_argument(
+        "--guidance-start",
+        type=float,
+        default=0.0,
+        help="guide only from this fraction of the steps on (default 0: from the first; "
+        "guidance_start of the pipeline; not for a distilled model)",
+    )
+    p.add_argument(
+        "--guidance-end",
+        type=float,
+        default=1.0,
+        help="guide only up to this fraction of the steps (default 1: to the last)",
+    )
+    p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
@@ -126,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
 
     from justlmd.lmd_dataset.core.skeleton import FPS
 
-    from ._inputs import check_number, check_whole, resolve_device
+    from ._inputs import check_guidance_interval, check_number, check_whole, resolve_device
     from .pipeline_lmd import load_pipeline
 
     # Everything that can be wrong with the inputs is checked here, before the model is loaded
@@ -136,6 +149,9 @@ def run(args: argparse.Namespace) -> int:
     guidance = None if args.guidance is None else check_number("--guidance", args.guidance)
     lyrics_guidance = (
         None if args.lyrics_guidance is None else check_number("--lyrics-guidance", args.lyrics_guidance)
+    )
+    interval = check_guidance_interval(
+        args.guidance_start, args.guidance_end, ("--guidance-start", "--guidance-end")
     )
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
     edit = _edit_request(args, duration)
@@ -171,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
     result = pipe(
         **span,
         **settings,
+        guidance_start=interval[0],
+        guidance_end=interval[1],
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
         beat_snap=getattr(args, "beat_snap", True),
@@ -331,6 +349,8 @@ def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) ->
         steps=steps,
         guidance=guidance,
         lyrics_guidance=lyrics_guidance,
+        # None for a distilled model (its guidance is folded in), else the guided fraction.
+        guided_steps=None if pipe.distillation else [float(args.guidance_start), float(args.guidance_end)],
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
         beat_snap=_beat_snapped(args, edit),

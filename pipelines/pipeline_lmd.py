@@ -55,6 +55,7 @@ from justlmd.models.sampling import (
 
 from . import defaults
 from ._inputs import (
+    check_guidance_interval,
     check_lyric_times,
     check_number,
     check_whole,
@@ -720,13 +721,7 @@ class LMDPipeline(DiffusionPipeline):
     def _guidance_steps(self, start, end, num_steps: int) -> range | None:
         """The guided step indices of ``guidance_start`` / ``guidance_end`` (checked); None when
         every step is guided or the model is a distilled student (which warns if they were set)."""
-        start = check_number("guidance_start", start, minimum=0.0)
-        end = check_number("guidance_end", end, minimum=0.0)
-        if not start < end <= 1.0:
-            raise ValueError(
-                f"guidance_start and guidance_end must satisfy 0 <= guidance_start < guidance_end <= 1 "
-                f"(fractions of the denoising steps), got {start} and {end}"
-            )
+        start, end = check_guidance_interval(start, end)
         if (start, end) == (0.0, 1.0):
             return None
         if self.distillation:

@@ -70,7 +70,7 @@ def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir
 def test_cli_options_and_scheduler_keep_the_noise_schedule(
     monkeypatch, tmp_path, files, denoiser, normalizers
 ):
-    """--start/--duration/--guidance/--scheduler/--no-beat-snap reach the pipeline; a swapped sampler keeps the
+    """--start/--duration/--guidance/--guidance-start/--scheduler/--no-beat-snap reach the pipeline; a swapped sampler keeps the
     model's noise schedule (here 500 training steps, not make_scheduler's default 1000)."""
     _assert_offline()
     model_dir = tmp_path / "model500"
@@ -95,6 +95,8 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
             "2",
             "--guidance",
             "1.5",
+            "--guidance-start",
+            "0.5",
             "--scheduler",
             "unipc",
             "--seed",
@@ -105,7 +107,8 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
     assert rc == 0
     from justlmd.lmd_dataset.core.motion import read_npz_metadata
 
-    assert read_npz_metadata(out)["beat_snap"] is False
+    meta = read_npz_metadata(out)
+    assert meta["beat_snap"] is False and meta["guided_steps"] == [0.5, 1.0]
     with np.load(out, allow_pickle=False) as data:
         poses = data["smpl_poses"]
     api = load_pipeline(model_dir)
@@ -118,6 +121,7 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
         duration=2.0,
         num_inference_steps=2,
         guidance_scale=1.5,
+        guidance_start=0.5,
         generator=gen(7),
         beat_snap=False,
     )
@@ -197,6 +201,11 @@ def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files
         ([song4, "--out", ok_out, "--guidance", "nan"], r"--guidance must be a finite number, got nan"),
         ([song4, "--out", ok_out, "--lyrics-guidance", "inf"], r"--lyrics-guidance must be a finite number"),
         ([song4, "--out", ok_out, "--steps", "0"], r"--steps must be >= 1, got 0"),
+        (
+            [song4, "--out", ok_out, "--guidance-start", "1"],
+            r"--guidance-start and --guidance-end must satisfy 0 <= --guidance-start < --guidance-end <= 1",
+        ),
+        ([song4, "--out", ok_out, "--guidance-end", "nan"], r"--guidance-end must be a finite number"),
         ([song4, "--out", ok_out, "--start", "-1"], r"--start must be >= 0"),
         (
             [song4, "--out", ok_out, "--start", "10"],

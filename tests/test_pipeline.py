@@ -953,7 +953,7 @@ def test_no_warnings_on_a_clean_call(pipe, audio4):
         ({"guidance_start": -0.1}, r"guidance_start must be >= 0"),
         ({"guidance_end": float("nan")}, r"guidance_end must be a finite number"),
         ({"guidance_start": 0.5, "guidance_end": 0.5}, r"0 <= guidance_start < guidance_end <= 1"),
-        ({"guidance_end": 1.5}, r"0 <= guidance_start < guidance_end <= 1 .*got 0.0 and 1.5"),
+        ({"guidance_end": 1.5}, r"0 <= guidance_start < guidance_end <= 1 .*got 0 and 1.5"),
     ],
 )
 def test_every_number_is_checked_before_any_work(pipe, audio4, monkeypatch, kw, message):
