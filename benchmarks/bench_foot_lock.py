@@ -99,19 +99,30 @@ SOURCES = ("held", "fading", "untouched")
 
 def _slow_run_lengths(slow: np.ndarray) -> np.ndarray:
     """(T, C) bool -> (T, C) the length of the run of True each True frame is in (0 elsewhere)."""
+    from justlmd.lmd_dataset.core.foot_lock import contact_segments
+
     out = np.zeros(slow.shape, dtype=np.int64)
     for c in range(slow.shape[1]):
-        t = 0
-        while t < slow.shape[0]:
-            if not slow[t, c]:
-                t += 1
-                continue
-            e = t
-            while e < slow.shape[0] and slow[e, c]:
-                e += 1
-            out[t:e, c] = e - t
-            t = e
+        for s, e in contact_segments(slow[:, c]):
+            out[s:e, c] = e - s
     return out
+
+
+def _summarise(sums: dict) -> dict:
+    """Per source ``(pairs, summed cm, pairs in short raw runs)`` -> the shares and means of
+    :func:`sliding_sources`."""
+    total = sum(n for n, _, _ in sums.values())
+    total_cm = sum(cm for _, cm, _ in sums.values())
+    return {
+        name: {
+            "pairs": n,
+            "share": n / max(total, 1),
+            "cm": cm / n if n else 0.0,
+            "share_of_sliding": cm / total_cm if total_cm > 0 else 0.0,
+            "short_raw_runs": short / n if n else 0.0,
+        }
+        for name, (n, cm, short) in sums.items()
+    }
 
 
 def sliding_sources(raw_joints: np.ndarray, joints: np.ndarray, weight: np.ndarray) -> dict:
@@ -128,48 +139,33 @@ def sliding_sources(raw_joints: np.ndarray, joints: np.ndarray, weight: np.ndarr
         of them, their mean sliding ``cm``, ``share_of_sliding``, and ``short_raw_runs``: the
         share of them that are slow in the raw dance too, in a run of at most 2 slow frames.
     """
-    from justlmd.lmd_dataset.core.motion import foot_contacts
-    from justlmd.lmd_dataset.core.skeleton import FOOT_JOINTS
+    from justlmd.lmd_dataset.core.metrics import foot_slide_pairs
 
-    planted = np.asarray(foot_contacts(joints))[:-1] > 0.5  # (T-1, 4), as foot_sliding counts them
-    feet = joints[:, list(FOOT_JOINTS)][:, :, [0, 2]]
-    slide = np.linalg.norm(np.diff(feet, axis=0), axis=-1) * 100.0  # cm per frame
-    runs = _slow_run_lengths(np.asarray(foot_contacts(raw_joints)) > 0.5)[:-1]
+    slide, planted = foot_slide_pairs(joints)  # (T-1, 4): l_ankle, r_ankle, l_toe, r_toe
+    _, raw_slow = foot_slide_pairs(raw_joints)
+    runs = _slow_run_lengths(raw_slow)
     short = (runs >= 1) & (runs <= 2)
-    w = weight[:-1][:, [0, 1, 0, 1]]  # FOOT_JOINTS: l_ankle, r_ankle, l_toe, r_toe
+    w = weight[:-1][:, [0, 1, 0, 1]]  # each foot joint's foot
     masks = {"held": w >= 1.0, "fading": (w > 0.0) & (w < 1.0), "untouched": w <= 0.0}
-    total_pairs, total_cm = int(planted.sum()), float(slide[planted].sum())
-    out = {}
+    sums = {}
     for name in SOURCES:
         m = masks[name] & planted
-        n = int(m.sum())
-        out[name] = {
-            "pairs": n,
-            "share": n / max(total_pairs, 1),
-            "cm": float(slide[m].mean()) if n else 0.0,
-            "share_of_sliding": float(slide[m].sum()) / total_cm if total_cm > 0 else 0.0,
-            "short_raw_runs": float((m & short).sum()) / n if n else 0.0,
-        }
-    return out
+        sums[name] = (int(m.sum()), float(slide[m].sum()), int((m & short).sum()))
+    return _summarise(sums)
 
 
 def pool_sources(per_song: list[dict]) -> dict:
     """:func:`sliding_sources` of several dances pooled over their planted pairs."""
-    out = {}
-    total = sum(s[name]["pairs"] for s in per_song for name in SOURCES)
-    total_cm = sum(s[name]["pairs"] * s[name]["cm"] for s in per_song for name in SOURCES)
-    for name in SOURCES:
-        n = sum(s[name]["pairs"] for s in per_song)
-        cm = sum(s[name]["pairs"] * s[name]["cm"] for s in per_song)
-        short = sum(s[name]["pairs"] * s[name]["short_raw_runs"] for s in per_song)
-        out[name] = {
-            "pairs": n,
-            "share": n / max(total, 1),
-            "cm": cm / n if n else 0.0,
-            "share_of_sliding": cm / total_cm if total_cm > 0 else 0.0,
-            "short_raw_runs": short / n if n else 0.0,
+    return _summarise(
+        {
+            name: (
+                sum(s[name]["pairs"] for s in per_song),
+                sum(s[name]["pairs"] * s[name]["cm"] for s in per_song),
+                sum(s[name]["pairs"] * s[name]["short_raw_runs"] for s in per_song),
+            )
+            for name in SOURCES
         }
-    return out
+    )
 
 
 def sources_table(sources: dict) -> str:

@@ -349,8 +349,11 @@ def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) ->
         steps=steps,
         guidance=guidance,
         lyrics_guidance=lyrics_guidance,
-        # None for a distilled model (its guidance is folded in), else the guided fraction.
-        guided_steps=None if pipe.distillation else [float(args.guidance_start), float(args.guidance_end)],
+        # None for a distilled model (its guidance is folded in), else the guided fraction of
+        # the steps (guidance_start, guidance_end).
+        guidance_interval=None
+        if pipe.distillation
+        else [float(args.guidance_start), float(args.guidance_end)],
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
         beat_snap=_beat_snapped(args, edit),

@@ -1006,17 +1006,19 @@ class LMDPipeline(DiffusionPipeline):
 
         guided = encode(g, g_l)
         # Outside guidance_start / guidance_end the conditional prediction alone (one row).
-        plain, step_of = None, {}
+        plain = None
         if chk.guidance_steps is not None and guided and guided[0].num_blocks > 1:
             plain = encode(1.0, 0.0)
-            step_of = {float(t): i for i, t in enumerate(timesteps)}
+        # The loop calls predict once per step it runs, in order, and skips only the steps after
+        # an interrupt; counting calls gives the step index even where a scheduler repeats a
+        # timestep (Heun, KDPM2), which a lookup by timestep would not.
+        step = iter(range(len(timesteps)))
 
         def predict(model_in, t):
             """The windows' guided x0 predictions, blended into one full-length x0."""
             x0 = torch.zeros_like(model_in)
-            rows = guided
-            if plain is not None and step_of[float(t)] not in chk.guidance_steps:
-                rows = plain
+            i = next(step)
+            rows = plain if plain is not None and i not in chk.guidance_steps else guided
             for c, (group, gc) in enumerate(zip(groups, rows)):
                 xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
                 pred = predict_x0_guided(self.denoiser, xw, t, gc)

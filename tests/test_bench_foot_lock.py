@@ -54,3 +54,16 @@ def test_sliding_sources_counts_raw_feet_that_creep_in_steps(bench):
     assert src["held"]["pairs"] == 24
     assert src["held"]["short_raw_runs"] == pytest.approx(2 / 24)
     assert src["fading"]["pairs"] == 0 and src["fading"]["cm"] == 0.0
+
+
+def test_the_sources_add_up_to_the_foot_sliding_metric(bench):
+    from justlmd.lmd_dataset.core.metrics import foot_sliding
+
+    rng = np.random.default_rng(0)
+    joints = np.cumsum(rng.normal(0.0, 0.006, (40, 24, 3)), axis=0)  # slow and fast frames
+    weight = rng.choice([0.0, 0.4, 1.0], size=(40, 2))
+    src = bench.sliding_sources(joints, joints, weight)
+    pairs = sum(src[k]["pairs"] for k in bench.SOURCES)
+    assert pairs > 0
+    mean = sum(src[k]["pairs"] * src[k]["cm"] for k in bench.SOURCES) / pairs
+    assert mean == pytest.approx(foot_sliding(joints))

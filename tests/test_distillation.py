@@ -110,26 +110,16 @@ def test_consistency_student_exports_an_lcm_pipeline_with_folded_guidance(tmp_pa
     assert out.poses.shape == (1, 90, 72) and np.isfinite(out.poses).all()
     # Its own step count by default, one row per window and step (no guidance rows).
     assert rows == [1, 1, 1, 1]
-    with pytest.warns(LMDWarning, match="guidance_scale=3.0 is ignored"):
-        again = pipe(
-            audio,
-            lrc,
-            start=4.0,
-            duration=3.0,
-            guidance_scale=3.0,
-            generator=torch.Generator().manual_seed(0),
-        )
-    np.testing.assert_array_equal(again.poses, out.poses)
-    with pytest.warns(LMDWarning, match="guidance_start=0.3 / guidance_end=1 are ignored"):
-        again = pipe(
-            audio,
-            lrc,
-            start=4.0,
-            duration=3.0,
-            guidance_start=0.3,
-            generator=torch.Generator().manual_seed(0),
-        )
-    np.testing.assert_array_equal(again.poses, out.poses)
+    # Other guidance settings warn and are ignored: the same dance.
+    for kw, message in (
+        ({"guidance_scale": 3.0}, "guidance_scale=3.0 is ignored"),
+        ({"guidance_start": 0.3}, "guidance_start=0.3 / guidance_end=1 are ignored"),
+    ):
+        with pytest.warns(LMDWarning, match=message):
+            again = pipe(
+                audio, lrc, start=4.0, duration=3.0, generator=torch.Generator().manual_seed(0), **kw
+            )
+        np.testing.assert_array_equal(again.poses, out.poses)
     with warnings.catch_warnings():
         warnings.simplefilter("error", LMDWarning)  # the folded values themselves do not warn
         pipe(

@@ -108,7 +108,7 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
     from justlmd.lmd_dataset.core.motion import read_npz_metadata
 
     meta = read_npz_metadata(out)
-    assert meta["beat_snap"] is False and meta["guided_steps"] == [0.5, 1.0]
+    assert meta["beat_snap"] is False and meta["guidance_interval"] == [0.5, 1.0]
     with np.load(out, allow_pickle=False) as data:
         poses = data["smpl_poses"]
     api = load_pipeline(model_dir)

@@ -85,6 +85,7 @@ __all__ = [
     "evaluate_motion_set",
     "fid_g",
     "fid_k",
+    "foot_slide_pairs",
     "foot_sliding",
     "format_table",
     "frechet_distance",
@@ -688,23 +689,33 @@ def physical_foot_contact(joints, fps: float = FPS) -> float:
     return float(np.mean(min_l * min_r * mag) * 1e4)
 
 
-def foot_sliding(joints, fps: float = FPS) -> float:
-    """Mean horizontal (x, z) displacement, in centimetres, of a foot joint (ankles and toes,
-    :data:`justlmd.lmd_dataset.core.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
-    where that joint is in contact at t by :func:`justlmd.lmd_dataset.core.motion.foot_contacts` — "cm per
-    planted frame". The contact threshold (0.01 m per frame at 30 fps, i.e. 0.3 m/s) is scaled to
-    ``fps``. 0.0 when no foot is ever planted."""
+def foot_slide_pairs(joints, fps: float = FPS) -> tuple[np.ndarray, np.ndarray]:
+    """The (foot joint, frame) pairs :func:`foot_sliding` averages: ``(slide, planted)``, both
+    ``(T - 1, 4)`` over :data:`justlmd.lmd_dataset.core.skeleton.FOOT_JOINTS` (l/r ankle, l/r toe):
+    the joint's horizontal (x, z) displacement from frame t to t + 1 in centimetres, and whether
+    it is in contact at t by :func:`justlmd.lmd_dataset.core.motion.foot_contacts` (threshold 0.01 m
+    per frame at 30 fps, i.e. 0.3 m/s, scaled to ``fps``)."""
     # Imported here: justlmd.lmd_dataset.core.motion pulls in torch, which the other metrics do not need.
     from .motion import CONTACT_THRESHOLD, foot_contacts
 
     fps = _check_fps(fps)
     p = _as_joints(joints, min_frames=2)
-    contacts = np.asarray(foot_contacts(p, threshold=CONTACT_THRESHOLD * FPS / fps))[:-1] > 0.5
+    planted = np.asarray(foot_contacts(p, threshold=CONTACT_THRESHOLD * FPS / fps))[:-1] > 0.5
     feet = p[:, list(FOOT_JOINTS)][:, :, [0, 2]]
-    slide = np.linalg.norm(feet[1:] - feet[:-1], axis=-1)  # (T-1, 4), metres per frame
-    if not contacts.any():
+    slide = np.linalg.norm(feet[1:] - feet[:-1], axis=-1) * 100.0  # (T-1, 4), cm per frame
+    return slide, planted
+
+
+def foot_sliding(joints, fps: float = FPS) -> float:
+    """Mean horizontal (x, z) displacement, in centimetres, of a foot joint (ankles and toes,
+    :data:`justlmd.lmd_dataset.core.skeleton.FOOT_JOINTS`) from frame t to t + 1 over the (joint, t) pairs
+    where that joint is in contact at t by :func:`justlmd.lmd_dataset.core.motion.foot_contacts` — "cm per
+    planted frame" (:func:`foot_slide_pairs`). The contact threshold (0.01 m per frame at 30 fps,
+    i.e. 0.3 m/s) is scaled to ``fps``. 0.0 when no foot is ever planted."""
+    slide, planted = foot_slide_pairs(joints, fps)
+    if not planted.any():
         return 0.0
-    return float(slide[contacts].mean() * 100.0)
+    return float(slide[planted].mean())
 
 
 # --------------------------------------------------------------------------------------------
