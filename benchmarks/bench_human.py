@@ -374,7 +374,7 @@ def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, in
                     f"--model {spec!r}: drift must be a positive number of metres or none ({e})"
                 ) from None
         elif k == "gi":
-            lo, sep, hi = v.partition("-")
+            lo, _, hi = v.partition("-")
             try:
                 options["guidance_start"], options["guidance_end"] = float(lo), float(hi)
             except ValueError:
