@@ -344,21 +344,22 @@ def print_tables(res: dict) -> None:
 
 
 def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, int | None, dict]:
-    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none][,gi=START-END]`` -> name, path, steps,
+    """``NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none][,gi=START-END][,gil=START-END]`` -> name, path, steps,
     pipeline keyword arguments (guidance scales, DDIM ``eta``, ``beat_snap``, and ``foot_lock`` as a
     ``FootLockConfig`` whose ``max_drift`` is M metres, or None for ``none``; ``gi=START-END``:
-    ``guidance_start`` / ``guidance_end``, the guided fraction of the steps)."""
+    ``guidance_start`` / ``guidance_end``, the guided fraction of the steps; ``gil=START-END``: the
+    same for the lyrics term alone, ``lyrics_guidance_start`` / ``lyrics_guidance_end``)."""
     name, _, rest = spec.partition("=")
     path, *opts = rest.split(",")
     path, at, n = path.rpartition("@") if "@" in path else (path, "", "")
     keys = {"g": "guidance_scale", "gl": "lyrics_guidance_scale", "eta": "eta", "snap": "beat_snap",
-            "drift": "foot_lock", "gi": "guidance_start"}  # fmt: skip
+            "drift": "foot_lock", "gi": "guidance", "gil": "lyrics_guidance"}  # fmt: skip
     options: dict = {}
     for o in opts:
         k, _, v = o.partition("=")
         if k not in keys:
             raise SystemExit(
-                f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E, snap=0|1, drift=M|none or gi=START-END)"
+                f"--model {spec!r}: unknown option {k!r} (expected g=G, gl=GL, eta=E, snap=0|1, drift=M|none, gi=START-END or gil=START-END)"
             )
         if k == "snap":
             if v not in ("0", "1"):
@@ -373,13 +374,13 @@ def parse_model_spec(spec: str, default_steps: int | None) -> tuple[str, str, in
                 raise SystemExit(
                     f"--model {spec!r}: drift must be a positive number of metres or none ({e})"
                 ) from None
-        elif k == "gi":
+        elif k in ("gi", "gil"):
             lo, _, hi = v.partition("-")
             try:
-                options["guidance_start"], options["guidance_end"] = float(lo), float(hi)
+                options[f"{keys[k]}_start"], options[f"{keys[k]}_end"] = float(lo), float(hi)
             except ValueError:
                 raise SystemExit(
-                    f"--model {spec!r}: gi must be START-END fractions, e.g. 0.2-1, got {v!r}"
+                    f"--model {spec!r}: {k} must be START-END fractions, e.g. 0.2-1, got {v!r}"
                 ) from None
         else:
             options[keys[k]] = float(v)
@@ -392,11 +393,12 @@ def main(argv: list[str] | None = None) -> int:
         "--model",
         action="append",
         default=[],
-        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none][,gi=START-END]",
+        metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none][,gi=START-END][,gil=START-END]",
         help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1), "
         "eta= its DDIM eta (default: the pipeline's), snap= the pipeline's beat_snap (default: the "
         "pipeline's default), drift= the foot lock's max_drift in metres or none (default: the lock's), gi= the guided "
-        "fraction of the steps, guidance_start-guidance_end (default 0-1: every step)",
+        "fraction of the steps, guidance_start-guidance_end (default 0-1: every step), gil= the same for the lyrics term alone "
+        "(default: as gi)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
     ap.add_argument("--aistpp", default="../shared/aistpp", help="AIST++ folder (motions/*.npz)")

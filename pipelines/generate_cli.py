@@ -85,6 +85,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="guide only up to this fraction of the steps (default 1: to the last)",
     )
     p.add_argument(
+        "--lyrics-guidance-start",
+        type=float,
+        default=None,
+        help="the same as --guidance-start for the lyrics guidance alone (default: --guidance-start)",
+    )
+    p.add_argument(
+        "--lyrics-guidance-end",
+        type=float,
+        default=None,
+        help="the same as --guidance-end for the lyrics guidance alone (default: --guidance-end)",
+    )
+    p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
@@ -153,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
     interval = check_guidance_interval(
         args.guidance_start, args.guidance_end, ("--guidance-start", "--guidance-end")
     )
+    lyrics_interval = _lyrics_interval(args, interval)
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
     edit = _edit_request(args, duration)
     start = args.start if args.start is not None else (edit["start"] if edit else 0.0)
@@ -189,6 +202,8 @@ def run(args: argparse.Namespace) -> int:
         **settings,
         guidance_start=interval[0],
         guidance_end=interval[1],
+        lyrics_guidance_start=lyrics_interval[0],
+        lyrics_guidance_end=lyrics_interval[1],
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
         beat_snap=getattr(args, "beat_snap", True),
@@ -339,6 +354,21 @@ def _write_dances(
     return frames, edit_info
 
 
+def _lyrics_interval(args, interval: tuple[float, float] | None = None) -> tuple[float, float]:
+    """``(--lyrics-guidance-start, --lyrics-guidance-end)`` checked, each defaulting to the music
+    interval's."""
+    from ._inputs import check_guidance_interval
+
+    lo, hi = interval or (float(args.guidance_start), float(args.guidance_end))
+    start = getattr(args, "lyrics_guidance_start", None)
+    end = getattr(args, "lyrics_guidance_end", None)
+    return check_guidance_interval(
+        lo if start is None else start,
+        hi if end is None else end,
+        ("--lyrics-guidance-start", "--lyrics-guidance-end"),
+    )
+
+
 def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) -> dict:
     return dict(
         written_by="justlmd generate",
@@ -354,6 +384,8 @@ def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) ->
         guidance_interval=None
         if pipe.distillation
         else [float(args.guidance_start), float(args.guidance_end)],
+        # The same for the lyrics term (g_l) alone.
+        lyrics_guidance_interval=None if pipe.distillation else list(_lyrics_interval(args)),
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
         beat_snap=_beat_snapped(args, edit),

@@ -119,7 +119,8 @@ class CallSettings:
     duration: float | None  # seconds; None = to the end of the audio
     generator: torch.Generator | list[torch.Generator] | None
     tensor_inputs: list[str]  # what callback_on_step_end receives
-    guidance_steps: range | None = None  # the guided step indices; None = every step
+    guidance_steps: range | None = None  # the steps guided toward the music (g); None = every step
+    lyrics_guidance_steps: range | None = None  # the steps pushed toward the lyrics (g_l); None = every step
 
 
 @dataclass(frozen=True)
@@ -486,6 +487,8 @@ class LMDPipeline(DiffusionPipeline):
         lyrics_guidance_scale: float | None = None,
         guidance_start: float = 0.0,
         guidance_end: float = 1.0,
+        lyrics_guidance_start: float | None = None,
+        lyrics_guidance_end: float | None = None,
         num_dances_per_prompt: int = 1,
         generator: torch.Generator | list[torch.Generator] | None = None,
         eta: float | None = None,
@@ -530,6 +533,12 @@ class LMDPipeline(DiffusionPipeline):
                 alone (one forward row instead of up to three). Guiding only a limited interval
                 of noise levels (Kynkäänniemi et al., 2024) keeps more of the model's variety at
                 the noisiest steps. Default: every step. A distilled student warns and ignores it.
+            lyrics_guidance_start, lyrics_guidance_end: the same for the lyrics term alone (g_l;
+                default None: ``guidance_start`` / ``guidance_end``). Outside its interval a step
+                has ``g_l = 0``, outside the music interval ``g = 1``: e.g. ``guidance_start=0.2,
+                lyrics_guidance_start=0`` leaves the first 20 % of the steps unguided toward the
+                music while still pushing them toward the words (a step guided by the lyrics
+                alone runs two forward rows).
             num_dances_per_prompt: N dances for the same inputs.
             generator: torch generator(s) for reproducibility.
             eta: DDIM stochasticity (default 1 as in EDGE, or a distilled student's own, e.g. 0.5
@@ -620,6 +629,7 @@ class LMDPipeline(DiffusionPipeline):
             output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
             window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
             guidance_start=guidance_start, guidance_end=guidance_end,
+            lyrics_guidance_start=lyrics_guidance_start, lyrics_guidance_end=lyrics_guidance_end,
         )  # fmt: skip
         if not isinstance(beat_snap, bool):
             raise ValueError(f"beat_snap must be True or False, got {beat_snap!r}")
@@ -666,6 +676,7 @@ class LMDPipeline(DiffusionPipeline):
         self, output_type, num_inference_steps, guidance_scale, lyrics_guidance_scale, eta, num_dances_per_prompt,
         window_batch_size, start, duration, generator, callback_on_step_end, callback_on_step_end_tensor_inputs,
         *, guidance_start: float = 0.0, guidance_end: float = 1.0,
+        lyrics_guidance_start: float | None = None, lyrics_guidance_end: float | None = None,
     ) -> CallSettings:  # fmt: skip
         """Step 1 of :meth:`__call__`: every number and option checked (a NaN guidance would
         otherwise run the whole sampling and return NaN motion); returns them resolved (this
@@ -679,7 +690,16 @@ class LMDPipeline(DiffusionPipeline):
             if self.distillation
             else (settings["guidance_scale"], settings["lyrics_guidance_scale"])
         )
-        guidance_steps = self._guidance_steps(guidance_start, guidance_end, settings["num_inference_steps"])
+        n_steps = settings["num_inference_steps"]
+        guidance_steps = self._guidance_steps(guidance_start, guidance_end, n_steps)
+        lyrics_guidance_steps = guidance_steps
+        if lyrics_guidance_start is not None or lyrics_guidance_end is not None:
+            lyrics_guidance_steps = self._guidance_steps(
+                guidance_start if lyrics_guidance_start is None else lyrics_guidance_start,
+                guidance_end if lyrics_guidance_end is None else lyrics_guidance_end,
+                n_steps,
+                ("lyrics_guidance_start", "lyrics_guidance_end"),
+            )
         num_dances_per_prompt = check_whole("num_dances_per_prompt", num_dances_per_prompt)
         window_batch_size = check_whole("window_batch_size", window_batch_size)
         start = check_number("start", start, unit=" of seconds")
@@ -716,17 +736,20 @@ class LMDPipeline(DiffusionPipeline):
             lyrics_guidance_scale=lyrics_guidance_scale, num_dances_per_prompt=num_dances_per_prompt,
             window_batch_size=window_batch_size, start=start, duration=duration, generator=generator,
             tensor_inputs=tensor_inputs, guidance_steps=guidance_steps,
+            lyrics_guidance_steps=lyrics_guidance_steps,
         )  # fmt: skip
 
-    def _guidance_steps(self, start, end, num_steps: int) -> range | None:
-        """The guided step indices of ``guidance_start`` / ``guidance_end`` (checked); None when
+    def _guidance_steps(
+        self, start, end, num_steps: int, names: tuple[str, str] = ("guidance_start", "guidance_end")
+    ) -> range | None:
+        """The guided step indices of an interval (checked, ``names`` in the errors); None when
         every step is guided or the model is a distilled student (which warns if they were set)."""
-        start, end = check_guidance_interval(start, end)
+        start, end = check_guidance_interval(start, end, names)
         if (start, end) == (0.0, 1.0):
             return None
         if self.distillation:
             _warn(
-                f"guidance_start={start:g} / guidance_end={end:g} are ignored: this model is a distilled "
+                f"{names[0]}={start:g} / {names[1]}={end:g} are ignored: this model is a distilled "
                 "student with its guidance folded into its weights; use the teacher pipeline"
             )
             return None
@@ -1005,10 +1028,22 @@ class LMDPipeline(DiffusionPipeline):
             ]
 
         guided = encode(g, g_l)
-        # Outside guidance_start / guidance_end the conditional prediction alone (one row).
-        plain = None
-        if chk.guidance_steps is not None and guided and guided[0].num_blocks > 1:
-            plain = encode(1.0, 0.0)
+
+        # Outside guidance_start / guidance_end g = 1, outside the lyrics interval g_l = 0 (the
+        # conditional prediction alone where both are off: one row). Each distinct pair is encoded
+        # once; a guidance that merged into one row changes nothing, so it serves every step.
+        def scales(i: int) -> tuple[float, float]:
+            music, words = chk.guidance_steps, chk.lyrics_guidance_steps
+            return (
+                g if music is None or i in music else 1.0,
+                g_l if words is None or i in words else 0.0,
+            )
+
+        encoded = {(g, g_l): guided}
+        if guided and guided[0].num_blocks > 1:
+            for pair in dict.fromkeys(map(scales, range(len(timesteps)))):
+                if pair not in encoded:
+                    encoded[pair] = encode(*pair)
         # The loop calls predict once per step it runs, in order, and skips only the steps after
         # an interrupt; counting calls gives the step index even where a scheduler repeats a
         # timestep (Heun, KDPM2), which a lookup by timestep would not.
@@ -1017,8 +1052,7 @@ class LMDPipeline(DiffusionPipeline):
         def predict(model_in, t):
             """The windows' guided x0 predictions, blended into one full-length x0."""
             x0 = torch.zeros_like(model_in)
-            i = next(step)
-            rows = plain if plain is not None and i not in chk.guidance_steps else guided
+            rows = encoded.get(scales(next(step)), guided)
             for c, (group, gc) in enumerate(zip(groups, rows)):
                 xw = torch.cat([model_in[:, s : s + wlen] for s in group], 0).to(dtype)
                 pred = predict_x0_guided(self.denoiser, xw, t, gc)

@@ -70,7 +70,7 @@ def test_cli_generate_matches_python_api(monkeypatch, tmp_path, files, saved_dir
 def test_cli_options_and_scheduler_keep_the_noise_schedule(
     monkeypatch, tmp_path, files, denoiser, normalizers
 ):
-    """--start/--duration/--guidance/--guidance-start/--scheduler/--no-beat-snap reach the pipeline; a swapped sampler keeps the
+    """--start/--duration/--guidance/--guidance-start/--lyrics-guidance-start/--scheduler/--no-beat-snap reach the pipeline; a swapped sampler keeps the
     model's noise schedule (here 500 training steps, not make_scheduler's default 1000)."""
     _assert_offline()
     model_dir = tmp_path / "model500"
@@ -97,6 +97,8 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
             "1.5",
             "--guidance-start",
             "0.5",
+            "--lyrics-guidance-start",
+            "0",
             "--scheduler",
             "unipc",
             "--seed",
@@ -109,6 +111,7 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
 
     meta = read_npz_metadata(out)
     assert meta["beat_snap"] is False and meta["guidance_interval"] == [0.5, 1.0]
+    assert meta["lyrics_guidance_interval"] == [0.0, 1.0]
     with np.load(out, allow_pickle=False) as data:
         poses = data["smpl_poses"]
     api = load_pipeline(model_dir)
@@ -122,6 +125,7 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
         num_inference_steps=2,
         guidance_scale=1.5,
         guidance_start=0.5,
+        lyrics_guidance_start=0.0,
         generator=gen(7),
         beat_snap=False,
     )
@@ -206,6 +210,10 @@ def test_cli_checks_inputs_before_loading_the_model(monkeypatch, tmp_path, files
             r"--guidance-start and --guidance-end must satisfy 0 <= --guidance-start < --guidance-end <= 1",
         ),
         ([song4, "--out", ok_out, "--guidance-end", "nan"], r"--guidance-end must be a finite number"),
+        (
+            [song4, "--out", ok_out, "--guidance-start", "0.5", "--lyrics-guidance-end", "0.4"],
+            r"0 <= --lyrics-guidance-start < --lyrics-guidance-end <= 1 .*got 0\.5 and 0\.4",
+        ),
         ([song4, "--out", ok_out, "--start", "-1"], r"--start must be >= 0"),
         (
             [song4, "--out", ok_out, "--start", "10"],

@@ -313,6 +313,27 @@ def test_guidance_start_and_end_guide_only_those_steps(pipe, audio4):
             lyrics_guidance_scale=0.0,
         )
         assert np.array_equal(none.features, plain.features)
+        # The lyrics term on its own interval: outside the music one a step runs the full and
+        # music-only rows (g = 1, g_l on); outside its own, the full and unconditional rows.
+        rows.clear()
+        words_early = run(
+            pipe, audio4, num_inference_steps=10, output_type="features",
+            guidance_start=0.2, lyrics_guidance_start=0.0,
+        )  # fmt: skip
+        assert rows == [2, 2] + [3] * 8
+        music_only_late = run(
+            pipe, audio4, num_inference_steps=10, output_type="features", guidance_start=0.2
+        )
+        assert not np.allclose(words_early.features, music_only_late.features)
+        rows.clear()
+        run(pipe, audio4, num_inference_steps=10, output_type="features", lyrics_guidance_end=0.5)
+        assert rows == [3] * 5 + [2] * 5
+        # The lyrics interval defaults to the music one: naming the same interval changes nothing.
+        named = run(
+            pipe, audio4, num_inference_steps=10, output_type="features", guidance_start=0.2, guidance_end=0.7,
+            lyrics_guidance_start=0.2, lyrics_guidance_end=0.7,
+        )  # fmt: skip
+        assert np.array_equal(named.features, part.features)
     finally:
         hook.remove()
 
@@ -954,6 +975,11 @@ def test_no_warnings_on_a_clean_call(pipe, audio4):
         ({"guidance_end": float("nan")}, r"guidance_end must be a finite number"),
         ({"guidance_start": 0.5, "guidance_end": 0.5}, r"0 <= guidance_start < guidance_end <= 1"),
         ({"guidance_end": 1.5}, r"0 <= guidance_start < guidance_end <= 1 .*got 0 and 1.5"),
+        ({"lyrics_guidance_start": -0.1}, r"lyrics_guidance_start must be >= 0"),
+        (
+            {"guidance_start": 0.6, "lyrics_guidance_end": 0.5},
+            r"0 <= lyrics_guidance_start < lyrics_guidance_end <= 1 .*got 0.6 and 0.5",
+        ),
     ],
 )
 def test_every_number_is_checked_before_any_work(pipe, audio4, monkeypatch, kw, message):
