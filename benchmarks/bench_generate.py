@@ -20,8 +20,8 @@ Timed run ``r`` uses generator seed ``r``, so the quality columns average over t
 Rows are timed round-robin (round 1 of every row, then round 2, ...), so the machine's load
 drifts over all rows alike. The ground truth (the synth's own dance) is scored the same way.
 
-Target: the default sampler (DDIM 50 steps, guidance 2, lyrics guidance 1) at least 10x faster
-than real time for the 30 s song.
+Target: the default sampler (DDIM 50 steps, the model's own guidance: 2 / lyrics 1 unless its folder sets
+its own, `sampler_defaults`) at least 10x faster than real time for the 30 s song.
 
     python benchmarks/bench_generate.py                  # bundled model, 30 s + 180 s songs
     python benchmarks/bench_generate.py --quick          # seconds: short song, few steps
@@ -91,8 +91,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--samplers",
         default=DEFAULT_SAMPLERS,
-        help=f"name:steps[@START-END] list; @START-END guides only that fraction of the steps "
-        f"(guidance_start / guidance_end; default every step) (default {DEFAULT_SAMPLERS})",
+        help=f"name:steps[@START-END][:g=G][:gl=GL] list; @START-END guides only that fraction of the steps "
+        f"(guidance_start / guidance_end), g= / gl= the guidance scales of that row (default: --guidance, "
+        f"--lyrics-guidance, else the model's own) (default {DEFAULT_SAMPLERS})",
     )
     p.add_argument("--repeats", type=int, default=3, help="timed runs per row after the warm-up (median)")
     p.add_argument("--ddpm-repeats", type=int, default=1, help="timed runs for DDPM rows (default 1)")
@@ -102,8 +103,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="skip DDPM rows for songs longer than this (default: run them on every song)",
     )
-    p.add_argument("--guidance", type=float, default=2.0)
-    p.add_argument("--lyrics-guidance", type=float, default=1.0)
+    p.add_argument(
+        "--guidance", type=float, default=None, help="guidance scale (default: the model's own, else 2)"
+    )
+    p.add_argument(
+        "--lyrics-guidance",
+        type=float,
+        default=None,
+        help="lyrics guidance (default: the model's own, else 1)",
+    )
     p.add_argument(
         "--threads",
         default="auto",
@@ -132,13 +140,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def parse_samplers(spec: str) -> list[tuple[str, int, tuple[float, float] | None]]:
-    """``name:steps[@START-END]`` items -> (name, steps, guided interval or None for every step)."""
+def parse_samplers(spec: str) -> list[tuple[str, int, tuple[float, float] | None, dict[str, float]]]:
+    """``name:steps[@START-END][:g=G][:gl=GL]`` items -> (name, steps, guided interval or None for
+    the model's own, ``{"guidance_scale", "lyrics_guidance_scale"}`` as given)."""
     rows = []
     for item in spec.split(","):
-        head, _, interval = item.strip().partition("@")
-        name, _, steps = head.partition(":")
-        expected = f"expected name:steps[@START-END] with name in {list(SAMPLER_NAMES)}"
+        name, _, rest = item.strip().partition(":")
+        steps, *opts = rest.split(":")
+        steps, _, interval = steps.partition("@")
+        expected = f"expected name:steps[@START-END][:g=G][:gl=GL] with name in {list(SAMPLER_NAMES)}"
         if name.lower() not in SAMPLER_NAMES or not steps.isdigit() or int(steps) < 1:
             raise SystemExit(f"--samplers: bad item {item!r}; {expected}")
         gi = None
@@ -152,8 +162,37 @@ def parse_samplers(spec: str) -> list[tuple[str, int, tuple[float, float] | None
                 raise SystemExit(
                     f"--samplers: {item!r}: the interval needs 0 <= START < END <= 1 (not for a student)"
                 )
-        rows.append((name.lower(), int(steps), gi))
+        scales: dict[str, float] = {}
+        for o in opts:
+            key, _, value = o.partition("=")
+            arg = {"g": "guidance_scale", "gl": "lyrics_guidance_scale"}.get(key)
+            try:
+                if arg is None or name.lower() == "student":
+                    raise ValueError
+                scales[arg] = float(value)
+            except ValueError:
+                raise SystemExit(
+                    f"--samplers: bad option {o!r} in {item!r} (not for a student); {expected}"
+                ) from None
+        rows.append((name.lower(), int(steps), gi, scales))
     return rows
+
+
+def _own_label(row: dict, pipe) -> str:
+    """What a row that leaves the guidance to the model samples with, when the model sets its own."""
+    st = row.get("settings")
+    if (
+        row["name"] == "student"
+        or row["scales"]
+        or row["guidance_interval"]
+        or not pipe.sampler_defaults
+        or not st
+    ):
+        return ""
+    return (
+        f" (the model's own: guidance {st['guidance_scale']:g}, lyrics {st['lyrics_guidance_scale']:g}, "
+        f"guided {st['guidance_start']:g}-{st['guidance_end']:g})"
+    )
 
 
 class ForwardTimer:
@@ -376,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"bench_generate: --student {args.student} is not a distilled pipeline")
             student.set_progress_bar_config(disable=True)
             student_timer = ForwardTimer(student.denoiser)
-        elif any(name == "student" for name, _, _ in samplers):
+        elif any(name == "student" for name, *_ in samplers):
             raise SystemExit("bench_generate: 'student:N' rows need --student DIR")
         # Random weights say nothing about quality; --quick still scores them to exercise the code.
         quality = not args.random_weights or args.quick
@@ -421,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
             s["breakdown"] = {k: statistics.median(v) for k, v in parts.items()}
 
         plan = []
-        for s, (name, steps, gi), threads in (
+        for s, (name, steps, gi, scales), threads in (
             (s, sm, th) for s in songs for sm in samplers for th in args.thread_counts
         ):
             if (
@@ -437,6 +476,7 @@ def main(argv: list[str] | None = None) -> int:
                     "name": name,
                     "steps": steps,
                     "guidance_interval": gi,
+                    "scales": scales,
                     "threads": threads,
                     "runs": runs,
                     "times": [],
@@ -457,12 +497,13 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     set_sampler(pipe, row["name"])
                     p, tm = pipe, timer
-                    guidance = {
-                        "guidance_scale": args.guidance,
-                        "lyrics_guidance_scale": args.lyrics_guidance,
-                    }
+                    given = {"guidance_scale": args.guidance, "lyrics_guidance_scale": args.lyrics_guidance}
+                    given.update(row["scales"])
+                    guidance = {k: v for k, v in given.items() if v is not None}
                     if row["guidance_interval"] is not None:
                         guidance["guidance_start"], guidance["guidance_end"] = row["guidance_interval"]
+                    # What the row samples with (the model's own defaults for what it leaves out).
+                    row["settings"] = pipe.sampler_settings(row["steps"], **guidance)
                 p.num_threads = row["threads"]
                 row["threads_used"] = p.intra_op_threads() or torch.get_num_threads()
                 p.lyrics_encoder.clear_cache()  # lyrics encoding is part of every run
@@ -503,8 +544,12 @@ def main(argv: list[str] | None = None) -> int:
                     "dance_seconds": dance_s,
                     "sampler": SAMPLER_NAMES[row["name"]]
                     + (f" ({type(student.scheduler).__name__})" if row["name"] == "student" else "")
-                    + (f", guided {gi[0]:g}-{gi[1]:g}" if (gi := row["guidance_interval"]) else ""),
+                    + (f", guided {gi[0]:g}-{gi[1]:g}" if (gi := row["guidance_interval"]) else "")
+                    + "".join(f", {k.split('_')[0]} {v:g}" for k, v in row["scales"].items())
+                    + _own_label(row, pipe),
                     "guidance_interval": row["guidance_interval"],
+                    "scales": row["scales"],
+                    "settings": row.get("settings"),
                     "scheduler": row["name"],
                     "steps": row["steps"],
                     "threads": row["threads"],
@@ -560,11 +605,12 @@ def main(argv: list[str] | None = None) -> int:
             and r["steps"] == 50
             and abs(r["song_seconds"] - 30) < 15
             and r["guidance_interval"] is None
+            and not r["scales"]
         ),
         None,
     )
     target = {
-        "description": "default sampler (DDIM 50, guidance 2, lyrics guidance 1) >= 10x real time on the 30 s song",
+        "description": "default sampler (DDIM 50, the model's own guidance) >= 10x real time on the 30 s song",
         "threshold_realtime_x": TARGET_REALTIME,
         "measured_realtime_x": target_row["realtime_x"] if target_row else None,
         "met": None if target_row is None else bool(target_row["realtime_x"] >= TARGET_REALTIME),
@@ -595,8 +641,9 @@ def main(argv: list[str] | None = None) -> int:
         "settings": {
             "busy": args.busy,
             "threads": args.thread_counts,
-            "guidance_scale": args.guidance,
+            "guidance_scale": args.guidance,  # None: each row's own, else the model's
             "lyrics_guidance_scale": args.lyrics_guidance,
+            "model_sampler_defaults": pipe.sampler_defaults,
             "repeats": args.repeats,
             "ddpm_repeats": args.ddpm_repeats,
             "ddpm_max_seconds": args.ddpm_max_seconds,

@@ -679,8 +679,8 @@ class DanceDemo:
         start: float | None = 0.0,
         duration: float | None = DEFAULT_SECONDS,
         steps: int = DEFAULT_STEPS,
-        guidance: float = defaults.GUIDANCE_SCALE,
-        lyrics_guidance: float = defaults.LYRICS_GUIDANCE_SCALE,
+        guidance: float | None = None,
+        lyrics_guidance: float | None = None,
         seed: int = 0,
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
@@ -699,7 +699,9 @@ class DanceDemo:
             lyrics: LRC/SRT text or plain lines (spread evenly over the excerpt).
             lyrics_file: an uploaded .lrc/.srt/.txt/.json file (takes precedence over ``lyrics``).
             start, duration: the excerpt, seconds of song time (``duration`` <= ``max_seconds``).
-            steps, guidance, lyrics_guidance, seed, scheduler: sampling settings.
+            steps, guidance, lyrics_guidance, seed, scheduler: sampling settings (guidance None:
+                the model's own default, ``LMDPipeline.sampler_settings``; its guidance interval,
+                if it sets one, always applies).
             body: "mannequin" or "stick figure" (video and 3D view).
             beat_snap: re-time the dance onto the song's tracked beats (``LMDPipeline``'s
                 ``beat_snap``); edits keep the current dance's timing whatever it says.
@@ -756,7 +758,7 @@ class DanceDemo:
         steps = _whole(steps, "Steps", 1, MAX_STEPS)
         seed = 0 if seed is None else _whole(seed, "Seed", -(2**63), 2**63 - 1)
         for name, value in (("Guidance", guidance), ("Lyrics guidance", lyrics_guidance)):
-            if not isinstance(value, int | float) or not math.isfinite(float(value)):
+            if value is not None and (not isinstance(value, int | float) or not math.isfinite(float(value))):
                 raise _user_error(f"{name} must be a number, got {value!r}.", title="Bad setting")
         if not isinstance(beat_snap, bool | np.bool_):
             raise _user_error(f"Snap to the beat must be on or off, got {beat_snap!r}.", title="Bad setting")
@@ -873,6 +875,7 @@ class DanceDemo:
                 model=self.fast_model_name if req.fast else self.model_name, seed=req.seed,
                 steps=req.sample_kw["num_inference_steps"], guidance=req.sample_kw["guidance_scale"],
                 lyrics_guidance=req.sample_kw["lyrics_guidance_scale"],
+                guidance_interval=None if req.fast else [req.sample_kw["guidance_start"], req.sample_kw["guidance_end"]],
                 scheduler=req.scheduler or DEFAULT_SCHEDULER, beat_snap=req.sample_kw["beat_snap"],
             ),
         )  # fmt: skip
@@ -970,8 +973,8 @@ class DanceDemo:
         span_start: float | None,
         span_end: float | None,
         steps: int = DEFAULT_STEPS,
-        guidance: float = defaults.GUIDANCE_SCALE,
-        lyrics_guidance: float = defaults.LYRICS_GUIDANCE_SCALE,
+        guidance: float | None = None,
+        lyrics_guidance: float | None = None,
         seed: int = 1,
         scheduler: str | None = DEFAULT_SCHEDULER,
         body: str = "mannequin",
@@ -1332,19 +1335,20 @@ def _advanced_settings(runner: DanceDemo) -> dict[str, Any]:
     from justlmd.models.diffusion import SCHEDULERS
 
     fast_pipe = runner.fast_pipe
+    own = runner.pipe.sampler_settings()  # the diffusion model's defaults (its folder's, if it sets them)
     with gr.Accordion("Advanced", open=False):
         steps = gr.Number(
-            value=DEFAULT_STEPS, precision=0, label="Diffusion steps",
+            value=own["num_inference_steps"], precision=0, label="Diffusion steps",
             info=f"1 to {MAX_STEPS}; fewer = faster, rougher", elem_id="jl-steps",
         )  # fmt: skip
         with gr.Row():
             guidance = gr.Slider(
-                0.0, 6.0, value=defaults.GUIDANCE_SCALE, step=0.1, label="Guidance", info="music + lyrics"
+                0.0, 6.0, value=own["guidance_scale"], step=0.1, label="Guidance", info="music + lyrics"
             )
             lyrics_guidance = gr.Slider(
                 0.0,
                 4.0,
-                value=defaults.LYRICS_GUIDANCE_SCALE,
+                value=own["lyrics_guidance_scale"],
                 step=0.1,
                 label="Lyrics guidance",
                 info="extra push to the words",

@@ -72,6 +72,43 @@ def check_guidance_interval(
     return start, end
 
 
+#: What a model folder's ``sampler_defaults`` (``model_index.json``) may set: the sampler
+#: arguments of ``LMDPipeline.__call__`` whose default it replaces.
+SAMPLER_DEFAULT_KEYS = (
+    "num_inference_steps", "guidance_scale", "lyrics_guidance_scale", "eta",
+    "guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end",
+)  # fmt: skip
+
+
+def check_sampler_defaults(value) -> dict | None:
+    """A model's own sampler defaults checked: None, or a dict with keys from
+    :data:`SAMPLER_DEFAULT_KEYS` and values each argument accepts (an interval given by one end
+    is checked with the other's default); ValueError naming ``sampler_defaults`` and the key."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ValueError(f"sampler_defaults must be a dict or None, got {type(value).__name__}")
+    unknown = sorted(set(value) - set(SAMPLER_DEFAULT_KEYS))
+    if unknown:
+        raise ValueError(
+            f"sampler_defaults: unknown key {unknown[0]!r} (expected some of {', '.join(SAMPLER_DEFAULT_KEYS)})"
+        )
+    out: dict = {}
+    for key, v in value.items():
+        name = f"sampler_defaults[{key!r}]"
+        if key == "num_inference_steps":
+            out[key] = check_whole(name, v)
+        else:
+            out[key] = check_number(name, v, minimum=0.0 if key == "eta" else None)
+    for prefix in ("", "lyrics_"):
+        lo, hi = f"{prefix}guidance_start", f"{prefix}guidance_end"
+        if lo in out or hi in out:
+            check_guidance_interval(
+                out.get(lo, 0.0), out.get(hi, 1.0), (f"sampler_defaults[{lo!r}]", f"sampler_defaults[{hi!r}]")
+            )
+    return {k: out[k] for k in SAMPLER_DEFAULT_KEYS if k in out}
+
+
 def check_whole(name: str, value, *, minimum: int = 1, maximum: int | None = None) -> int:
     """``value`` as an int; ValueError naming ``name`` unless it is a whole number in range."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -243,8 +243,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
     )
-    p.add_argument("--guidance", type=float, default=None, help="guidance scale (default: 2)")
-    p.add_argument("--lyrics-guidance", type=float, default=None, help="lyrics guidance scale (default: 1)")
+    p.add_argument(
+        "--guidance", type=float, default=None, help="guidance scale (default: the model's own, else 2)"
+    )
+    p.add_argument(
+        "--lyrics-guidance",
+        type=float,
+        default=None,
+        help="lyrics guidance scale (default: the model's own, else 1)",
+    )
     p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )

@@ -56,46 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="audio time (s) of the first frame (default 0, or where the --from dance starts / ends with --continue)",
     )
     p.add_argument("--duration", type=float, default=None, help="seconds to generate (default: to the end)")
-    p.add_argument(
-        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
-    )
-    p.add_argument(
-        "--guidance",
-        type=float,
-        default=None,
-        help="guidance scale (default 2; a distilled model's is built in)",
-    )
-    p.add_argument(
-        "--lyrics-guidance",
-        type=float,
-        default=None,
-        help="extra lyrics guidance (default 1; built into a distilled model)",
-    )
-    p.add_argument(
-        "--guidance-start",
-        type=float,
-        default=0.0,
-        help="guide only from this fraction of the steps on (default 0: from the first; "
-        "guidance_start of the pipeline; not for a distilled model)",
-    )
-    p.add_argument(
-        "--guidance-end",
-        type=float,
-        default=1.0,
-        help="guide only up to this fraction of the steps (default 1: to the last)",
-    )
-    p.add_argument(
-        "--lyrics-guidance-start",
-        type=float,
-        default=None,
-        help="the same as --guidance-start for the lyrics guidance alone (default: --guidance-start)",
-    )
-    p.add_argument(
-        "--lyrics-guidance-end",
-        type=float,
-        default=None,
-        help="the same as --guidance-end for the lyrics guidance alone (default: --guidance-end)",
-    )
+    add_sampler_arguments(p)
     p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )
@@ -144,6 +105,51 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_sampler_arguments(p: argparse.ArgumentParser) -> None:
+    """The sampler flags: steps, the two guidance scales and their intervals (each None = the
+    model's own default, ``LMDPipeline.sampler_settings``)."""
+    p.add_argument(
+        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
+    )
+    p.add_argument(
+        "--guidance",
+        type=float,
+        default=None,
+        help="guidance scale (default: the model's own, else 2; a distilled model's is built in)",
+    )
+    p.add_argument(
+        "--lyrics-guidance",
+        type=float,
+        default=None,
+        help="extra lyrics guidance (default: the model's own, else 1; built into a distilled model)",
+    )
+    p.add_argument(
+        "--guidance-start",
+        type=float,
+        default=None,
+        help="guide only from this fraction of the steps on (default: the model's own, else 0: from the "
+        "first; guidance_start of the pipeline; not for a distilled model)",
+    )
+    p.add_argument(
+        "--guidance-end",
+        type=float,
+        default=None,
+        help="guide only up to this fraction of the steps (default: the model's own, else 1: to the last)",
+    )
+    p.add_argument(
+        "--lyrics-guidance-start",
+        type=float,
+        default=None,
+        help="the same as --guidance-start for the lyrics guidance alone (default: --guidance-start)",
+    )
+    p.add_argument(
+        "--lyrics-guidance-end",
+        type=float,
+        default=None,
+        help="the same as --guidance-end for the lyrics guidance alone (default: --guidance-end)",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """``justlmd generate``: every input checked before the model loads, then one call of the
     pipeline, then the npz files and a JSON summary on stdout."""
@@ -151,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
 
     from justlmd.lmd_dataset.core.skeleton import FPS
 
-    from ._inputs import check_guidance_interval, check_number, check_whole, resolve_device
+    from ._inputs import check_number, check_whole, resolve_device
     from .pipeline_lmd import load_pipeline
 
     # Everything that can be wrong with the inputs is checked here, before the model is loaded
@@ -162,10 +168,7 @@ def run(args: argparse.Namespace) -> int:
     lyrics_guidance = (
         None if args.lyrics_guidance is None else check_number("--lyrics-guidance", args.lyrics_guidance)
     )
-    interval = check_guidance_interval(
-        args.guidance_start, args.guidance_end, ("--guidance-start", "--guidance-end")
-    )
-    lyrics_interval = _lyrics_interval(args, interval)
+    intervals = _check_intervals(args)
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
     edit = _edit_request(args, duration)
     start = args.start if args.start is not None else (edit["start"] if edit else 0.0)
@@ -192,7 +195,12 @@ def run(args: argparse.Namespace) -> int:
         pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
     # What this model runs with (its own steps and, for a student, its folded guidance; other
     # guidance for a student warns here, once), recorded in the npz as such.
-    settings = pipe.sampler_settings(steps, guidance, lyrics_guidance)
+    try:
+        settings = pipe.sampler_settings(steps, guidance, lyrics_guidance, **intervals)
+    except ValueError as e:  # an interval only the model's own default end makes empty
+        raise ValueError(
+            f"{e} (the --guidance-start/--guidance-end flags with {model}'s sampler_defaults)"
+        ) from None
     t0 = time.time()
     span = {"audio": excerpt} if excerpt is not None else {
         "audio": args.song, "lyrics": args.lyrics, "start": start, "duration": duration
@@ -200,10 +208,6 @@ def run(args: argparse.Namespace) -> int:
     result = pipe(
         **span,
         **settings,
-        guidance_start=interval[0],
-        guidance_end=interval[1],
-        lyrics_guidance_start=lyrics_interval[0],
-        lyrics_guidance_end=lyrics_interval[1],
         generator=torch.Generator().manual_seed(args.seed),
         foot_lock=getattr(args, "foot_lock", True),
         beat_snap=getattr(args, "beat_snap", True),
@@ -324,11 +328,6 @@ def _write_dances(
 ) -> tuple[dict, dict]:
     """Each dance as an npz with its metadata (a continuation joined to what it continues);
     returns the summary's frame fields and its edit fields."""
-    steps, guidance, lyrics_guidance = (
-        settings["num_inference_steps"],
-        settings["guidance_scale"],
-        settings["lyrics_guidance_scale"],
-    )
     edit_info = {}
     if edit:
         edit_info = {"edit": edit["kind"], "from": str(args.from_motion)}
@@ -340,9 +339,7 @@ def _write_dances(
 
     for i, path in enumerate(outs):
         motion = result.motion(i)
-        meta = npz_metadata(
-            result, i, **_settings(args, model, steps, guidance, lyrics_guidance, pipe, edit), **edit_info
-        )
+        meta = npz_metadata(result, i, **_settings(args, model, settings, pipe, edit), **edit_info)
         if edit and edit["kind"] == "continue":
             motion, meta = _joined(edit["known"], motion, meta, result)
         motion.save_npz(path, metadata=meta)
@@ -354,38 +351,47 @@ def _write_dances(
     return frames, edit_info
 
 
-def _lyrics_interval(args, interval: tuple[float, float] | None = None) -> tuple[float, float]:
-    """``(--lyrics-guidance-start, --lyrics-guidance-end)`` checked, each defaulting to the music
-    interval's."""
+def _check_intervals(args) -> dict[str, float | None]:
+    """The four interval flags, checked before the model loads (an end left out is checked at
+    the project's default, 0 or 1; the lyrics interval at the music one's), as keyword arguments
+    of ``sampler_settings`` (None: the model's default)."""
     from ._inputs import check_guidance_interval
 
-    lo, hi = interval or (float(args.guidance_start), float(args.guidance_end))
-    start = getattr(args, "lyrics_guidance_start", None)
-    end = getattr(args, "lyrics_guidance_end", None)
-    return check_guidance_interval(
-        lo if start is None else start,
-        hi if end is None else end,
+    given = {
+        name: getattr(args, name, None)
+        for name in ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
+    }
+    music = check_guidance_interval(
+        0.0 if given["guidance_start"] is None else given["guidance_start"],
+        1.0 if given["guidance_end"] is None else given["guidance_end"],
+        ("--guidance-start", "--guidance-end"),
+    )
+    check_guidance_interval(
+        music[0] if given["lyrics_guidance_start"] is None else given["lyrics_guidance_start"],
+        music[1] if given["lyrics_guidance_end"] is None else given["lyrics_guidance_end"],
         ("--lyrics-guidance-start", "--lyrics-guidance-end"),
     )
+    return given
 
 
-def _settings(args, model, steps, guidance, lyrics_guidance, pipe, edit=None) -> dict:
+def _settings(args, model, settings: dict, pipe, edit=None) -> dict:
     return dict(
         written_by="justlmd generate",
         audio=str(args.song),
         lyrics_file=str(args.lyrics) if args.lyrics else None,
         model=str(model),
         seed=int(args.seed),
-        steps=steps,
-        guidance=guidance,
-        lyrics_guidance=lyrics_guidance,
+        steps=settings["num_inference_steps"],
+        guidance=settings["guidance_scale"],
+        lyrics_guidance=settings["lyrics_guidance_scale"],
         # None for a distilled model (its guidance is folded in), else the guided fraction of
-        # the steps (guidance_start, guidance_end).
+        # the steps (guidance_start, guidance_end) and the same for the lyrics term (g_l) alone.
         guidance_interval=None
         if pipe.distillation
-        else [float(args.guidance_start), float(args.guidance_end)],
-        # The same for the lyrics term (g_l) alone.
-        lyrics_guidance_interval=None if pipe.distillation else list(_lyrics_interval(args)),
+        else [settings["guidance_start"], settings["guidance_end"]],
+        lyrics_guidance_interval=None
+        if pipe.distillation
+        else [settings["lyrics_guidance_start"], settings["lyrics_guidance_end"]],
         scheduler=args.scheduler or type(pipe.scheduler).__name__,
         foot_lock=bool(getattr(args, "foot_lock", True)),
         beat_snap=_beat_snapped(args, edit),

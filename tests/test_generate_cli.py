@@ -133,6 +133,37 @@ def test_cli_options_and_scheduler_keep_the_noise_schedule(
     np.testing.assert_array_equal(poses, ref.poses[0])
 
 
+def test_cli_uses_and_records_a_models_own_sampler_defaults(
+    monkeypatch, tmp_path, files, denoiser, normalizers, capsys
+):
+    own = {"guidance_scale": 3.0, "lyrics_guidance_scale": 0.0, "guidance_start": 0.2}
+    model_dir = tmp_path / "own"
+    LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers, sampler_defaults=own).save_pretrained(
+        model_dir
+    )
+    from justlmd.lmd_dataset.core.motion import read_npz_metadata
+
+    out = tmp_path / "own.npz"
+    base = ["generate", str(files["song4"]), "--lyrics", str(files["lrc"]), "--model", str(model_dir)]
+    assert _cli(monkeypatch, [*base, "--steps", "4", "--duration", "2", "--out", str(out)]) == 0
+    meta = read_npz_metadata(out)
+    assert (meta["guidance"], meta["lyrics_guidance"]) == (3.0, 0.0)
+    assert meta["guidance_interval"] == [0.2, 1.0] and meta["lyrics_guidance_interval"] == [0.2, 1.0]
+    api = load_pipeline(model_dir)
+    api.set_progress_bar_config(disable=True)
+    ref = api(str(files["song4"]), str(files["lrc"]), duration=2.0, num_inference_steps=4, generator=gen(0))
+    with np.load(out, allow_pickle=False) as data:
+        np.testing.assert_array_equal(data["smpl_poses"], ref.poses[0])
+    # A flag that only the model's own start makes an empty interval: named with the flags.
+    capsys.readouterr()
+    rc = _cli(monkeypatch, [*base, "--guidance-end", "0.1", "--out", str(tmp_path / "bad.npz")])
+    err = capsys.readouterr().err
+    assert rc == 2 and re.search(
+        r"guidance_start < guidance_end .*got 0\.2 and 0\.1 \(the --guidance-start/", err
+    ), err
+    assert "Traceback" not in err and not (tmp_path / "bad.npz").exists()
+
+
 def test_cli_help_and_errors(monkeypatch, tmp_path, files, saved_dir, capsys):
     with pytest.raises(SystemExit) as info:
         _cli(monkeypatch, ["generate", "--help"])

@@ -338,6 +338,77 @@ def test_guidance_start_and_end_guide_only_those_steps(pipe, audio4):
         hook.remove()
 
 
+def test_a_model_folder_carries_its_own_sampler_defaults(pipe, denoiser, normalizers, audio4, tmp_path):
+    own = {"guidance_scale": 3.0, "lyrics_guidance_scale": 0.0, "guidance_start": 0.2}
+    folder = tmp_path / "own-defaults"
+    LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers, sampler_defaults=own).save_pretrained(folder)
+    assert json.loads((folder / "model_index.json").read_text())["sampler_defaults"] == own
+    loaded = LMDPipeline.from_pretrained(folder)
+    loaded.set_progress_bar_config(disable=True)
+    assert loaded.sampler_defaults == own
+    assert loaded.sampler_settings(10) == {
+        "num_inference_steps": 10, "guidance_scale": 3.0, "lyrics_guidance_scale": 0.0, "eta": 1.0,
+        "guidance_start": 0.2, "guidance_end": 1.0, "lyrics_guidance_start": 0.2, "lyrics_guidance_end": 1.0,
+    }  # fmt: skip
+    rows = []
+    hook = loaded.denoiser.register_forward_hook(lambda m, args, out: rows.append(args[0].shape[0]))
+    try:
+        mine = run(loaded, audio4, num_inference_steps=10, output_type="features").features
+    finally:
+        hook.remove()
+    # Unguided for the first 2 steps, then the full and unconditional rows (g_l = 0: no music-only row).
+    assert rows == [1, 1] + [2] * 8
+    same = run(loaded, audio4, num_inference_steps=10, output_type="features", **own).features
+    np.testing.assert_array_equal(mine, same)
+    assert not np.allclose(mine, run(pipe, audio4, num_inference_steps=10, output_type="features").features)
+    # What a call names wins over the folder's defaults; the rest stay the folder's.
+    every = run(loaded, audio4, num_inference_steps=10, output_type="features", guidance_start=0.0).features
+    ref = run(
+        loaded, audio4, num_inference_steps=10, output_type="features",
+        guidance_scale=3.0, lyrics_guidance_scale=0.0, guidance_start=0.0,
+    ).features  # fmt: skip
+    np.testing.assert_array_equal(every, ref)
+    assert not np.allclose(every, mine)
+    # from_pretrained(..., sampler_defaults=...) replaces the folder's, as diffusers' pipeline options do.
+    plain = LMDPipeline.from_pretrained(folder, sampler_defaults=None)
+    assert plain.sampler_defaults == {} and plain.sampler_settings()["guidance_scale"] == 2.0
+    assert pipe.sampler_defaults == {}  # a pipeline that sets none: the project's defaults
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (
+            {"guidance": 3.0},
+            r"sampler_defaults: unknown key 'guidance' \(expected some of num_inference_steps",
+        ),
+        ({"guidance_scale": float("nan")}, r"sampler_defaults\['guidance_scale'\] must be a finite number"),
+        ({"num_inference_steps": 0}, r"sampler_defaults\['num_inference_steps'\] must be >= 1"),
+        ({"eta": -1}, r"sampler_defaults\['eta'\] must be >= 0"),
+        (
+            {"guidance_start": 1.0},
+            r"sampler_defaults\['guidance_start'\] < sampler_defaults\['guidance_end'\]",
+        ),
+        ("g=3", r"sampler_defaults must be a dict or None, got str"),
+    ],
+)
+def test_bad_sampler_defaults_are_refused_when_the_pipeline_is_built(denoiser, normalizers, bad, message):
+    with pytest.raises(ValueError, match=message):
+        LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers, sampler_defaults=bad)
+
+
+def test_a_student_takes_no_sampler_defaults(normalizers):
+    student = _tiny_denoiser(
+        distillation={"method": "guidance", "guidance_scale": 2.0, "num_inference_steps": 4}
+    )
+    with pytest.raises(ValueError, match=r"sampler_defaults is for a diffusion model: a distilled student"):
+        LMDPipeline(student, make_scheduler("ddim"), *normalizers, sampler_defaults={"eta": 0.5})
+    assert (
+        LMDPipeline(student, make_scheduler("ddim"), *normalizers).sampler_settings()["num_inference_steps"]
+        == 4
+    )
+
+
 def test_datasets_audio_decoder_and_dict_are_accepted(pipe, audio4, files):
     class DecoderLike:  # what datasets >= 4 returns for an Audio column
         def __getitem__(self, key):
