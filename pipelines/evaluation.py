@@ -241,7 +241,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-songs", type=int, default=None, help="only the first N songs")
     p.add_argument("--max-seconds", type=float, default=60.0, help="seconds per song (default: %(default)s)")
     p.add_argument(
-        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
+        "--steps",
+        type=int,
+        default=None,
+        help="inference steps (default: the model's own: 50, or a distilled model's)",
     )
     p.add_argument(
         "--guidance", type=float, default=None, help="guidance scale (default: the model's own, else 2)"

@@ -109,7 +109,10 @@ def add_sampler_arguments(p: argparse.ArgumentParser) -> None:
     """The sampler flags: steps, the two guidance scales and their intervals (each None = the
     model's own default, ``LMDPipeline.sampler_settings``)."""
     p.add_argument(
-        "--steps", type=int, default=None, help="inference steps (default: 50, or a distilled model's own)"
+        "--steps",
+        type=int,
+        default=None,
+        help="inference steps (default: the model's own: 50, or a distilled model's)",
     )
     p.add_argument(
         "--guidance",
