@@ -552,10 +552,11 @@ class LMDPipeline(DiffusionPipeline):
                 (``sampler_defaults``, e.g. the real-dancer model's guidance 3 from 0.2 on, lyrics
                 guidance 0), else the project's; :meth:`sampler_settings` resolves them.
             guidance_scale: g in ``x0 = x_u + g (x_full - x_u) + g_l (x_full - x_music)``
-                (default 2, EDGE's). A distilled student has its guidance folded into its weights
+                (default: the model's own, else 2, EDGE's). A distilled student has its guidance folded into its weights
                 (one forward pass per step): it runs the weights it was distilled with, and any
                 other value warns and is ignored.
-            lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none; default 1).
+            lyrics_guidance_scale: g_l, the extra push toward the lyrics (0 = none; default: the
+                model's own, else 1).
             guidance_start, guidance_end: the guided part of the denoising, as fractions of the
                 ``num_inference_steps`` steps (0 = the first, noisiest step), as in diffusers'
                 guiders (``start`` / ``stop``): step ``i`` is guided when ``int(guidance_start * N)
