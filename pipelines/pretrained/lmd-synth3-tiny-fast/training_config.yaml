@@ -1,5 +1,5 @@
 mode: distill
-output_dir: runs/distill-guidance-synth3-student
+output_dir: runs/distill-guidance-synth3-g3
 seed: 0
 max_steps: 2400
 batch_size: 32
@@ -15,6 +15,7 @@ drop_music_prob: 0.1
 drop_lyrics_prob: 0.3
 timestep_weighting: uniform
 min_snr_gamma: 5.0
+keyword_frame_weight: 1.0
 loss_weights:
   simple: 0.636
   velocity: 2.964
@@ -29,7 +30,7 @@ sample_steps: 20
 checkpoint_every: 250
 keep_checkpoints: 2
 resume: null
-time_limit_minutes: 65
+time_limit_minutes: 55
 early_stopping_patience: 0
 early_stopping_min_delta: 0.005
 num_workers_threads: null
@@ -45,13 +46,15 @@ model:
   preset: tiny
   overrides: {}
   init_from: null
+  init_layers: null
 distill:
   teacher: pipelines/pretrained/lmd-synth3-tiny
   method: guidance
-  guidance_scale: 2.0
-  lyrics_guidance_scale: 1.0
+  guidance_scale: 3.0
+  lyrics_guidance_scale: 0.0
   num_inference_steps: 4
   eta: 0.5
   original_steps: 50
   target_ema_decay: 0.95
+  student_init: null
 export_dir: null
