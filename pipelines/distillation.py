@@ -122,6 +122,12 @@ class DistillTrainer(Trainer):
             raise ValueError(
                 f"{dc.teacher}: the teacher is itself a distilled student; distil a diffusion model"
             )
+        # Guidance left out of the config: what the teacher samples with by default.
+        own = teacher.sampler_settings()
+        if dc.guidance_scale is None:
+            dc.guidance_scale = own["guidance_scale"]
+        if dc.lyrics_guidance_scale is None:
+            dc.lyrics_guidance_scale = own["lyrics_guidance_scale"]
         # The student sees exactly the teacher's inputs: its music recipe and normalisers.
         cfg.data.music_recipe = teacher.music_recipe
         self._load_data()

@@ -99,8 +99,10 @@ class DistillConfig:
     # "guidance": the teacher's guided x0 regressed at every noise level (guidance folded in,
     # sampled by DDIM with few steps).
     method: str = "consistency"
-    guidance_scale: float = defaults.GUIDANCE_SCALE  # the teacher's guidance folded into the student
-    lyrics_guidance_scale: float = defaults.LYRICS_GUIDANCE_SCALE
+    # The teacher's guidance folded into the student; None: the teacher's own default
+    # (its folder's sampler_defaults, else the project's 2 / 1).
+    guidance_scale: float | None = None
+    lyrics_guidance_scale: float | None = None
     num_inference_steps: int = defaults.STUDENT_STEPS  # the student's default step count
     eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
     original_steps: int = defaults.NUM_INFERENCE_STEPS  # teacher DDIM grid (trailing: 999, 979, ..., 19)

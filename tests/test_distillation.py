@@ -283,3 +283,21 @@ def test_student_init_starts_from_an_earlier_student(tmp_path, synth_dir, teache
     assert "Started from the student" in (path / "README.md").read_text()
     with pytest.raises(FileNotFoundError, match="student_init"):
         _distill(tmp_path / "b", synth_dir, teacher, **{"distill.student_init": tmp_path}).setup()
+
+
+def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir, teacher):
+    from justlmd.pipelines import LMDPipeline
+
+    own = tmp_path / "teacher-own"
+    LMDPipeline.from_pretrained(
+        str(teacher), sampler_defaults={"guidance_scale": 3.0, "lyrics_guidance_scale": 0.0}
+    ).save_pretrained(own)
+    trainer = _distill(tmp_path / "run", synth_dir, own, method="guidance")
+    trainer.setup()
+    folded = trainer.model.config.distillation
+    assert (folded["guidance_scale"], folded["lyrics_guidance_scale"]) == (3.0, 0.0)
+    # Named in the config, it wins.
+    named = _distill(tmp_path / "run2", synth_dir, own, method="guidance", **{"distill.guidance_scale": 2.5})
+    named.setup()
+    assert named.model.config.distillation["guidance_scale"] == 2.5
+    assert named.model.config.distillation["lyrics_guidance_scale"] == 0.0
