@@ -103,8 +103,14 @@ def evaluate(
     seed: int = 0,
     faithful: bool = False,
     show_progress: bool = True,
+    *,
+    guidance_intervals: dict[str, float | None] | None = None,
 ) -> dict[str, Any]:
-    """Generate for each song of ``split`` and score the rows described in the module docstring."""
+    """Generate for each song of ``split`` and score the rows described in the module docstring.
+
+    Sampler settings left at None are the model's own (``LMDPipeline.sampler_settings``);
+    ``guidance_intervals`` may name ``guidance_start`` / ``guidance_end`` /
+    ``lyrics_guidance_start`` / ``lyrics_guidance_end``. The result's ``settings`` say what ran."""
     from tqdm.auto import tqdm
 
     from justlmd.lmd_dataset.core.lyrics import LyricLine
@@ -126,7 +132,9 @@ def evaluate(
     gen_seconds = 0.0
     gt_joints = [smpl_to_joints(s["poses"].astype(np.float64), s["trans"].astype(np.float64)) for s in songs]
     # What the model samples with (its own defaults; a student's folded guidance), resolved once.
-    run = pipe.sampler_settings(num_inference_steps, guidance_scale, lyrics_guidance_scale)
+    run = pipe.sampler_settings(
+        num_inference_steps, guidance_scale, lyrics_guidance_scale, **(guidance_intervals or {})
+    )
     for i, song in enumerate(tqdm(songs, desc=f"evaluate {split}", disable=not show_progress)):
         lines = [LyricLine(d["text"], d["start"], d["end"]) for d in song["lyrics"]]
         per, beat_col, song_beats[i], seconds = _song_dances(
@@ -234,27 +242,15 @@ def _system_row(
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from .sampler_flags import add_sampler_arguments
+
     p.add_argument("--model", required=True, help="pipeline folder (LMDPipeline.save_pretrained)")
     p.add_argument("--data", required=True, help="raw JustLMD / LMD-Synth folder (Songs_*/<song>/)")
     p.add_argument("--split", default="test", help="split to score (default: %(default)s)")
     p.add_argument("--json", dest="json_out", help="write the figures to this JSON file")
     p.add_argument("--max-songs", type=int, default=None, help="only the first N songs")
     p.add_argument("--max-seconds", type=float, default=60.0, help="seconds per song (default: %(default)s)")
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help="inference steps (default: the model's own: 50, or a distilled model's)",
-    )
-    p.add_argument(
-        "--guidance", type=float, default=None, help="guidance scale (default: the model's own, else 2)"
-    )
-    p.add_argument(
-        "--lyrics-guidance",
-        type=float,
-        default=None,
-        help="lyrics guidance scale (default: the model's own, else 1)",
-    )
+    add_sampler_arguments(p)
     p.add_argument(
         "--scheduler", default=None, help="ddim|ddpm|dpmsolver|unipc|euler (default: the pipeline's)"
     )
@@ -272,7 +268,9 @@ def run(args: argparse.Namespace) -> int:
     from justlmd.lmd_dataset.core.metrics import format_table
 
     from .pipeline_lmd import load_pipeline
+    from .sampler_flags import check_interval_flags
 
+    intervals = check_interval_flags(args)  # before the model loads
     pipe = load_pipeline(args.model)
     if args.scheduler:
         from justlmd.models.diffusion import swap_sampler
@@ -290,6 +288,7 @@ def run(args: argparse.Namespace) -> int:
         args.lyrics_guidance,
         args.seed,
         args.faithful,
+        guidance_intervals=intervals,
     )
     print(
         f"{result['songs']} songs, {result['segments']} segments of 5 s ({args.split} split of {args.data})"

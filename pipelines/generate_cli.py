@@ -28,6 +28,7 @@ from pathlib import Path
 # The bundled models live where both front ends (this CLI, the demo) import them; the names stay
 # importable from here.
 from .bundled import DEFAULT_MODEL, FAST_MODEL, default_model_path, fast_model_path  # noqa: F401
+from .sampler_flags import add_sampler_arguments, check_interval_flags
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -105,54 +106,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_sampler_arguments(p: argparse.ArgumentParser) -> None:
-    """The sampler flags: steps, the two guidance scales and their intervals (each None = the
-    model's own default, ``LMDPipeline.sampler_settings``)."""
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help="inference steps (default: the model's own: 50, or a distilled model's)",
-    )
-    p.add_argument(
-        "--guidance",
-        type=float,
-        default=None,
-        help="guidance scale (default: the model's own, else 2; a distilled model's is built in)",
-    )
-    p.add_argument(
-        "--lyrics-guidance",
-        type=float,
-        default=None,
-        help="extra lyrics guidance (default: the model's own, else 1; built into a distilled model)",
-    )
-    p.add_argument(
-        "--guidance-start",
-        type=float,
-        default=None,
-        help="guide only from this fraction of the steps on (default: the model's own, else 0: from the "
-        "first; guidance_start of the pipeline; not for a distilled model)",
-    )
-    p.add_argument(
-        "--guidance-end",
-        type=float,
-        default=None,
-        help="guide only up to this fraction of the steps (default: the model's own, else 1: to the last)",
-    )
-    p.add_argument(
-        "--lyrics-guidance-start",
-        type=float,
-        default=None,
-        help="the same as --guidance-start for the lyrics guidance alone (default: --guidance-start)",
-    )
-    p.add_argument(
-        "--lyrics-guidance-end",
-        type=float,
-        default=None,
-        help="the same as --guidance-end for the lyrics guidance alone (default: --guidance-end)",
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     """``justlmd generate``: every input checked before the model loads, then one call of the
     pipeline, then the npz files and a JSON summary on stdout."""
@@ -171,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     lyrics_guidance = (
         None if args.lyrics_guidance is None else check_number("--lyrics-guidance", args.lyrics_guidance)
     )
-    intervals = _check_intervals(args)
+    intervals = check_interval_flags(args)
     duration = check_number("--duration", args.duration, positive=True, allow_none=True)
     edit = _edit_request(args, duration)
     start = args.start if args.start is not None else (edit["start"] if edit else 0.0)
@@ -352,29 +305,6 @@ def _write_dances(
         "audio_start": float(meta["audio_start"]),
     }
     return frames, edit_info
-
-
-def _check_intervals(args) -> dict[str, float | None]:
-    """The four interval flags, checked before the model loads (an end left out is checked at
-    the project's default, 0 or 1; the lyrics interval at the music one's), as keyword arguments
-    of ``sampler_settings`` (None: the model's default)."""
-    from ._inputs import check_guidance_interval
-
-    given = {
-        name: getattr(args, name, None)
-        for name in ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
-    }
-    music = check_guidance_interval(
-        0.0 if given["guidance_start"] is None else given["guidance_start"],
-        1.0 if given["guidance_end"] is None else given["guidance_end"],
-        ("--guidance-start", "--guidance-end"),
-    )
-    check_guidance_interval(
-        music[0] if given["lyrics_guidance_start"] is None else given["lyrics_guidance_start"],
-        music[1] if given["lyrics_guidance_end"] is None else given["lyrics_guidance_end"],
-        ("--lyrics-guidance-start", "--lyrics-guidance-end"),
-    )
-    return given
 
 
 def _settings(args, model, settings: dict, pipe, edit=None) -> dict:

@@ -250,12 +250,17 @@ def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
             "2",
             "--max-seconds",
             "10",
+            "--guidance-start",
+            "0.5",
             "--json",
             str(out),
         ]
     )
     assert rc == 0
     result = json.loads(out.read_text())
+    # The sampler flags are generate's: what ran is recorded, the rest the model's own.
+    assert result["settings"]["guidance_start"] == 0.5 and result["settings"]["guidance_scale"] == 2.0
+    assert result["settings"]["lyrics_guidance_start"] == 0.5
     for key in ("fid_k", "fid_g", "div_k", "div_g", "bas", "pfc", "gesture_accuracy"):
         assert key in result
     assert set(result["rows"]) == {"model", "model (music only)", "ground truth", "random"}
