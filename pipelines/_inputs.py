@@ -17,6 +17,8 @@ import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from . import defaults
+
 if TYPE_CHECKING:
     import torch
 
@@ -57,6 +59,9 @@ def check_number(
     return v
 
 
+INTERVAL_NAMES = ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
+
+
 def check_guidance_interval(
     start, end, names: tuple[str, str] = ("guidance_start", "guidance_end")
 ) -> tuple[float, float]:
@@ -70,6 +75,25 @@ def check_guidance_interval(
             f"(fractions of the denoising steps), got {start:g} and {end:g}"
         )
     return start, end
+
+
+def resolve_guidance_intervals(
+    start, end, lyrics_start, lyrics_end, names: Sequence[str] = INTERVAL_NAMES
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The music and lyrics guidance intervals, checked (``names``: the four argument, key or flag
+    names the errors use). A music end left out (None) is the project's (0 or 1); a lyrics end left
+    out is the music interval's."""
+    music = check_guidance_interval(
+        defaults.GUIDANCE_START if start is None else start,
+        defaults.GUIDANCE_END if end is None else end,
+        (names[0], names[1]),
+    )
+    words = check_guidance_interval(
+        music[0] if lyrics_start is None else lyrics_start,
+        music[1] if lyrics_end is None else lyrics_end,
+        (names[2], names[3]),
+    )
+    return music, words
 
 
 #: What a model folder's ``sampler_defaults`` (``model_index.json``) may set: the sampler
@@ -100,12 +124,9 @@ def check_sampler_defaults(value) -> dict | None:
             out[key] = check_whole(name, v)
         else:
             out[key] = check_number(name, v, minimum=0.0 if key == "eta" else None)
-    for prefix in ("", "lyrics_"):
-        lo, hi = f"{prefix}guidance_start", f"{prefix}guidance_end"
-        if lo in out or hi in out:
-            check_guidance_interval(
-                out.get(lo, 0.0), out.get(hi, 1.0), (f"sampler_defaults[{lo!r}]", f"sampler_defaults[{hi!r}]")
-            )
+    resolve_guidance_intervals(
+        *(out.get(k) for k in INTERVAL_NAMES), [f"sampler_defaults[{k!r}]" for k in INTERVAL_NAMES]
+    )
     return {k: out[k] for k in SAMPLER_DEFAULT_KEYS if k in out}
 
 

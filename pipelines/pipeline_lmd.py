@@ -55,7 +55,7 @@ from justlmd.models.sampling import (
 
 from . import defaults
 from ._inputs import (
-    check_guidance_interval,
+    INTERVAL_NAMES,
     check_lyric_times,
     check_number,
     check_sampler_defaults,
@@ -65,6 +65,7 @@ from ._inputs import (
     lyrics_source,
     quiet_diffusers_dtype_warning,
     resolve_device,
+    resolve_guidance_intervals,
 )
 from ._inputs import warn as _warn
 from .editing import BORDER_FRAMES, border_fade, load_known_motion, resolve_mask, stitch_borders
@@ -945,16 +946,13 @@ class LMDPipeline(DiffusionPipeline):
             if lyrics_guidance_scale is None
             else check_number("lyrics_guidance_scale", lyrics_guidance_scale)
         )
-        music = check_guidance_interval(
-            pick("guidance_start", guidance_start, defaults.GUIDANCE_START),
-            pick("guidance_end", guidance_end, defaults.GUIDANCE_END),
-        )
-        # The lyrics interval follows the music one unless it is given or the model sets its own.
-        words = check_guidance_interval(
-            pick("lyrics_guidance_start", lyrics_guidance_start, music[0]),
-            pick("lyrics_guidance_end", lyrics_guidance_end, music[1]),
-            ("lyrics_guidance_start", "lyrics_guidance_end"),
-        )
+        # Each end: the argument, else the model's own, else the project's (the lyrics interval
+        # follows the music one unless it is given or the model sets its own).
+        music, words = resolve_guidance_intervals(
+            *(pick(name, given, None) for name, given in zip(
+                INTERVAL_NAMES, (guidance_start, guidance_end, lyrics_guidance_start, lyrics_guidance_end)
+            ))
+        )  # fmt: skip
         if not d:
             return {
                 "num_inference_steps": steps,

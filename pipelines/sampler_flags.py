@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._inputs import check_guidance_interval
+from ._inputs import INTERVAL_NAMES, resolve_guidance_intervals
 
 
 def add_sampler_arguments(p: argparse.ArgumentParser) -> None:
@@ -61,18 +61,6 @@ def check_interval_flags(args: argparse.Namespace) -> dict[str, float | None]:
     """The four interval flags, checked before the model loads (an end left out is checked at
     the project's default, 0 or 1; the lyrics interval at the music one's), as keyword arguments
     of ``sampler_settings`` (None: the model's default)."""
-    given = {
-        name: getattr(args, name, None)
-        for name in ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
-    }
-    music = check_guidance_interval(
-        0.0 if given["guidance_start"] is None else given["guidance_start"],
-        1.0 if given["guidance_end"] is None else given["guidance_end"],
-        ("--guidance-start", "--guidance-end"),
-    )
-    check_guidance_interval(
-        music[0] if given["lyrics_guidance_start"] is None else given["lyrics_guidance_start"],
-        music[1] if given["lyrics_guidance_end"] is None else given["lyrics_guidance_end"],
-        ("--lyrics-guidance-start", "--lyrics-guidance-end"),
-    )
+    given = {name: getattr(args, name, None) for name in INTERVAL_NAMES}
+    resolve_guidance_intervals(*given.values(), [f"--{n.replace('_', '-')}" for n in INTERVAL_NAMES])
     return given
