@@ -24,6 +24,11 @@ trained on the same windows to reproduce the teacher's *guided* sampler with its
     ``t`` uniform in ``[0, 1000)``, target = the teacher's guided x0 at ``(x_t, t)``. The student
     folds the guidance in but is still an ordinary x0 model, sampled by DDIM with few steps.
 
+Both honour the teacher's guidance intervals (``distill.guidance_start`` ..., default the teacher's
+own sampler defaults): a noise level whose nearest step of the teacher's ``original_steps`` grid
+lies outside the music interval is guided with ``g = 1``, outside the lyrics one with ``g_l = 0``
+(:func:`guidance_at`), so a teacher that leaves its noisiest steps unguided gets a student that does.
+
 Both keep the teacher's normalisers and music recipe, and use the training run's machinery
 (accelerate, checkpoints, ``resume=latest``, EMA, time limit). Condition dropout is applied to the
 teacher and the student alike, so the student also learns the music-only and lyrics-only rows the
@@ -42,7 +47,7 @@ import torch
 
 from .training import Trainer
 
-__all__ = ["DISTILL_METHODS", "DistillTrainer", "teacher_guided_x0"]
+__all__ = ["DISTILL_METHODS", "DistillTrainer", "guidance_at", "teacher_guided_x0"]
 
 DISTILL_METHODS = ("consistency", "guidance")
 
@@ -55,8 +60,8 @@ def teacher_guided_x0(
     batch: dict[str, torch.Tensor],
     drop_music: torch.Tensor,
     drop_lyrics: torch.Tensor,
-    g: float,
-    g_l: float,
+    g: float | torch.Tensor,
+    g_l: float | torch.Tensor,
 ) -> torch.Tensor:
     """The teacher's guided x0 ``x_u + g (x_full - x_u) + g_l (x_full - x_music)`` with per-sample
     condition drops (one batched forward of ``3 B`` rows).
@@ -68,6 +73,8 @@ def teacher_guided_x0(
         drop_music, drop_lyrics: ``(B,)`` bool: the sample's "full" condition lacks that input
             (the music-only row then equals the full row and the lyrics term vanishes, exactly
             as in ``justlmd.models.sampling`` when an input is missing).
+        g, g_l: the guidance weights, one for all samples or ``(B,)`` per sample (a sample outside
+            the teacher's guidance interval has ``g = 1``, ``g_l = 0``: its full row alone).
     """
     b = x_t.shape[0]
     ones = torch.ones_like(drop_music)
@@ -83,7 +90,67 @@ def teacher_guided_x0(
         drop_lyrics=dl,
     ).sample.float()
     full, music, uncond = out[:b], out[b : 2 * b], out[2 * b :]
+    g, g_l = (torch.as_tensor(w, dtype=full.dtype, device=full.device) for w in (g, g_l))
+    if g.ndim:
+        g = g.view(-1, 1, 1)
+    if g_l.ndim:
+        g_l = g_l.view(-1, 1, 1)
     return uncond + g * (full - uncond) + g_l * (full - music)
+
+
+def guidance_at(
+    t: torch.Tensor,
+    num_train_timesteps: int,
+    num_steps: int,
+    intervals: tuple[tuple[float, float], tuple[float, float]],
+    g: float,
+    g_l: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The guidance weights ``(g_t, g_l_t)``, each ``(B,)``, with which the teacher's sampler treats a
+    noise level: ``t`` (``(B,)`` training time steps) is taken to the nearest time of the teacher's
+    trailing ``num_steps``-step DDIM grid (``999, 979, ..., 19`` for 50 steps; step ``i`` has time
+    ``(N - i) k - 1``), and a step outside the music interval has ``g = 1``, outside the lyrics one
+    ``g_l = 0``, by the pipeline's rule (``int(start N) <= i < int(end N)``)."""
+    k = num_train_timesteps // num_steps
+    grid_index = torch.round((t.float() + 1.0) / k).long().clamp(1, num_steps)  # time (n k) - 1
+    step = num_steps - grid_index  # the sampler's step index i, 0 at the noisiest
+    (ms, me), (ls, le) = intervals
+
+    def inside(start: float, end: float) -> torch.Tensor:
+        return (step >= int(start * num_steps)) & (step < int(end * num_steps))
+
+    ones = torch.ones_like(t, dtype=torch.float32)
+    return torch.where(inside(ms, me), g * ones, ones), torch.where(inside(ls, le), g_l * ones, 0.0 * ones)
+
+
+def _distill_intervals(dc, own: dict) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The config's guidance intervals, each end left out (None) taken from the teacher's own
+    sampler settings ``own``; checked, and written back to ``dc`` so the card shows them."""
+    from ._inputs import resolve_guidance_intervals
+
+    names = ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
+    given = {n: getattr(dc, n) for n in names}
+    music_given = given["guidance_start"] is not None or given["guidance_end"] is not None
+    for n in names:
+        # A lyrics interval left out follows the music one; only when the config names no music
+        # interval does the teacher's own lyrics interval apply.
+        if given[n] is None and (n.startswith("guidance") or not music_given):
+            given[n] = own[n]
+    intervals = resolve_guidance_intervals(*(given[n] for n in names), names=[f"distill.{n}" for n in names])
+    for n, v in zip(names, (*intervals[0], *intervals[1])):
+        setattr(dc, n, float(v))
+    return intervals
+
+
+def _interval_record(intervals) -> dict:
+    """The ``distillation`` record's interval keys (none when the teacher guides every step)."""
+    (ms, me), (ls, le) = intervals
+    if (ms, me, ls, le) == (0.0, 1.0, 0.0, 1.0):
+        return {}
+    return {
+        "guidance_start": float(ms), "guidance_end": float(me),
+        "lyrics_guidance_start": float(ls), "lyrics_guidance_end": float(le),
+    }  # fmt: skip
 
 
 def _student_weights(folder: Path, student: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -128,6 +195,7 @@ class DistillTrainer(Trainer):
             dc.guidance_scale = own["guidance_scale"]
         if dc.lyrics_guidance_scale is None:
             dc.lyrics_guidance_scale = own["lyrics_guidance_scale"]
+        self.intervals = _distill_intervals(dc, own)
         # The student sees exactly the teacher's inputs: its music recipe and normalisers.
         cfg.data.music_recipe = teacher.music_recipe
         self._load_data()
@@ -150,6 +218,7 @@ class DistillTrainer(Trainer):
                 "lyrics_guidance_scale": float(dc.lyrics_guidance_scale),
                 "num_inference_steps": int(dc.num_inference_steps),
                 "teacher": str(dc.teacher),
+                **_interval_record(self.intervals),
                 **({} if dc.eta is None else {"eta": float(dc.eta)}),
             }
         )
@@ -199,9 +268,11 @@ class DistillTrainer(Trainer):
         else:
             t = torch.randint(0, self.scheduler.config.num_train_timesteps, (b,), generator=gen).to(dev)
         x_t = add_noise(self.scheduler, x0, noise, t)
-        x0_teacher = teacher_guided_x0(
-            self.teacher, x_t, t, batch, drop_m, drop_l, dc.guidance_scale, dc.lyrics_guidance_scale
-        )
+        g, g_l = guidance_at(
+            t, self.scheduler.config.num_train_timesteps, dc.original_steps, self.intervals,
+            dc.guidance_scale, dc.lyrics_guidance_scale,
+        )  # fmt: skip
+        x0_teacher = teacher_guided_x0(self.teacher, x_t, t, batch, drop_m, drop_l, g, g_l)
         if dc.method == "consistency":
             with torch.no_grad():
                 a_t = abar[t].view(-1, 1, 1)

@@ -896,7 +896,9 @@ class LMDPipeline(DiffusionPipeline):
     def distillation(self) -> dict | None:
         """None for a diffusion model; for a distilled few-step student the settings it was
         distilled with (``method``, ``guidance_scale``, ``lyrics_guidance_scale``,
-        ``num_inference_steps``, ``teacher``), from ``denoiser.config.distillation``."""
+        ``num_inference_steps``, ``teacher``, and the teacher's guidance intervals
+        ``guidance_start`` ... ``lyrics_guidance_end`` where it did not guide every step), from
+        ``denoiser.config.distillation``."""
         d = getattr(self.denoiser.config, "distillation", None)
         return dict(d) if d else None
 

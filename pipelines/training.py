@@ -103,6 +103,14 @@ class DistillConfig:
     # (its folder's sampler_defaults, else the project's 2 / 1).
     guidance_scale: float | None = None
     lyrics_guidance_scale: float | None = None
+    # The teacher's guidance intervals, as the pipeline's ``guidance_start`` ... arguments
+    # (fractions of its ``original_steps``-step DDIM grid): at a noise level outside the music
+    # interval the target is the teacher's prediction with g = 1, outside the lyrics one with
+    # g_l = 0, as the teacher samples. None: the teacher's own (its sampler_defaults, else every step).
+    guidance_start: float | None = None
+    guidance_end: float | None = None
+    lyrics_guidance_start: float | None = None
+    lyrics_guidance_end: float | None = None
     num_inference_steps: int = defaults.STUDENT_STEPS  # the student's default step count
     eta: float | None = None  # the student's default DDIM eta (None: the pipeline's, 1)
     original_steps: int = defaults.NUM_INFERENCE_STEPS  # teacher DDIM grid (trailing: 999, 979, ..., 19)
@@ -891,6 +899,18 @@ def _synth_dancers(data_dir: str | Path) -> dict:
     return {**dancers, "generator": data.get("generator", "lmd-synth")} if isinstance(dancers, dict) else {}
 
 
+def _distill_interval_text(dc: DistillConfig) -> str:
+    """The card's words for a distillation's guidance intervals ("" when it guides at every step)."""
+    music = (dc.guidance_start, dc.guidance_end)
+    words = (dc.lyrics_guidance_start, dc.lyrics_guidance_end)
+    parts = [
+        f"{name} guidance only from {a:g} to {b:g} of the teacher's steps"
+        for name, (a, b) in (("music", music), ("lyrics", words))
+        if None not in (a, b) and (a, b) != (0.0, 1.0)
+    ]
+    return f" ({'; '.join(parts)}, as the teacher samples)" if parts else ""
+
+
 def model_card(
     cfg: TrainConfig, summary: dict, metrics_table: str | None, train_set: WindowSet | None
 ) -> str:
@@ -952,8 +972,8 @@ def model_card(
             [
                 f"- **Distilled student** of `{cfg.distill.teacher}` ({cfg.distill.method} distillation, "
                 f"`justlmd.pipelines.distillation`): guidance {cfg.distill.guidance_scale} / lyrics guidance "
-                f"{cfg.distill.lyrics_guidance_scale} folded into the weights (one forward pass per step), "
-                f"{cfg.distill.num_inference_steps} steps by default"
+                f"{cfg.distill.lyrics_guidance_scale} folded into the weights (one forward pass per step)"
+                f"{_distill_interval_text(cfg.distill)}, {cfg.distill.num_inference_steps} steps by default"
                 + (
                     f" with `LCMScheduler` on the teacher's {cfg.distill.original_steps}-step DDIM grid, "
                     f"target EMA {cfg.distill.target_ema_decay}."

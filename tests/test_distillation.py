@@ -72,6 +72,33 @@ def test_teacher_guided_x0_is_the_pipeline_guidance_formula(teacher):
         yes = torch.ones(b, dtype=torch.bool)
         a = teacher_guided_x0(den, x_t, t, batch, no, yes, 2.0, 1.0)
         torch.testing.assert_close(a, teacher_guided_x0(den, x_t, t, batch, no, yes, 2.0, 0.0))
+        # Per-sample weights: each sample as if guided with its own pair.
+        g_s, gl_s = torch.tensor([1.0, 3.0, 2.0]), torch.tensor([0.0, 0.0, 1.0])
+        per = teacher_guided_x0(den, x_t, t, batch, no, no, g_s, gl_s)
+        for i in range(b):
+            one = teacher_guided_x0(den, x_t, t, batch, no, no, float(g_s[i]), float(gl_s[i]))
+            torch.testing.assert_close(per[i], one[i], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(per[0], full[0], atol=1e-5, rtol=1e-5)  # g 1, g_l 0: the full row
+
+
+@pytest.mark.parametrize("start,end", [(0.2, 1.0), (0.0, 0.5), (0.33, 0.9), (0.0, 1.0)])
+def test_guidance_at_guides_the_noise_levels_of_the_steps_the_pipeline_guides(start, end):
+    from justlmd.models.diffusion import make_scheduler
+    from justlmd.pipelines.distillation import guidance_at
+    from justlmd.pipelines.pipeline_lmd import _guided_steps
+
+    n = 50
+    sched = make_scheduler("ddim")
+    sched.set_timesteps(n)
+    steps = _guided_steps(start, end, n) or range(n)
+    g, g_l = guidance_at(sched.timesteps, 1000, n, ((start, end), (0.0, 1.0)), 3.0, 0.5)
+    assert g.tolist() == [3.0 if i in steps else 1.0 for i in range(n)]
+    assert g_l.tolist() == [0.5] * n
+    # The lyrics interval on its own; a training time between two grid times goes to the nearer.
+    g, g_l = guidance_at(sched.timesteps, 1000, n, ((0.0, 1.0), (start, end)), 3.0, 0.5)
+    assert g.tolist() == [3.0] * n and g_l.tolist() == [0.5 if i in steps else 0.0 for i in range(n)]
+    g, _ = guidance_at(torch.tensor([999, 812, 808, 806, 0]), 1000, n, ((0.2, 1.0), (0.0, 1.0)), 3.0, 0.0)
+    assert g.tolist() == [1.0, 1.0, 3.0, 3.0, 3.0]  # 819 is step 9 (unguided), 799 step 10
 
 
 def test_consistency_student_exports_an_lcm_pipeline_with_folded_guidance(tmp_path, synth_dir, teacher):
@@ -301,3 +328,31 @@ def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir
     named.setup()
     assert named.model.config.distillation["guidance_scale"] == 2.5
     assert named.model.config.distillation["lyrics_guidance_scale"] == 0.0
+
+
+def test_guidance_interval_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir, teacher):
+    from justlmd.pipelines import LMDPipeline
+
+    own = tmp_path / "teacher-own"
+    LMDPipeline.from_pretrained(
+        str(teacher), sampler_defaults={"guidance_scale": 3.0, "guidance_start": 0.2}
+    ).save_pretrained(own)
+    trainer = _distill(tmp_path / "run", synth_dir, own, method="guidance", max_steps=1)
+    trainer.setup()
+    rec = trainer.model.config.distillation
+    assert (rec["guidance_start"], rec["guidance_end"]) == (0.2, 1.0)
+    assert (rec["lyrics_guidance_start"], rec["lyrics_guidance_end"]) == (0.2, 1.0)
+    path = trainer.export(summary=trainer.train())
+    assert "music guidance only from 0.2 to 1 of the teacher's steps" in (path / "README.md").read_text()
+    student = LMDPipeline.from_pretrained(str(path))
+    assert student.distillation["guidance_start"] == 0.2
+    # The student itself samples unguided: the interval is in its weights.
+    assert student.sampler_settings()["guidance_start"] == 0.0
+    # Named in the config, it wins, and the lyrics interval follows it; every step leaves no record.
+    every = _distill(tmp_path / "run2", synth_dir, own, method="guidance", **{"distill.guidance_start": 0.0})
+    every.setup()
+    assert "guidance_start" not in every.model.config.distillation
+    with pytest.raises(ValueError, match="distill.guidance_start"):
+        _distill(
+            tmp_path / "run3", synth_dir, own, method="guidance", **{"distill.guidance_start": 1.5}
+        ).setup()
