@@ -268,10 +268,12 @@ def run(args: argparse.Namespace) -> int:
     from justlmd.lmd_dataset.core.metrics import format_table
 
     from .pipeline_lmd import load_pipeline
-    from .sampler_flags import check_interval_flags
+    from .sampler_flags import check_interval_flags, resolve_sampler_flags
 
     intervals = check_interval_flags(args)  # before the model loads
     pipe = load_pipeline(args.model)
+    # With the model's own defaults too, before any dance is made.
+    resolve_sampler_flags(pipe, args.model, args.steps, args.guidance, args.lyrics_guidance, intervals)
     if args.scheduler:
         from justlmd.models.diffusion import swap_sampler
 

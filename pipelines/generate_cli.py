@@ -28,7 +28,7 @@ from pathlib import Path
 # The bundled models live where both front ends (this CLI, the demo) import them; the names stay
 # importable from here.
 from .bundled import DEFAULT_MODEL, FAST_MODEL, default_model_path, fast_model_path  # noqa: F401
-from .sampler_flags import add_sampler_arguments, check_interval_flags
+from .sampler_flags import add_sampler_arguments, check_interval_flags, resolve_sampler_flags
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -151,12 +151,7 @@ def run(args: argparse.Namespace) -> int:
         pipe.scheduler = swap_sampler(pipe.scheduler, args.scheduler)
     # What this model runs with (its own steps and, for a student, its folded guidance; other
     # guidance for a student warns here, once), recorded in the npz as such.
-    try:
-        settings = pipe.sampler_settings(steps, guidance, lyrics_guidance, **intervals)
-    except ValueError as e:  # an interval only the model's own default end makes empty
-        raise ValueError(
-            f"{e} (the --guidance-start/--guidance-end flags with {model}'s sampler_defaults)"
-        ) from None
+    settings = resolve_sampler_flags(pipe, model, steps, guidance, lyrics_guidance, intervals)
     t0 = time.time()
     span = {"audio": excerpt} if excerpt is not None else {
         "audio": args.song, "lyrics": args.lyrics, "start": start, "duration": duration

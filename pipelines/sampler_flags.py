@@ -64,3 +64,15 @@ def check_interval_flags(args: argparse.Namespace) -> dict[str, float | None]:
     given = {name: getattr(args, name, None) for name in INTERVAL_NAMES}
     resolve_guidance_intervals(*given.values(), [f"--{n.replace('_', '-')}" for n in INTERVAL_NAMES])
     return given
+
+
+def resolve_sampler_flags(pipe, model: str, steps, guidance, lyrics_guidance, intervals: dict) -> dict:
+    """``pipe.sampler_settings`` for the flags' values, the error of an interval that only the
+    model's own default end makes empty (flags that passed :func:`check_interval_flags`) naming
+    the flags and the model (``model``: its path, as the user named it)."""
+    try:
+        return pipe.sampler_settings(steps, guidance, lyrics_guidance, **intervals)
+    except ValueError as e:
+        raise ValueError(
+            f"{e} (the --guidance-start/--guidance-end flags with {model}'s sampler_defaults)"
+        ) from None

@@ -270,6 +270,38 @@ def test_evaluate_cli_writes_the_documented_keys(tmp_path, synth_dir):
     assert gt["gesture_accuracy"] is None or gt["gesture_accuracy"] >= 0.95
 
 
+def test_evaluate_cli_names_the_flags_when_a_models_own_start_empties_the_interval(
+    tmp_path, synth_dir, capsys
+):
+    from justlmd.cli import main
+    from justlmd.pipelines import LMDPipeline
+
+    trainer = Trainer(_cfg(tmp_path / "run", synth_dir, tmp_path / "cache", max_steps=1), show_progress=False)
+    trainer.setup()
+    trainer.train()
+    own = tmp_path / "own"
+    LMDPipeline.from_pretrained(
+        str(trainer.export()), sampler_defaults={"guidance_start": 0.2}
+    ).save_pretrained(own)
+    out = tmp_path / "eval.json"
+    argv = [
+        "evaluate",
+        "--model",
+        str(own),
+        "--data",
+        str(synth_dir),
+        "--guidance-end",
+        "0.1",
+        "--json",
+        str(out),
+    ]
+    capsys.readouterr()
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and "got 0.2 and 0.1 (the --guidance-start/--guidance-end flags with" in err, err
+    assert "Traceback" not in err and not out.exists()
+
+
 @pytest.mark.slow
 def test_two_process_cpu_training_with_torchrun(tmp_path, synth_dir):
     out = tmp_path / "ddp"
