@@ -394,10 +394,10 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="NAME=PATH[@STEPS][,g=G][,gl=GL][,eta=E][,snap=0|1][,drift=M|none][,gi=START-END][,gil=START-END]",
-        help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default 2 / 1), "
+        help="a pipeline folder; @STEPS sampler steps, g= / gl= its guidance scales (default: the model's own, else 2 / 1), "
         "eta= its DDIM eta (default: the pipeline's), snap= the pipeline's beat_snap (default: the "
         "pipeline's default), drift= the foot lock's max_drift in metres or none (default: the lock's), gi= the guided "
-        "fraction of the steps, guidance_start-guidance_end (default 0-1: every step), gil= the same for the lyrics term alone "
+        "fraction of the steps, guidance_start-guidance_end (default: the model's own, else 0-1: every step), gil= the same for the lyrics term alone "
         "(default: as gi)",
     )
     ap.add_argument("--data", action="append", default=[], metavar="NAME=DIR", help="an LMD-Synth folder")
