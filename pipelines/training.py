@@ -903,12 +903,18 @@ def _distill_interval_text(dc: DistillConfig) -> str:
     """The card's words for a distillation's guidance intervals ("" when it guides at every step)."""
     music = (dc.guidance_start, dc.guidance_end)
     words = (dc.lyrics_guidance_start, dc.lyrics_guidance_end)
-    parts = [
-        f"{name} guidance only from {a:g} to {b:g} of the teacher's steps"
-        for name, (a, b) in (("music", music), ("lyrics", words))
-        if None not in (a, b) and (a, b) != (0.0, 1.0)
-    ]
-    return f" ({'; '.join(parts)}, as the teacher samples)" if parts else ""
+
+    def span(iv) -> str:
+        return f"from {iv[0]:g} to {iv[1]:g} of the teacher's steps"
+
+    if None in (*music, *words):
+        return ""
+    lyrics_on = bool(dc.lyrics_guidance_scale)
+    if music == words or not lyrics_on:
+        parts = [] if music == (0.0, 1.0) else [f"guidance only {span(music)}"]
+    else:
+        parts = [f"{name} guidance {span(iv)}" for name, iv in (("music", music), ("lyrics", words))]
+    return f", as the teacher samples: {' and '.join(parts)}" if parts else ""
 
 
 def model_card(

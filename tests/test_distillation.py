@@ -343,7 +343,10 @@ def test_guidance_interval_left_out_of_the_config_is_the_teachers_own(tmp_path, 
     assert (rec["guidance_start"], rec["guidance_end"]) == (0.2, 1.0)
     assert (rec["lyrics_guidance_start"], rec["lyrics_guidance_end"]) == (0.2, 1.0)
     path = trainer.export(summary=trainer.train())
-    assert "music guidance only from 0.2 to 1 of the teacher's steps" in (path / "README.md").read_text()
+    assert (
+        "as the teacher samples: guidance only from 0.2 to 1 of the teacher's steps"
+        in (path / "README.md").read_text()
+    )
     student = LMDPipeline.from_pretrained(str(path))
     assert student.distillation["guidance_start"] == 0.2
     # The student itself samples unguided: the interval is in its weights.
