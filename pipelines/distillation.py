@@ -24,10 +24,12 @@ trained on the same windows to reproduce the teacher's *guided* sampler with its
     ``t`` uniform in ``[0, 1000)``, target = the teacher's guided x0 at ``(x_t, t)``. The student
     folds the guidance in but is still an ordinary x0 model, sampled by DDIM with few steps.
 
-Both honour the teacher's guidance intervals (``distill.guidance_start`` ..., default the teacher's
-own sampler defaults): a noise level whose nearest step of the teacher's ``original_steps`` grid
-lies outside the music interval is guided with ``g = 1``, outside the lyrics one with ``g_l = 0``
-(:func:`guidance_at`), so a teacher that leaves its noisiest steps unguided gets a student that does.
+Both fold the guidance in at every noise level unless ``distill.guidance_start`` ... name a
+guidance interval (the teacher's sampler's, e.g. 0.2-1 for the real-dancer model): a noise level
+whose nearest step of the teacher's ``original_steps`` grid lies outside the music interval is then
+guided with ``g = 1``, outside the lyrics one with ``g_l = 0`` (:func:`guidance_at`). Measured on
+the real-dancer model's 4-step student, honouring its teacher's 0.2-1 interval made the student
+farther from the held-out dancers (README, *Results*), so it is not the default.
 
 Both keep the teacher's normalisers and music recipe, and use the training run's machinery
 (accelerate, checkpoints, ``resume=latest``, EMA, time limit). Condition dropout is applied to the
@@ -123,20 +125,15 @@ def guidance_at(
     return torch.where(inside(ms, me), g * ones, ones), torch.where(inside(ls, le), g_l * ones, 0.0 * ones)
 
 
-def _distill_intervals(dc, own: dict) -> tuple[tuple[float, float], tuple[float, float]]:
-    """The config's guidance intervals, each end left out (None) taken from the teacher's own
-    sampler settings ``own``; checked, and written back to ``dc`` so the card shows them."""
+def _distill_intervals(dc) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The config's guidance intervals, checked (an end left out: every noise level; the lyrics
+    interval follows the music one), written back to ``dc`` so the card shows them."""
     from ._inputs import resolve_guidance_intervals
 
     names = ("guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end")
-    given = {n: getattr(dc, n) for n in names}
-    music_given = given["guidance_start"] is not None or given["guidance_end"] is not None
-    for n in names:
-        # A lyrics interval left out follows the music one; only when the config names no music
-        # interval does the teacher's own lyrics interval apply.
-        if given[n] is None and (n.startswith("guidance") or not music_given):
-            given[n] = own[n]
-    intervals = resolve_guidance_intervals(*(given[n] for n in names), names=[f"distill.{n}" for n in names])
+    intervals = resolve_guidance_intervals(
+        *(getattr(dc, n) for n in names), names=[f"distill.{n}" for n in names]
+    )
     for n, v in zip(names, (*intervals[0], *intervals[1])):
         setattr(dc, n, float(v))
     return intervals
@@ -195,7 +192,7 @@ class DistillTrainer(Trainer):
             dc.guidance_scale = own["guidance_scale"]
         if dc.lyrics_guidance_scale is None:
             dc.lyrics_guidance_scale = own["lyrics_guidance_scale"]
-        self.intervals = _distill_intervals(dc, own)
+        self.intervals = _distill_intervals(dc)
         # The student sees exactly the teacher's inputs: its music recipe and normalisers.
         cfg.data.music_recipe = teacher.music_recipe
         self._load_data()

@@ -103,10 +103,11 @@ class DistillConfig:
     # (its folder's sampler_defaults, else the project's 2 / 1).
     guidance_scale: float | None = None
     lyrics_guidance_scale: float | None = None
-    # The teacher's guidance intervals, as the pipeline's ``guidance_start`` ... arguments
-    # (fractions of its ``original_steps``-step DDIM grid): at a noise level outside the music
-    # interval the target is the teacher's prediction with g = 1, outside the lyrics one with
-    # g_l = 0, as the teacher samples. None: the teacher's own (its sampler_defaults, else every step).
+    # Guidance intervals, as the pipeline's ``guidance_start`` ... arguments (fractions of the
+    # teacher's ``original_steps``-step DDIM grid): at a noise level outside the music interval the
+    # target is the teacher's prediction with g = 1, outside the lyrics one with g_l = 0. None: 0 / 1,
+    # guidance folded in at every noise level (the lyrics interval: the music one's). Not the
+    # teacher's own interval by default: a 4-step student did worse honouring it (README, Results).
     guidance_start: float | None = None
     guidance_end: float | None = None
     lyrics_guidance_start: float | None = None
@@ -914,7 +915,7 @@ def _distill_interval_text(dc: DistillConfig) -> str:
         parts = [] if music == (0.0, 1.0) else [f"guidance only {span(music)}"]
     else:
         parts = [f"{name} guidance {span(iv)}" for name, iv in (("music", music), ("lyrics", words))]
-    return f", as the teacher samples: {' and '.join(parts)}" if parts else ""
+    return f"; {' and '.join(parts)}" if parts else ""
 
 
 def model_card(

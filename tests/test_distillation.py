@@ -330,31 +330,33 @@ def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir
     assert named.model.config.distillation["lyrics_guidance_scale"] == 0.0
 
 
-def test_guidance_interval_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir, teacher):
+def test_a_guidance_interval_named_in_the_config_is_folded_in_and_recorded(tmp_path, synth_dir, teacher):
     from justlmd.pipelines import LMDPipeline
 
     own = tmp_path / "teacher-own"
     LMDPipeline.from_pretrained(
         str(teacher), sampler_defaults={"guidance_scale": 3.0, "guidance_start": 0.2}
     ).save_pretrained(own)
-    trainer = _distill(tmp_path / "run", synth_dir, own, method="guidance", max_steps=1)
+    # Left out: guidance at every noise level, whatever the teacher's own interval (no record).
+    every = _distill(tmp_path / "run0", synth_dir, own, method="guidance")
+    every.setup()
+    assert every.intervals == ((0.0, 1.0), (0.0, 1.0))
+    assert "guidance_start" not in every.model.config.distillation
+    assert every.model.config.distillation["guidance_scale"] == 3.0
+    # Named: folded in at those noise levels, the lyrics interval following; on the card and record.
+    trainer = _distill(
+        tmp_path / "run", synth_dir, own, method="guidance", max_steps=1, **{"distill.guidance_start": 0.2}
+    )
     trainer.setup()
     rec = trainer.model.config.distillation
     assert (rec["guidance_start"], rec["guidance_end"]) == (0.2, 1.0)
     assert (rec["lyrics_guidance_start"], rec["lyrics_guidance_end"]) == (0.2, 1.0)
     path = trainer.export(summary=trainer.train())
-    assert (
-        "as the teacher samples: guidance only from 0.2 to 1 of the teacher's steps"
-        in (path / "README.md").read_text()
-    )
+    assert "step); guidance only from 0.2 to 1 of the teacher's steps, " in (path / "README.md").read_text()
     student = LMDPipeline.from_pretrained(str(path))
     assert student.distillation["guidance_start"] == 0.2
     # The student itself samples unguided: the interval is in its weights.
     assert student.sampler_settings()["guidance_start"] == 0.0
-    # Named in the config, it wins, and the lyrics interval follows it; every step leaves no record.
-    every = _distill(tmp_path / "run2", synth_dir, own, method="guidance", **{"distill.guidance_start": 0.0})
-    every.setup()
-    assert "guidance_start" not in every.model.config.distillation
     with pytest.raises(ValueError, match="distill.guidance_start"):
         _distill(
             tmp_path / "run3", synth_dir, own, method="guidance", **{"distill.guidance_start": 1.5}

@@ -1,6 +1,6 @@
 # Fast student of the real-dancer model with its own guidance weights folded in (guidance 3, lyrics guidance 0)
-# at every noise level (guidance_start 0: the teacher's unguided first 20 % of the steps not honoured; the
-# recipe of the student bundled in stop 33); DDIM 4 steps. distill_guidance_synth3_gi honours the interval.
+# at every noise level (the teacher's unguided first 20 % of the steps not honoured: distill_guidance_synth3_gi
+# honours them and did worse); DDIM 4 steps. The bundled lmd-synth3-tiny-fast.
 # Same data as the teacher:
 # justlmd synth --out data/lmd-synth3 --hours 1 --music data/music/train --aistpp ../shared/aistpp \
 #   --seed 3 --keyword-rate 0.3
@@ -28,7 +28,6 @@ distill:
   method: guidance
   guidance_scale: 3.0
   lyrics_guidance_scale: 0.0
-  guidance_start: 0.0  # guided at every noise level, not the teacher's own 0.2
   num_inference_steps: 4
   eta: 0.5             # as the LMD-Synth 2 student (chosen there on a separate tuning set)
   original_steps: 50

@@ -1,6 +1,7 @@
 # Fast student of the real-dancer model with its own sampler defaults folded in, the guidance interval too:
 # at the noise levels of the teacher's first 20 % of steps (t > ~800) the target is its unguided (g 1)
 # prediction, below them guidance 3 / lyrics guidance 0, as the teacher samples; DDIM 4 steps.
+# Measured (stop 34) farther from the held-out dancers than distill_guidance_synth3_g3: not bundled.
 # Same data as the teacher:
 # justlmd synth --out data/lmd-synth3 --hours 1 --music data/music/train --aistpp ../shared/aistpp \
 #   --seed 3 --keyword-rate 0.3
@@ -26,7 +27,8 @@ early_stopping_patience: 0
 distill:
   teacher: pipelines/pretrained/lmd-synth3-tiny
   method: guidance
-  # guidance weights and intervals left out: the teacher's own (3 / 0 from 0.2 of its steps)
+  # guidance weights left out: the teacher's own (3 / 0); its interval named (the teacher's own 0.2-1)
+  guidance_start: 0.2
   num_inference_steps: 4
   eta: 0.5             # as the LMD-Synth 2 student (chosen there on a separate tuning set)
   original_steps: 50
