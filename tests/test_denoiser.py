@@ -944,3 +944,30 @@ def test_swapping_the_sampler_keeps_the_noise_schedule_and_ddim_eta1_stays_finit
     for t in s.timesteps:
         x = scheduler_step(s, torch.zeros_like(x), t, x, eta=1.0, generator=g)
         assert torch.isfinite(x).all()
+
+
+@pytest.mark.parametrize("eta", [0.0, 1.0])
+def test_ddim_ends_on_the_prediction_at_every_step_count(eta):
+    """A denoiser that predicts x0 exactly gets x0 back, whatever the step count: diffusers' DDIM
+    step lands the last step on time 0 for 6, 7, 11, ... of 1000 steps, which left that time's
+    noise in the dance (a 1.5 m/s root jitter at 60 steps)."""
+    from justlmd.models.diffusion import scheduler_step
+
+    x0 = torch.randn(2, 12, 151, generator=torch.Generator().manual_seed(0))
+    broken = []
+    for n in (1, 4, 5, 6, 7, 8, 11, 13, 15, 50, 60, 80):
+        s = make_scheduler("ddim")
+        s.set_timesteps(n)
+        x = torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
+        g = torch.Generator().manual_seed(2)
+        for t in s.timesteps:
+            last = x
+            x = scheduler_step(s, x0, t, x, eta=eta, generator=g)
+        torch.testing.assert_close(x, x0, atol=1e-6, rtol=0, msg=f"{n} steps")
+        own = s.step(
+            x0, s.timesteps[-1], last, eta=eta, generator=torch.Generator().manual_seed(3)
+        ).prev_sample
+        if not torch.allclose(own, x0, atol=1e-4):
+            broken.append(n)
+    # The counts where diffusers' own step misses the end (the test would catch the bug there).
+    assert broken == [6, 7, 11, 13, 15, 60]
