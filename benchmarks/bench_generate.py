@@ -617,7 +617,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     student_row = next(
         (r for r in rows if r["scheduler"] == "student" and abs(r["song_seconds"] - 30) < 15
-         and r["steps"] == (student.distillation["num_inference_steps"] if student else -1)),
+         and r["steps"] == (student.sampler_settings()["num_inference_steps"] if student else -1)),
         None,
     )  # fmt: skip
     student_target = {

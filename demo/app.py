@@ -1360,7 +1360,7 @@ def _advanced_settings(runner: DanceDemo) -> dict[str, Any]:
                 value=FAST_SAMPLER if fast_pipe is not None else DEFAULT_SCHEDULER,
                 label="Sampler",
                 info=(
-                    f"'{FAST_SAMPLER}': {fast_pipe.distillation['num_inference_steps']} steps, "
+                    f"'{FAST_SAMPLER}': {fast_pipe.sampler_settings()['num_inference_steps']} steps, "
                     "guidance built in (Steps and guidance above apply to the others)"
                     if fast_pipe is not None
                     else None

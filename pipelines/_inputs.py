@@ -102,6 +102,9 @@ SAMPLER_DEFAULT_KEYS = (
     "num_inference_steps", "guidance_scale", "lyrics_guidance_scale", "eta",
     "guidance_start", "guidance_end", "lyrics_guidance_start", "lyrics_guidance_end",
 )  # fmt: skip
+#: The keys a distilled student's ``sampler_defaults`` may set: its guidance is in its weights,
+#: but its step count and eta are a choice of sampler (its default otherwise: its distillation record).
+STUDENT_SAMPLER_DEFAULT_KEYS = ("num_inference_steps", "eta")
 
 
 def check_sampler_defaults(value) -> dict | None:

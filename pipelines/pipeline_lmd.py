@@ -56,6 +56,7 @@ from justlmd.models.sampling import (
 from . import defaults
 from ._inputs import (
     INTERVAL_NAMES,
+    STUDENT_SAMPLER_DEFAULT_KEYS,
     check_lyric_times,
     check_number,
     check_sampler_defaults,
@@ -195,8 +196,10 @@ class LMDPipeline(DiffusionPipeline):
             for the ones it sets; the rest keep the project's (:mod:`justlmd.pipelines.defaults`).
             Saved in ``model_index.json`` (diffusers' convention for pipeline options, like
             ``requires_safety_checker``); ``from_pretrained(path, sampler_defaults={...})``
-            replaces a folder's. None for a distilled student, whose settings are its
-            :attr:`distillation` record. :meth:`sampler_settings` says what a call resolves to.
+            replaces a folder's. A distilled student's may set only ``num_inference_steps`` and
+            ``eta`` (its guidance is its :attr:`distillation` record's, folded into its weights; its
+            steps and eta otherwise that record's too). :meth:`sampler_settings` says what a call
+            resolves to.
     """
 
     model_cpu_offload_seq = "text_encoder->denoiser"
@@ -227,10 +230,12 @@ class LMDPipeline(DiffusionPipeline):
             tokenizer=tokenizer,
         )
         sampler_defaults = check_sampler_defaults(sampler_defaults)
-        if sampler_defaults and getattr(denoiser.config, "distillation", None):
+        folded = sorted(set(sampler_defaults or {}) - set(STUDENT_SAMPLER_DEFAULT_KEYS))
+        if folded and getattr(denoiser.config, "distillation", None):
             raise ValueError(
-                "sampler_defaults is for a diffusion model: a distilled student samples with the settings "
-                "it was distilled with (denoiser.config.distillation)"
+                f"sampler_defaults[{folded[0]!r}]: a distilled student's guidance is folded into its "
+                "weights (denoiser.config.distillation); its sampler_defaults may set only "
+                f"{' and '.join(STUDENT_SAMPLER_DEFAULT_KEYS)}"
             )
         self.register_to_config(sampler_defaults=sampler_defaults)
         self._lyrics_encoder = None
@@ -926,8 +931,9 @@ class LMDPipeline(DiffusionPipeline):
 
         None = this model's default: its :attr:`sampler_defaults` where it sets one, else the
         project's (50 steps, g 2, g_l 1, eta 1, every step guided; the lyrics interval follows the
-        music one). A distilled student samples with its :attr:`distillation` record: other
-        guidance values or intervals warn and are ignored.
+        music one). A distilled student samples with its :attr:`distillation` record's guidance
+        (other guidance values or intervals warn and are ignored), and with its own
+        :attr:`sampler_defaults`' steps and eta, else the record's.
         """
         d = self.distillation or {}
         own = self.sampler_defaults

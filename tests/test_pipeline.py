@@ -397,16 +397,23 @@ def test_bad_sampler_defaults_are_refused_when_the_pipeline_is_built(denoiser, n
         LMDPipeline(denoiser, make_scheduler("ddim"), *normalizers, sampler_defaults=bad)
 
 
-def test_a_student_takes_no_sampler_defaults(normalizers):
+def test_a_student_takes_sampler_defaults_for_its_steps_and_eta_only(normalizers, tmp_path):
     student = _tiny_denoiser(
         distillation={"method": "guidance", "guidance_scale": 2.0, "num_inference_steps": 4}
     )
-    with pytest.raises(ValueError, match=r"sampler_defaults is for a diffusion model: a distilled student"):
-        LMDPipeline(student, make_scheduler("ddim"), *normalizers, sampler_defaults={"eta": 0.5})
+    for key, value in (("guidance_scale", 3.0), ("guidance_start", 0.2), ("lyrics_guidance_scale", 0.0)):
+        with pytest.raises(ValueError, match=rf"sampler_defaults\['{key}'\]: a distilled student's guidance"):
+            LMDPipeline(student, make_scheduler("ddim"), *normalizers, sampler_defaults={key: value})
     assert (
         LMDPipeline(student, make_scheduler("ddim"), *normalizers).sampler_settings()["num_inference_steps"]
         == 4
     )
+    own = {"num_inference_steps": 6, "eta": 0.25}
+    LMDPipeline(student, make_scheduler("ddim"), *normalizers, sampler_defaults=own).save_pretrained(tmp_path)
+    pipe = LMDPipeline.from_pretrained(str(tmp_path))
+    got = pipe.sampler_settings()
+    assert (got["num_inference_steps"], got["eta"], got["guidance_scale"]) == (6, 0.25, 2.0)
+    assert pipe.sampler_settings(num_inference_steps=3)["num_inference_steps"] == 3
 
 
 def test_datasets_audio_decoder_and_dict_are_accepted(pipe, audio4, files):
