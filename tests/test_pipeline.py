@@ -1015,15 +1015,19 @@ def test_half_precision_pipeline(normalizers, audio4, dtype):
     fresh = [MotionNormalizer(n.config.dim).fit(torch.stack([n.data_min, n.data_max])) for n in normalizers]
     p = LMDPipeline(_tiny_denoiser(), make_scheduler("ddim"), *fresh)
     p.set_progress_bar_config(disable=True)
-    ref = run(p, audio4, output_type="smpl")
+    # Beat snapping off: its re-timing is a discrete choice that a rounding difference can flip
+    # (it did for bf16 on an AMD EPYC: 25 % of the largest feature, 1.05 % with snapping off;
+    # fp16 0.12 %), and the denoiser is what half precision changes.
+    ref = run(p, audio4, output_type="smpl", beat_snap=False)
     p.to(dtype)
     assert p.denoiser.dtype == dtype
-    out = run(p, audio4, output_type="smpl")
+    out = run(p, audio4, output_type="smpl", beat_snap=False)
     for name in ("poses", "trans", "joints", "features"):
         v = getattr(out, name)
         assert v.dtype == np.float32 and np.isfinite(v).all(), name
     # Same dance up to rounding (measured: 0.1 % of the largest feature in fp16, 0.8 % in bf16).
     assert np.abs(out.features - ref.features).max() < 0.05 * np.abs(ref.features).max()
+    assert np.isfinite(run(p, audio4, output_type="features").features).all()  # snapping on, too
 
 
 def test_no_warnings_on_a_clean_call(pipe, audio4):
