@@ -312,13 +312,17 @@ def test_student_init_starts_from_an_earlier_student(tmp_path, synth_dir, teache
         _distill(tmp_path / "b", synth_dir, teacher, **{"distill.student_init": tmp_path}).setup()
 
 
-def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir, teacher):
+def _teacher_with_defaults(tmp_path: Path, teacher: Path, **sampler_defaults) -> Path:
+    """The teacher saved again with its own ``sampler_defaults``."""
     from justlmd.pipelines import LMDPipeline
 
     own = tmp_path / "teacher-own"
-    LMDPipeline.from_pretrained(
-        str(teacher), sampler_defaults={"guidance_scale": 3.0, "lyrics_guidance_scale": 0.0}
-    ).save_pretrained(own)
+    LMDPipeline.from_pretrained(str(teacher), sampler_defaults=sampler_defaults).save_pretrained(own)
+    return own
+
+
+def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir, teacher):
+    own = _teacher_with_defaults(tmp_path, teacher, guidance_scale=3.0, lyrics_guidance_scale=0.0)
     trainer = _distill(tmp_path / "run", synth_dir, own, method="guidance")
     trainer.setup()
     folded = trainer.model.config.distillation
@@ -333,10 +337,7 @@ def test_guidance_left_out_of_the_config_is_the_teachers_own(tmp_path, synth_dir
 def test_a_guidance_interval_named_in_the_config_is_folded_in_and_recorded(tmp_path, synth_dir, teacher):
     from justlmd.pipelines import LMDPipeline
 
-    own = tmp_path / "teacher-own"
-    LMDPipeline.from_pretrained(
-        str(teacher), sampler_defaults={"guidance_scale": 3.0, "guidance_start": 0.2}
-    ).save_pretrained(own)
+    own = _teacher_with_defaults(tmp_path, teacher, guidance_scale=3.0, guidance_start=0.2)
     # Left out: guidance at every noise level, whatever the teacher's own interval (no record).
     every = _distill(tmp_path / "run0", synth_dir, own, method="guidance")
     every.setup()
