@@ -184,35 +184,19 @@ def _ddim_last_step_misses_the_end(scheduler: SchedulerMixin, t) -> bool:
     """Whether ``t`` is the last time of a DDIM grid whose step diffusers takes to time 0 instead of
     past the end. ``DDIMScheduler.step`` puts the previous time at ``t - T // N``; on a trailing grid
     whose ``N`` does not divide ``T`` the last time is ``round(T / N) - 1``, which is ``T // N`` for
-    6, 7, 11, 13, 15 or 60 steps (of 1000; not 80, where numpy rounds 12.5 down): the step then lands on time 0 and leaves its noise,
-    ``sqrt(1 - alphas_cumprod[0])`` = 0.6 % of the feature scale, in the output: a jitter of
-    ~1.5 m/s of root speed at 30 fps (measured; 50 steps: 0.3 m/s)."""
+    6, 7, 11, 13, 15 or 60 steps (of 1000; not 80, where numpy rounds 12.5 down): the step then
+    lands on ``alphas_cumprod[0]`` and leaves its noise, ``sqrt(1 - alphas_cumprod[0])`` = 0.6 % of
+    the feature scale, in the output: a jitter of ~1.5 m/s of root speed at 30 fps (measured; 50
+    steps: 0.3 m/s). Only with ``set_alpha_to_one`` is the end of the chain elsewhere (x0 itself);
+    without it the end *is* ``alphas_cumprod[0]`` and diffusers' step is right."""
     if not isinstance(scheduler, DDIMScheduler) or not scheduler.num_inference_steps:
+        return False
+    if float(scheduler.final_alpha_cumprod) != 1.0:
         return False
     last = int(scheduler.timesteps[-1])
     return (
         int(t) == last and last - scheduler.config.num_train_timesteps // scheduler.num_inference_steps >= 0
     )
-
-
-def _ddim_final_step(scheduler: DDIMScheduler, x0: torch.Tensor, t, latents: torch.Tensor, **step_kwargs):
-    """DDIM's update from ``t`` to the end of the chain (``final_alpha_cumprod``: 1, so ``x0``
-    itself, with ``set_alpha_to_one``), with ``eta``'s noise where that leaves any."""
-    from diffusers.utils.torch_utils import randn_tensor
-
-    a_t = scheduler.alphas_cumprod[int(t)].to(latents.device, torch.float32)
-    a_end = torch.as_tensor(scheduler.final_alpha_cumprod, dtype=torch.float32, device=latents.device)
-    if float(a_end) == 1.0:
-        return x0.float()
-    eps = (latents - a_t.sqrt() * x0) / (1.0 - a_t).sqrt()
-    sigma = float(step_kwargs.get("eta") or 0.0) * ((1 - a_end) / (1 - a_t) * (1 - a_t / a_end)).sqrt()
-    out = a_end.sqrt() * x0 + (1.0 - a_end - sigma**2).clamp_min(0).sqrt() * eps
-    if float(sigma) > 0:
-        noise = randn_tensor(
-            x0.shape, generator=step_kwargs.get("generator"), device=x0.device, dtype=x0.dtype
-        )
-        out = out + sigma * noise
-    return out.float()
 
 
 def scheduler_step(scheduler: SchedulerMixin, x0: torch.Tensor, t, latents: torch.Tensor, **step_kwargs):
@@ -228,7 +212,8 @@ def scheduler_step(scheduler: SchedulerMixin, x0: torch.Tensor, t, latents: torc
     the step is taken again with ``eta`` reduced by 1e-6 (relative) from the same generator state,
     so machines without the rounding give exactly the same numbers as before."""
     if _ddim_last_step_misses_the_end(scheduler, t):
-        return _ddim_final_step(scheduler, x0, t, latents, **step_kwargs)
+        # The end of the chain with set_alpha_to_one: x0 itself (no noise is left at any eta).
+        return x0.float()
     gens = step_kwargs.get("generator")
     gen_list = gens if isinstance(gens, list) else ([gens] if isinstance(gens, torch.Generator) else [])
     states = [g.get_state() for g in gen_list] if step_kwargs.get("eta") else []

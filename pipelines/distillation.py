@@ -113,16 +113,22 @@ def guidance_at(
     trailing ``num_steps``-step DDIM grid (``999, 979, ..., 19`` for 50 steps; step ``i`` has time
     ``(N - i) k - 1``), and a step outside the music interval has ``g = 1``, outside the lyrics one
     ``g_l = 0``, by the pipeline's rule (``int(start N) <= i < int(end N)``)."""
+    from .pipeline_lmd import _guided_steps
+
     k = num_train_timesteps // num_steps
     grid_index = torch.round((t.float() + 1.0) / k).long().clamp(1, num_steps)  # time (n k) - 1
-    step = num_steps - grid_index  # the sampler's step index i, 0 at the noisiest
-    (ms, me), (ls, le) = intervals
+    step = (num_steps - grid_index).cpu()  # the sampler's step index i, 0 at the noisiest
 
     def inside(start: float, end: float) -> torch.Tensor:
-        return (step >= int(start * num_steps)) & (step < int(end * num_steps))
+        guided = torch.ones(num_steps, dtype=torch.bool)
+        steps = _guided_steps(start, end, num_steps)  # the pipeline's own rule
+        if steps is not None:
+            guided[:] = False
+            guided[list(steps)] = True
+        return guided[step].to(t.device)
 
-    ones = torch.ones_like(t, dtype=torch.float32)
-    return torch.where(inside(ms, me), g * ones, ones), torch.where(inside(ls, le), g_l * ones, 0.0 * ones)
+    (music, words), ones = intervals, torch.ones_like(t, dtype=torch.float32)
+    return torch.where(inside(*music), g * ones, ones), torch.where(inside(*words), g_l * ones, 0.0 * ones)
 
 
 def _distill_intervals(dc) -> tuple[tuple[float, float], tuple[float, float]]:

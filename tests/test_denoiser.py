@@ -971,3 +971,12 @@ def test_ddim_ends_on_the_prediction_at_every_step_count(eta):
             broken.append(n)
     # The counts where diffusers' own step misses the end (the test would catch the bug there).
     assert broken == [6, 7, 11, 13, 15, 60]
+    # Without set_alpha_to_one the chain ends at alphas_cumprod[0], where diffusers' step lands:
+    # its numbers are kept exactly.
+    s = make_scheduler("ddim", set_alpha_to_one=False)
+    s.set_timesteps(6)
+    x = torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
+    t = s.timesteps[-1]
+    ours = scheduler_step(s, x0, t, x, eta=eta, generator=torch.Generator().manual_seed(3))
+    theirs = s.step(x0, t, x, eta=eta, generator=torch.Generator().manual_seed(3)).prev_sample
+    torch.testing.assert_close(ours, theirs, atol=0, rtol=0)
